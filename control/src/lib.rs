@@ -1,0 +1,37 @@
+//! Control mathematics and the real-time controllers of the microgripper.
+//!
+//! Two layers: design-time math (polynomials, transfer functions, state space, c2d,
+//! margins, Bezout; allocates, returns `Result`) and runtime controllers ([`runtime`],
+//! [`arm`]) whose `step` functions are allocation-free. The paper's constants live in
+//! [`paper`] only.
+
+pub mod analysis;
+pub mod arm;
+pub mod bezout;
+pub mod error;
+pub mod models;
+pub mod paper;
+pub mod poly;
+pub mod runtime;
+pub mod sos;
+pub mod ss;
+pub mod tf;
+
+/// Complex numbers (nalgebra's re-export of num-complex).
+pub type Complex = nalgebra::Complex<f64>;
+
+pub mod prelude {
+    pub use crate::Complex;
+    pub use crate::analysis::{
+        Margins, Mode as PoleMode, StepMetrics, margins, step_metrics, step_response,
+    };
+    pub use crate::arm::{ArmCommand, ArmController, ArmControllerParams, Mode};
+    pub use crate::bezout::{RstDesign, design_rst, solve_bezout};
+    pub use crate::error::DesignError;
+    pub use crate::models::{HacParams, PlantVariant, PpfParams};
+    pub use crate::poly::Poly;
+    pub use crate::runtime::{Hac, OutputLimits, Ppf, RateLimiter, Rst};
+    pub use crate::sos::Biquad;
+    pub use crate::ss::StateSpace;
+    pub use crate::tf::Tf;
+}
