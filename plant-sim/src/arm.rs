@@ -1,0 +1,246 @@
+//! One simulated arm: DAC -> amplifier x50 (saturating) -> Coleman H_i(U) -> D(s)
+//! (+ contact force s_p D F_m, + creep) -> F(s) -> laser sensor -> ADC.
+
+use crate::coleman::{Coleman, ColemanParams, ColemanReading};
+use crate::lti::DiscreteLti;
+use crate::noise::SplitMix64;
+use microgrip_control::models::{PlantVariant, d_ss, filter_ss};
+use microgrip_control::paper;
+
+/// A symmetric converter of `bits` over `+-range_v` (bipolar, mid-tread).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Converter {
+    pub bits: u32,
+    pub range_v: f64,
+}
+
+impl Converter {
+    pub fn lsb_v(&self) -> f64 {
+        2.0 * self.range_v / (1u64 << self.bits) as f64
+    }
+
+    /// The voltage the converter represents for `v`: clipped to the range, rounded to a code.
+    #[inline(always)]
+    pub fn quantize(&self, v: f64) -> f64 {
+        let lsb = self.lsb_v();
+        let max_code = ((1u64 << (self.bits - 1)) - 1) as f64;
+        let code = (v / lsb).round().clamp(-max_code - 1.0, max_code);
+        code * lsb
+    }
+}
+
+/// The laser displacement sensor (Keyence in the paper).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SensorParams {
+    /// Resolution (section III.A: 0.01 um).
+    pub resolution_um: f64,
+    /// RMS of the additive noise (0 disables it).
+    pub noise_rms_um: f64,
+    /// Analog output scaling (V per um).
+    pub v_per_um: f64,
+    pub seed: u64,
+}
+
+/// Everything that defines one simulated arm.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ArmPlantParams {
+    pub tick_s: f64,
+    pub variant: PlantVariant,
+    pub coleman: ColemanParams,
+    /// Amplifier ratio (x50) and its output saturation (piezo volts).
+    pub amplifier_gain: f64,
+    pub amplifier_max_v: f64,
+    pub dac: Converter,
+    pub adc: Converter,
+    pub sensor: SensorParams,
+    /// Compliance s_p of eq (2) (um/N).
+    pub compliance_um_per_n: f64,
+    /// Creep: fraction of the hysteresis output that drifts in with `creep_tau_s` (an
+    /// assumption: the paper shows creep in Fig. 6 but gives no gain).
+    pub creep_gain: f64,
+    pub creep_tau_s: f64,
+}
+
+impl ArmPlantParams {
+    /// The paper's arm at 20 kHz with the default readings.
+    pub fn paper_default() -> Self {
+        ArmPlantParams {
+            tick_s: 1.0 / paper::SAMPLE_RATE_HZ,
+            variant: PlantVariant::Modal,
+            coleman: ColemanParams::paper(ColemanReading::AmplifierInputVolts),
+            amplifier_gain: paper::AMPLIFIER_GAIN,
+            amplifier_max_v: paper::PIEZO_VOLTAGE_MAX_V,
+            dac: Converter {
+                bits: 16,
+                range_v: 10.0,
+            },
+            adc: Converter {
+                bits: 16,
+                range_v: 10.0,
+            },
+            sensor: SensorParams {
+                resolution_um: paper::SENSOR_RESOLUTION_UM,
+                noise_rms_um: 0.0,
+                v_per_um: 0.5,
+                seed: 1,
+            },
+            compliance_um_per_n: paper::compliance_um_per_n(),
+            creep_gain: 0.05,
+            creep_tau_s: paper::CREEP_TIME_CONSTANT_S,
+        }
+    }
+}
+
+/// What the sensor chain shows at one sampling instant.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ArmReading {
+    /// ADC reading (V), what a DAQ card returns.
+    pub adc_v: f64,
+    /// The same in um through the sensor scaling (before ADC quantization).
+    pub measured_um: f64,
+    /// True tip deflection (um, inward positive), unfiltered and noise-free.
+    pub true_um: f64,
+}
+
+#[derive(Clone, Debug)]
+pub struct ArmPlant {
+    p: ArmPlantParams,
+    coleman: Coleman,
+    creep_um: f64,
+    creep_decay: f64,
+    lti: DiscreteLti<8>,
+    rng: SplitMix64,
+    piezo_v: f64,
+}
+
+impl ArmPlant {
+    pub fn new(p: ArmPlantParams) -> Self {
+        // D then F, one 8-state system, exact ZOH at the tick: the hysteresis output is
+        // piecewise constant between DAC updates, so the discretization is exact.
+        let d = d_ss(p.variant);
+        let sys = d.series(&filter_ss());
+        let sysd = sys.c2d_zoh(p.tick_s);
+        let mut c_true = vec![0.0; 8];
+        for (j, v) in c_true.iter_mut().enumerate().take(d.order()) {
+            *v = d.c[(0, j)];
+        }
+        let c_meas: Vec<f64> = (0..8).map(|j| sys.c[(0, j)]).collect();
+        ArmPlant {
+            coleman: Coleman::new(p.coleman),
+            creep_um: 0.0,
+            creep_decay: (-p.tick_s / p.creep_tau_s).exp(),
+            lti: DiscreteLti::from_discrete(&sysd, &c_true, &c_meas),
+            rng: SplitMix64::new(p.sensor.seed),
+            piezo_v: 0.0,
+            p,
+        }
+    }
+
+    pub fn params(&self) -> &ArmPlantParams {
+        &self.p
+    }
+
+    pub fn true_deflection_um(&self) -> f64 {
+        self.lti.true_output()
+    }
+
+    pub fn piezo_v(&self) -> f64 {
+        self.piezo_v
+    }
+
+    pub fn hysteresis_um(&self) -> f64 {
+        self.coleman.output_um()
+    }
+
+    /// Samples the sensor chain now (draws the noise of this instant).
+    #[inline]
+    pub fn read(&mut self) -> ArmReading {
+        let s = &self.p.sensor;
+        let mut y = self.lti.measured_output();
+        if s.noise_rms_um > 0.0 {
+            y += s.noise_rms_um * self.rng.gaussian();
+        }
+        let y = (y / s.resolution_um).round() * s.resolution_um;
+        ArmReading {
+            adc_v: self.p.adc.quantize(y * s.v_per_um),
+            measured_um: y,
+            true_um: self.lti.true_output(),
+        }
+    }
+
+    /// Applies DAC voltage `dac_v` for one tick with contact force `force_n` (pushing the
+    /// arm outward), and advances the plant to the next sampling instant.
+    #[inline]
+    pub fn write(&mut self, dac_v: f64, force_n: f64) {
+        let u = (self.p.dac.quantize(dac_v) * self.p.amplifier_gain)
+            .clamp(-self.p.amplifier_max_v, self.p.amplifier_max_v);
+        self.piezo_v = u;
+        let h = self.coleman.step(u);
+        // Creep drifts in with a 180 s time constant; D(s) is 1 at those frequencies, so
+        // adding it at D's input equals adding it at the tip.
+        self.creep_um =
+            self.creep_decay * self.creep_um + (1.0 - self.creep_decay) * self.p.creep_gain * h;
+        self.lti
+            .step(h + self.creep_um - self.p.compliance_um_per_n * force_n);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn converter_quantizes_and_clips() {
+        let c = Converter {
+            bits: 16,
+            range_v: 10.0,
+        };
+        assert!((c.lsb_v() - 20.0 / 65536.0).abs() < 1e-15);
+        assert_eq!(c.quantize(100.0), 32767.0 * c.lsb_v());
+        assert_eq!(c.quantize(-100.0), -10.0);
+        assert!((c.quantize(1.0) - 1.0).abs() <= c.lsb_v() / 2.0);
+    }
+
+    #[test]
+    fn static_gain_in_the_linear_region_is_near_b() {
+        // A small step stays on the initial (steep) branch: slope close to b = 0.0635 um/V.
+        let mut arm = ArmPlant::new(ArmPlantParams {
+            creep_gain: 0.0,
+            ..ArmPlantParams::paper_default()
+        });
+        for _ in 0..20_000 {
+            arm.write(0.1, 0.0); // 5 V piezo
+        }
+        let r = arm.read();
+        assert!((arm.piezo_v() - 5.0).abs() < 0.01, "{}", arm.piezo_v());
+        let gain = r.true_um / arm.piezo_v();
+        assert!((gain - 0.0635).abs() < 0.002, "{gain}");
+        assert!((r.measured_um - r.true_um).abs() < 0.011);
+    }
+
+    #[test]
+    fn amplifier_saturates_at_100_v() {
+        let mut arm = ArmPlant::new(ArmPlantParams::paper_default());
+        arm.write(5.0, 0.0);
+        assert_eq!(arm.piezo_v(), 100.0);
+        arm.write(-9.0, 0.0);
+        assert_eq!(arm.piezo_v(), -100.0);
+    }
+
+    #[test]
+    fn force_pushes_the_tip_outward_by_the_compliance() {
+        let mut arm = ArmPlant::new(ArmPlantParams {
+            creep_gain: 0.0,
+            ..ArmPlantParams::paper_default()
+        });
+        for _ in 0..20_000 {
+            arm.write(0.0, 0.1);
+        }
+        let want = -0.1 * paper::compliance_um_per_n();
+        assert!(
+            (arm.true_deflection_um() - want).abs() < 1e-6,
+            "{}",
+            arm.true_deflection_um()
+        );
+    }
+}

@@ -1,0 +1,69 @@
+//! Fixed-size discrete LTI blocks for the allocation-free plant step.
+
+use microgrip_control::ss::StateSpace;
+
+/// `x[k+1] = A x + B u`, with two outputs read from the state: the true tip deflection
+/// (D's output) and the filtered measurement (F's output).
+#[derive(Clone, Debug, PartialEq)]
+pub struct DiscreteLti<const N: usize> {
+    a: [[f64; N]; N],
+    b: [f64; N],
+    c_true: [f64; N],
+    c_meas: [f64; N],
+    x: [f64; N],
+}
+
+impl<const N: usize> DiscreteLti<N> {
+    /// From a discrete state space with N states, one input, and the two output rows given.
+    pub fn from_discrete(sys: &StateSpace, c_true: &[f64], c_meas: &[f64]) -> Self {
+        assert_eq!(sys.order(), N, "state count");
+        let mut me = DiscreteLti {
+            a: [[0.0; N]; N],
+            b: [0.0; N],
+            c_true: [0.0; N],
+            c_meas: [0.0; N],
+            x: [0.0; N],
+        };
+        for i in 0..N {
+            for j in 0..N {
+                me.a[i][j] = sys.a[(i, j)];
+            }
+            me.b[i] = sys.b[(i, 0)];
+            me.c_true[i] = c_true[i];
+            me.c_meas[i] = c_meas[i];
+        }
+        me
+    }
+
+    #[inline(always)]
+    pub fn true_output(&self) -> f64 {
+        dot(&self.c_true, &self.x)
+    }
+
+    #[inline(always)]
+    pub fn measured_output(&self) -> f64 {
+        dot(&self.c_meas, &self.x)
+    }
+
+    #[inline]
+    pub fn step(&mut self, u: f64) {
+        let mut next = [0.0; N];
+        for (i, row) in self.a.iter().enumerate() {
+            next[i] = dot(row, &self.x) + self.b[i] * u;
+        }
+        self.x = next;
+    }
+
+    pub fn reset(&mut self) {
+        self.x = [0.0; N];
+    }
+}
+
+#[inline(always)]
+fn dot<const N: usize>(a: &[f64; N], b: &[f64; N]) -> f64 {
+    let mut s = 0.0;
+    for i in 0..N {
+        s += a[i] * b[i];
+    }
+    s
+}
