@@ -208,6 +208,37 @@ impl StateSpace {
         Ok(StateSpace::new(a, b, c, DMatrix::from_element(1, 1, dy)))
     }
 
+    /// Closed loop of a two-input controller `u = ctrl([r, y])` (e.g. an RST) around a
+    /// strictly proper SISO plant `y = self(u)`; input r, output y. Works for continuous and
+    /// discrete models alike.
+    pub fn close_two_input(&self, ctrl: &StateSpace) -> Result<StateSpace, DesignError> {
+        if self.d[(0, 0)] != 0.0 {
+            return Err(DesignError::InvalidParameter {
+                name: "plant D",
+                value: self.d[(0, 0)],
+                reason: "plant must be strictly proper",
+            });
+        }
+        let (np, nc) = (self.order(), ctrl.order());
+        let br = ctrl.b.column(0).into_owned();
+        let by = ctrl.b.column(1).into_owned();
+        let (dr, dy) = (ctrl.d[(0, 0)], ctrl.d[(0, 1)]);
+        let n = np + nc;
+        let mut a = DMatrix::zeros(n, n);
+        a.view_mut((0, 0), (np, np))
+            .copy_from(&(&self.a + &self.b * &self.c * dy));
+        a.view_mut((0, np), (np, nc))
+            .copy_from(&(&self.b * &ctrl.c));
+        a.view_mut((np, 0), (nc, np)).copy_from(&(&by * &self.c));
+        a.view_mut((np, np), (nc, nc)).copy_from(&ctrl.a);
+        let mut b = DMatrix::zeros(n, 1);
+        b.view_mut((0, 0), (np, 1)).copy_from(&(&self.b * dr));
+        b.view_mut((np, 0), (nc, 1)).copy_from(&br);
+        let mut c = DMatrix::zeros(1, n);
+        c.view_mut((0, 0), (1, np)).copy_from(&self.c);
+        Ok(StateSpace::new(a, b, c, DMatrix::zeros(1, 1)))
+    }
+
     pub fn poles(&self) -> Vec<Complex> {
         if self.order() == 0 {
             return Vec::new();

@@ -1,0 +1,11 @@
+//! microgrip: the design report and identification procedures of the paper, computed from
+//! the workspace's control and plant crates (the `microgrip-design` tool), plus the
+//! workspace's end-to-end tests and benches.
+
+pub mod closed_loop;
+pub mod config_setup;
+pub mod design;
+pub mod hysteresis;
+pub mod identify;
+pub mod plots;
+pub mod svg;
