@@ -17,6 +17,9 @@ fn logspace(lo: f64, hi: f64, n: usize) -> Vec<f64> {
         .collect()
 }
 
+/// A named frequency response, evaluated at w (rad/s).
+type Curve<'a> = (&'static str, Box<dyn Fn(f64) -> Complex + 'a>);
+
 fn db(z: Complex) -> f64 {
     20.0 * z.norm().log10()
 }
@@ -28,7 +31,7 @@ fn bode(s: &DesignSetup) -> [Plot; 2] {
     let k = s.ppf.tf();
     let l = hac_lac_loop(s, s.alpha0_um_v);
     let gd = |w: f64| g.freq(w) / (Complex::new(1.0, 0.0) - k.freq(w) * g.freq(w));
-    let curves: [(&str, Box<dyn Fn(f64) -> Complex>); 3] = [
+    let curves: [Curve; 3] = [
         ("G = alpha D F", Box::new(|w| g.freq(w))),
         ("G_d = G / (1 - K G)", Box::new(gd)),
         ("L = H_L G_d", Box::new(l)),

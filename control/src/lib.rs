@@ -5,6 +5,10 @@
 //! [`arm`]) whose `step` functions are allocation-free. The paper's constants live in
 //! [`paper`] only.
 
+// Matrix and filter kernels index several arrays by the same row/column; index loops say
+// that more plainly than zipped iterators.
+#![allow(clippy::needless_range_loop)]
+
 pub mod analysis;
 pub mod arm;
 pub mod bezout;

@@ -185,8 +185,8 @@ impl Rst {
         let mut next = [0.0; RST_MAX_STATES];
         for (i, row) in self.a.iter().enumerate().take(n) {
             let mut acc = self.b_r[i] * r_um + self.b_y[i] * y_um;
-            for j in 0..n {
-                acc += row[j] * self.x[j];
+            for (a, x) in row.iter().zip(&self.x).take(n) {
+                acc += a * x;
             }
             next[i] = acc;
         }

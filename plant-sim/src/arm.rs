@@ -7,6 +7,14 @@ use crate::noise::SplitMix64;
 use microgrip_control::models::{PlantVariant, d_ss, filter_ss};
 use microgrip_control::paper;
 
+/// Rounds to the nearest integer (ties to even) for |x| < 2^51 with two additions: without
+/// SSE4.1, `f64::round` is a libm call, which would dominate the sensor model's cost.
+#[inline(always)]
+pub fn round_half_even(x: f64) -> f64 {
+    const MAGIC: f64 = 6_755_399_441_055_744.0; // 1.5 * 2^52
+    (x + MAGIC) - MAGIC
+}
+
 /// A symmetric converter of `bits` over `+-range_v` (bipolar, mid-tread).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Converter {
@@ -24,7 +32,7 @@ impl Converter {
     pub fn quantize(&self, v: f64) -> f64 {
         let lsb = self.lsb_v();
         let max_code = ((1u64 << (self.bits - 1)) - 1) as f64;
-        let code = (v / lsb).round().clamp(-max_code - 1.0, max_code);
+        let code = round_half_even(v / lsb).clamp(-max_code - 1.0, max_code);
         code * lsb
     }
 }
@@ -129,7 +137,7 @@ impl ArmPlant {
             coleman: Coleman::new(p.coleman),
             creep_um: 0.0,
             creep_decay: (-p.tick_s / p.creep_tau_s).exp(),
-            lti: DiscreteLti::from_discrete(&sysd, &c_true, &c_meas),
+            lti: DiscreteLti::from_discrete(&sysd, &c_true, &c_meas, d.order()),
             rng: SplitMix64::new(p.sensor.seed),
             piezo_v: 0.0,
             p,
@@ -160,7 +168,7 @@ impl ArmPlant {
         if s.noise_rms_um > 0.0 {
             y += s.noise_rms_um * self.rng.gaussian();
         }
-        let y = (y / s.resolution_um).round() * s.resolution_um;
+        let y = round_half_even(y / s.resolution_um) * s.resolution_um;
         ArmReading {
             adc_v: self.p.adc.quantize(y * s.v_per_um),
             measured_um: y,
@@ -188,6 +196,14 @@ impl ArmPlant {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn magic_rounding_matches_round_half_even() {
+        for x in [-2.5f64, -1.5, -0.5, 0.4, 0.5, 0.6, 1.5, 2.5, 12345.49, -99999.51, 1e9 + 0.5] {
+            let want = x.round_ties_even();
+            assert_eq!(round_half_even(x), want, "{x}");
+        }
+    }
 
     #[test]
     fn converter_quantizes_and_clips() {

@@ -2,6 +2,10 @@
 //! (eq 4/5), contact force (eq 2), creep, F(s) (eq 1), the laser sensor and the DAQ
 //! converters, in exact discrete time at the tick rate. Allocation-free `read`/`write`.
 
+// Matrix and filter kernels index several arrays by the same row/column; index loops say
+// that more plainly than zipped iterators.
+#![allow(clippy::needless_range_loop)]
+
 pub mod arm;
 pub mod coleman;
 pub mod gripper;

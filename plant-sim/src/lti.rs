@@ -4,6 +4,10 @@ use microgrip_control::ss::StateSpace;
 
 /// `x[k+1] = A x + B u`, with two outputs read from the state: the true tip deflection
 /// (D's output) and the filtered measurement (F's output).
+///
+/// The plant is D (first `upper` states) in series with F, so A is block lower-triangular:
+/// the first `upper` rows only read the first `upper` states. The step skips that zero block
+/// (a quarter of the multiply-adds); the constructor checks the zeros are exact.
 #[derive(Clone, Debug, PartialEq)]
 pub struct DiscreteLti<const N: usize> {
     a: [[f64; N]; N],
@@ -11,18 +15,27 @@ pub struct DiscreteLti<const N: usize> {
     c_true: [f64; N],
     c_meas: [f64; N],
     x: [f64; N],
+    upper: usize,
 }
 
 impl<const N: usize> DiscreteLti<N> {
-    /// From a discrete state space with N states, one input, and the two output rows given.
-    pub fn from_discrete(sys: &StateSpace, c_true: &[f64], c_meas: &[f64]) -> Self {
+    /// From a discrete state space with N states, one input, the two output rows, and the
+    /// size of the leading block that does not read the later states.
+    pub fn from_discrete(sys: &StateSpace, c_true: &[f64], c_meas: &[f64], upper: usize) -> Self {
         assert_eq!(sys.order(), N, "state count");
+        assert!(upper <= N);
+        for i in 0..upper {
+            for j in upper..N {
+                assert_eq!(sys.a[(i, j)], 0.0, "A must be block lower-triangular");
+            }
+        }
         let mut me = DiscreteLti {
             a: [[0.0; N]; N],
             b: [0.0; N],
             c_true: [0.0; N],
             c_meas: [0.0; N],
             x: [0.0; N],
+            upper,
         };
         for i in 0..N {
             for j in 0..N {
@@ -48,8 +61,16 @@ impl<const N: usize> DiscreteLti<N> {
     #[inline]
     pub fn step(&mut self, u: f64) {
         let mut next = [0.0; N];
-        for (i, row) in self.a.iter().enumerate() {
-            next[i] = dot(row, &self.x) + self.b[i] * u;
+        let upper = self.upper.min(N);
+        for i in 0..upper {
+            let mut acc = self.b[i] * u;
+            for j in 0..upper {
+                acc += self.a[i][j] * self.x[j];
+            }
+            next[i] = acc;
+        }
+        for i in upper..N {
+            next[i] = dot(&self.a[i], &self.x) + self.b[i] * u;
         }
         self.x = next;
     }

@@ -26,10 +26,12 @@ impl SplitMix64 {
 
     /// Approximately standard normal: the sum of four uniforms (Irwin-Hall, variance 4/12),
     /// rescaled. Bounded at +-3.46 sigma, which a sensor-noise model tolerates; cheaper than
-    /// Box-Muller on the tick.
+    /// Box-Muller on the tick. Each 64-bit draw gives two 32-bit uniforms.
     #[inline(always)]
     pub fn gaussian(&mut self) -> f64 {
-        let s = self.uniform() + self.uniform() + self.uniform() + self.uniform();
+        const SCALE: f64 = 1.0 / 4_294_967_296.0;
+        let (a, b) = (self.next_u64(), self.next_u64());
+        let s = ((a >> 32) as f64 + (a & 0xFFFF_FFFF) as f64 + (b >> 32) as f64 + (b & 0xFFFF_FFFF) as f64) * SCALE;
         (s - 2.0) * 1.732_050_807_568_877_2
     }
 }
