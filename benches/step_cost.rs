@@ -14,7 +14,9 @@ use std::hint::black_box;
 fn measured_controller_steps(c: &mut ArmController, n: usize, y: f64) -> f64 {
     let mut acc = 0.0;
     for k in 0..n {
-        acc += c.step(black_box(2.0), black_box(y + (k & 7) as f64 * 1e-3)).command_v;
+        acc += c
+            .step(black_box(2.0), black_box(y + (k & 7) as f64 * 1e-3))
+            .command_v;
     }
     acc
 }
@@ -42,7 +44,10 @@ fn measured_gripper_plant_steps(p: &mut GripperPlant, n: usize) -> f64 {
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
-    let what = args.get(1).map(String::as_str).unwrap_or("controller-hac-lac");
+    let what = args
+        .get(1)
+        .map(String::as_str)
+        .unwrap_or("controller-hac-lac");
     let n: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(10_000);
     let cfg = Config::embedded_default();
     let out = match what {

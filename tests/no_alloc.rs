@@ -31,9 +31,18 @@ static GLOBAL: Counting = Counting;
 fn controller_and_plant_steps_do_not_allocate() {
     let cfg = Config::embedded_default();
     let mut plant = GripperPlant::new(cfg.plant);
-    let mut ctrl = [ArmController::new(&cfg.arms[0]).unwrap(), ArmController::new(&cfg.arms[1]).unwrap()];
-    let cal = [cfg.config.arms.left.sensor_v_per_um, cfg.config.arms.right.sensor_v_per_um];
-    let gain = [cfg.config.arms.left.amplifier_gain, cfg.config.arms.right.amplifier_gain];
+    let mut ctrl = [
+        ArmController::new(&cfg.arms[0]).unwrap(),
+        ArmController::new(&cfg.arms[1]).unwrap(),
+    ];
+    let cal = [
+        cfg.config.arms.left.sensor_v_per_um,
+        cfg.config.arms.right.sensor_v_per_um,
+    ];
+    let gain = [
+        cfg.config.arms.left.amplifier_gain,
+        cfg.config.arms.right.amplifier_gain,
+    ];
     let tick = |plant: &mut GripperPlant, ctrl: &mut [ArmController; 2], r: f64| {
         let y = plant.read();
         let mut dac = [0.0; 2];
@@ -47,7 +56,14 @@ fn controller_and_plant_steps_do_not_allocate() {
     }
     let before = ALLOCS.load(Ordering::Relaxed);
     let mut ticks = 0;
-    for mode in [Mode::OpenLoop, Mode::Ppf, Mode::HacLac, Mode::Rst, Mode::HacLac, Mode::Off] {
+    for mode in [
+        Mode::OpenLoop,
+        Mode::Ppf,
+        Mode::HacLac,
+        Mode::Rst,
+        Mode::HacLac,
+        Mode::Off,
+    ] {
         for c in ctrl.iter_mut() {
             c.switch_mode(mode, 1.0, 0.0);
         }

@@ -199,7 +199,19 @@ mod tests {
 
     #[test]
     fn magic_rounding_matches_round_half_even() {
-        for x in [-2.5f64, -1.5, -0.5, 0.4, 0.5, 0.6, 1.5, 2.5, 12345.49, -99999.51, 1e9 + 0.5] {
+        for x in [
+            -2.5f64,
+            -1.5,
+            -0.5,
+            0.4,
+            0.5,
+            0.6,
+            1.5,
+            2.5,
+            12345.49,
+            -99999.51,
+            1e9 + 0.5,
+        ] {
             let want = x.round_ties_even();
             assert_eq!(round_half_even(x), want, "{x}");
         }

@@ -31,7 +31,11 @@ impl SplitMix64 {
     pub fn gaussian(&mut self) -> f64 {
         const SCALE: f64 = 1.0 / 4_294_967_296.0;
         let (a, b) = (self.next_u64(), self.next_u64());
-        let s = ((a >> 32) as f64 + (a & 0xFFFF_FFFF) as f64 + (b >> 32) as f64 + (b & 0xFFFF_FFFF) as f64) * SCALE;
+        let s = ((a >> 32) as f64
+            + (a & 0xFFFF_FFFF) as f64
+            + (b >> 32) as f64
+            + (b & 0xFFFF_FFFF) as f64)
+            * SCALE;
         (s - 2.0) * 1.732_050_807_568_877_2
     }
 }
