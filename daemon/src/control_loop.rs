@@ -1,0 +1,130 @@
+//! The periodic loop: absolute deadlines, optional spin margin, per-tick accounting
+//! (wake-up lateness histogram, compute time and its maximum, missed periods), skip-ahead on
+//! a missed period (never burst to catch up), ramp-down on stop.
+
+use crate::backend::Backend;
+use crate::clock::{now_ns, wait_until};
+use crate::histogram::LatencyHistogram;
+use crate::tick::{Tick, TickSample, fault};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+
+/// Counters the loop publishes for other threads (lock-free: plain atomic stores).
+#[derive(Default)]
+pub struct SharedStats {
+    pub ticks: AtomicU64,
+    pub missed_periods: AtomicU64,
+    pub lateness_p50_ns: AtomicU64,
+    pub lateness_p99_ns: AtomicU64,
+    pub lateness_p999_ns: AtomicU64,
+    pub lateness_max_ns: AtomicU64,
+    pub compute_max_ns: AtomicU64,
+    pub compute_last_ns: AtomicU64,
+    pub opening_x1000: AtomicU64,
+}
+
+pub struct LoopParams {
+    pub period_ns: i64,
+    pub spin_ns: i64,
+    pub max_consecutive_overruns: u32,
+    /// Stop after this many ticks (bounded runs for benches and tests).
+    pub max_ticks: Option<u64>,
+    /// Ticks between quantile refreshes of the shared stats (~1 s).
+    pub stats_every: u64,
+}
+
+pub struct LoopSummary {
+    pub ticks: u64,
+    pub missed_periods: u64,
+    pub lateness: LatencyHistogram,
+    pub compute: LatencyHistogram,
+    pub compute_max_ns: u64,
+    pub fault: u32,
+}
+
+/// Runs until `stop` is set (then ramps the outputs to 0 V and parks) or `max_ticks`.
+/// `on_tick` sees every sample (publishing); it must not allocate.
+pub fn run<B: Backend>(
+    tick: &mut Tick<B>,
+    p: &LoopParams,
+    stop: &AtomicBool,
+    shared: &SharedStats,
+    mut on_tick: impl FnMut(&TickSample, &mut Tick<B>),
+) -> LoopSummary {
+    let mut lateness = LatencyHistogram::default();
+    let mut compute = LatencyHistogram::default();
+    let (mut missed, mut consecutive, mut compute_max) = (0u64, 0u32, 0u64);
+    let mut stopping = false;
+    let mut deadline = now_ns() + p.period_ns;
+    let mut n = 0u64;
+    loop {
+        let woke = wait_until(deadline, p.spin_ns);
+        let late = (woke - deadline).max(0) as u64;
+        lateness.record(late);
+        let sample = tick.step();
+        on_tick(&sample, tick);
+        let done = now_ns();
+        let took = (done - woke).max(0) as u64;
+        compute.record(took);
+        compute_max = compute_max.max(took);
+        n += 1;
+        // Next deadline; on a miss, skip whole periods (never burst) and count them.
+        deadline += p.period_ns;
+        if done > deadline {
+            let skip = ((done - deadline) / p.period_ns + 1) as u64;
+            missed += skip;
+            deadline += skip as i64 * p.period_ns;
+            consecutive += 1;
+            if p.max_consecutive_overruns > 0
+                && consecutive >= p.max_consecutive_overruns
+                && tick.fault() == fault::NONE
+            {
+                tick.stop();
+            }
+        } else {
+            consecutive = 0;
+        }
+        shared.ticks.store(n, Ordering::Relaxed);
+        shared.missed_periods.store(missed, Ordering::Relaxed);
+        shared.compute_last_ns.store(took, Ordering::Relaxed);
+        shared.compute_max_ns.store(compute_max, Ordering::Relaxed);
+        if n.is_multiple_of(p.stats_every) {
+            // Amortized: one pass over the buckets per stats period.
+            shared
+                .lateness_p50_ns
+                .store(lateness.quantile_ns(0.5), Ordering::Relaxed);
+            shared
+                .lateness_p99_ns
+                .store(lateness.quantile_ns(0.99), Ordering::Relaxed);
+            shared
+                .lateness_p999_ns
+                .store(lateness.quantile_ns(0.999), Ordering::Relaxed);
+            shared
+                .lateness_max_ns
+                .store(lateness.max_ns(), Ordering::Relaxed);
+        }
+        if !stopping && (stop.load(Ordering::Relaxed) || p.max_ticks.is_some_and(|m| n >= m)) {
+            stopping = true;
+            tick.stop();
+        }
+        if stopping && tick.is_parked() {
+            break;
+        }
+    }
+    shared
+        .lateness_p50_ns
+        .store(lateness.quantile_ns(0.5), Ordering::Relaxed);
+    shared
+        .lateness_p99_ns
+        .store(lateness.quantile_ns(0.99), Ordering::Relaxed);
+    shared
+        .lateness_max_ns
+        .store(lateness.max_ns(), Ordering::Relaxed);
+    LoopSummary {
+        ticks: n,
+        missed_periods: missed,
+        lateness,
+        compute,
+        compute_max_ns: compute_max,
+        fault: tick.fault(),
+    }
+}

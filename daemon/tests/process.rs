@@ -1,0 +1,102 @@
+//! microgripd as a real process: starts on the embedded config, reports its real-time
+//! status, and on SIGTERM ramps to 0 V and exits 0. Bad configs fail with the field named.
+
+use std::io::Read;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn daemon() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_microgripd"));
+    c.stdout(Stdio::null()).stderr(Stdio::piped());
+    c
+}
+
+#[test]
+fn sigterm_ramps_down_and_exits_zero() {
+    let mut child = daemon()
+        .args(["--allow-non-rt", "--status-interval-s", "0.2"])
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    assert!(
+        child.try_wait().unwrap().is_none(),
+        "daemon exited on its own"
+    );
+    let sent = Instant::now();
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        assert!(
+            sent.elapsed() < Duration::from_secs(10),
+            "no exit 10 s after SIGTERM"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let mut err = String::new();
+    child
+        .stderr
+        .take()
+        .unwrap()
+        .read_to_string(&mut err)
+        .unwrap();
+    assert_eq!(status.code(), Some(0), "{err}");
+    // The 200 ms stop ramp is part of the shutdown.
+    assert!(
+        sent.elapsed() >= Duration::from_millis(200),
+        "exited before the stop ramp could run"
+    );
+    for part in ["mlockall", "affinity", "sched_fifo"] {
+        assert!(
+            err.contains(&format!("real-time {part}:")),
+            "{part} not reported:\n{err}"
+        );
+    }
+    assert!(err.contains("stopped after"), "{err}");
+    assert!(err.contains("fault 0"), "{err}");
+}
+
+#[test]
+fn bounded_run_counts_ticks() {
+    let out = daemon()
+        .args(["--allow-non-rt", "--run-ticks", "4000"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    // The run ends after the 4000 ticks plus the stop ramp (200 ms = 4000 ticks at most).
+    let ticks: u64 = err
+        .split("stopped after ")
+        .nth(1)
+        .and_then(|s| s.split(' ').next())
+        .and_then(|s| s.parse().ok())
+        .expect("tick count");
+    assert!((4000..=8001).contains(&ticks), "{ticks}\n{err}");
+}
+
+#[test]
+fn malformed_config_fails_with_the_field() {
+    let dir = std::env::temp_dir().join(format!("microgripd-cfg-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("bad.ron");
+    let text = microgrip_config::EMBEDDED_SIM_RON.replacen(
+        "slew_v_per_s: 50000.0",
+        "slew_v_per_s: -3.0",
+        1,
+    );
+    std::fs::write(&path, text).unwrap();
+    let out = daemon()
+        .args(["--config", path.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(78), "{err}");
+    assert!(
+        err.contains("arms.left.slew_v_per_s") && err.contains("bad.ron"),
+        "{err}"
+    );
+    let out = daemon().arg("--frobnicate").output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let _ = std::fs::remove_dir_all(dir);
+}
