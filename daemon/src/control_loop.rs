@@ -19,7 +19,19 @@ pub struct SharedStats {
     pub lateness_max_ns: AtomicU64,
     pub compute_max_ns: AtomicU64,
     pub compute_last_ns: AtomicU64,
-    pub opening_x1000: AtomicU64,
+}
+
+impl SharedStats {
+    /// Publishes the lateness quantiles (a pass over the histogram's buckets).
+    pub fn publish_lateness(&self, h: &LatencyHistogram) {
+        self.lateness_p50_ns
+            .store(h.quantile_ns(0.5), Ordering::Relaxed);
+        self.lateness_p99_ns
+            .store(h.quantile_ns(0.99), Ordering::Relaxed);
+        self.lateness_p999_ns
+            .store(h.quantile_ns(0.999), Ordering::Relaxed);
+        self.lateness_max_ns.store(h.max_ns(), Ordering::Relaxed);
+    }
 }
 
 pub struct LoopParams {
@@ -89,18 +101,7 @@ pub fn run<B: Backend>(
         shared.compute_max_ns.store(compute_max, Ordering::Relaxed);
         if n.is_multiple_of(p.stats_every) {
             // Amortized: one pass over the buckets per stats period.
-            shared
-                .lateness_p50_ns
-                .store(lateness.quantile_ns(0.5), Ordering::Relaxed);
-            shared
-                .lateness_p99_ns
-                .store(lateness.quantile_ns(0.99), Ordering::Relaxed);
-            shared
-                .lateness_p999_ns
-                .store(lateness.quantile_ns(0.999), Ordering::Relaxed);
-            shared
-                .lateness_max_ns
-                .store(lateness.max_ns(), Ordering::Relaxed);
+            shared.publish_lateness(&lateness);
         }
         if !stopping && (stop.load(Ordering::Relaxed) || p.max_ticks.is_some_and(|m| n >= m)) {
             stopping = true;
@@ -110,15 +111,7 @@ pub fn run<B: Backend>(
             break;
         }
     }
-    shared
-        .lateness_p50_ns
-        .store(lateness.quantile_ns(0.5), Ordering::Relaxed);
-    shared
-        .lateness_p99_ns
-        .store(lateness.quantile_ns(0.99), Ordering::Relaxed);
-    shared
-        .lateness_max_ns
-        .store(lateness.max_ns(), Ordering::Relaxed);
+    shared.publish_lateness(&lateness);
     LoopSummary {
         ticks: n,
         missed_periods: missed,
