@@ -147,6 +147,9 @@ fn response_at(
     Ok(Complex::new(2.0 * re / n, 2.0 * im / n) / amp_v)
 }
 
+/// Largest damping ratio the -3 dB method accepts as a structural mode.
+pub const MAX_MODE_ZETA: f64 = 0.2;
+
 /// Peaks of |D| and their -3 dB bandwidths: zeta = (w2 - w1) / (2 w_peak).
 pub fn modes_from_response(ws: &[f64], mag: &[f64]) -> Vec<PoleMode> {
     let mut out = Vec::new();
@@ -167,10 +170,14 @@ pub fn modes_from_response(ws: &[f64], mag: &[f64]) -> Vec<PoleMode> {
             if let (Some(w1), Some(w2)) = (cross(&mut (0..i).rev()), cross(&mut (i + 1..ws.len())))
             {
                 let zeta = (w2 - w1) / (2.0 * ws[i]);
-                out.push(PoleMode {
-                    wn_rad_s: ws[i] / (1.0 - 2.0 * zeta * zeta).sqrt(),
-                    zeta,
-                });
+                // Only lightly damped resonances are structural modes; a broad bump is noise
+                // (where the F(s) compensation amplifies the sensor's quantization).
+                if zeta < MAX_MODE_ZETA {
+                    out.push(PoleMode {
+                        wn_rad_s: ws[i] / (1.0 - 2.0 * zeta * zeta).sqrt(),
+                        zeta,
+                    });
+                }
             }
         }
     }
@@ -193,8 +200,9 @@ pub fn identify_modes(
     let f = filter_tf();
     let dc =
         response_at(b, cal, tick_s, 2.0 * PI * 5.0, amp_v)?.norm() / f.freq(2.0 * PI * 5.0).norm();
+    // 600 .. 10^4 rad/s holds both modes; above it F(s) attenuates the response into the noise.
     let mut ws: Vec<f64> = (0..120)
-        .map(|i| 600.0 * (12000.0f64 / 600.0).powf(i as f64 / 119.0))
+        .map(|i| 600.0 * (10_000.0f64 / 600.0).powf(i as f64 / 119.0))
         .collect();
     let coarse: Vec<f64> = ws
         .iter()
