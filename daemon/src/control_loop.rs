@@ -19,6 +19,15 @@ pub struct SharedStats {
     pub lateness_max_ns: AtomicU64,
     pub compute_max_ns: AtomicU64,
     pub compute_last_ns: AtomicU64,
+    /// Set once by the main thread after the real-time set-up.
+    pub rt_flags: AtomicU64,
+    pub realtime: AtomicBool,
+    /// Samples the control thread could not hand to the IPC thread (ring full).
+    pub samples_dropped: AtomicU64,
+    /// Acknowledgements lost the same way (the client then times out).
+    pub acks_dropped: AtomicU64,
+    /// Set when the loop has ended and the outputs are parked.
+    pub finished: AtomicBool,
 }
 
 impl SharedStats {
@@ -53,14 +62,30 @@ pub struct LoopSummary {
     pub fault: u32,
 }
 
+/// What the loop does around each tick besides control (commands in, samples out). Runs on
+/// the control thread: must not allocate, lock or block.
+pub trait TickHooks<B: Backend> {
+    /// Before the tick's step: apply pending commands.
+    fn before_step(&mut self, tick: &mut Tick<B>);
+    /// After the step, with the wake-up time of the tick.
+    fn after_step(&mut self, sample: &TickSample, woke_ns: i64);
+}
+
+/// No commands, no publishing (bounded runs, benches).
+pub struct NoHooks;
+
+impl<B: Backend> TickHooks<B> for NoHooks {
+    fn before_step(&mut self, _: &mut Tick<B>) {}
+    fn after_step(&mut self, _: &TickSample, _: i64) {}
+}
+
 /// Runs until `stop` is set (then ramps the outputs to 0 V and parks) or `max_ticks`.
-/// `on_tick` sees every sample (publishing); it must not allocate.
 pub fn run<B: Backend>(
     tick: &mut Tick<B>,
     p: &LoopParams,
     stop: &AtomicBool,
     shared: &SharedStats,
-    mut on_tick: impl FnMut(&TickSample, &mut Tick<B>),
+    hooks: &mut impl TickHooks<B>,
 ) -> LoopSummary {
     let mut lateness = LatencyHistogram::default();
     let mut compute = LatencyHistogram::default();
@@ -72,8 +97,9 @@ pub fn run<B: Backend>(
         let woke = wait_until(deadline, p.spin_ns);
         let late = (woke - deadline).max(0) as u64;
         lateness.record(late);
+        hooks.before_step(tick);
         let sample = tick.step();
-        on_tick(&sample, tick);
+        hooks.after_step(&sample, woke);
         let done = now_ns();
         let took = (done - woke).max(0) as u64;
         compute.record(took);
@@ -105,7 +131,7 @@ pub fn run<B: Backend>(
         }
         if !stopping && (stop.load(Ordering::Relaxed) || p.max_ticks.is_some_and(|m| n >= m)) {
             stopping = true;
-            tick.stop();
+            tick.begin_shutdown();
         }
         if stopping && tick.is_parked() {
             break;

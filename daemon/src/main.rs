@@ -1,15 +1,18 @@
 //! `microgripd`: runs the 20 kHz control loop of both arms on the configured backend.
 //!
 //! ```text
-//! microgripd [--config FILE] [--allow-non-rt] [--run-ticks N] [--status-interval-s S]
+//! microgripd [--config FILE] [--name GRIPPER] [--allow-non-rt] [--run-ticks N] [--status-interval-s S]
 //! ```
-//! With no arguments it runs the simulated plant with the embedded `config/sim.ron`.
+//! With no arguments it runs the simulated plant with the embedded `config/sim.ron`, serving
+//! `microgrip/<ipc.name>/{state,telemetry,command}` over iceoryx2.
 //! SIGTERM / SIGINT ramp both outputs to 0 V over `safety.stop_ramp_ms`, then exit 0.
 
 use microgrip_config::{Config, ValidConfig};
 use microgripd::backend::sim::SimBackend;
 use microgripd::control_loop::{LoopParams, SharedStats, run};
+use microgripd::ipc::{self, IpcParams};
 use microgripd::rt;
+use microgripd::rt_link::link;
 use microgripd::tick::Tick;
 use std::process::ExitCode;
 use std::sync::Arc;
@@ -39,6 +42,7 @@ struct Args {
     allow_non_rt: bool,
     run_ticks: Option<u64>,
     status_interval_s: f64,
+    name: Option<String>,
 }
 
 const USAGE: &str =
@@ -50,12 +54,14 @@ fn parse_args() -> Result<Args, String> {
         allow_non_rt: false,
         run_ticks: None,
         status_interval_s: 1.0,
+        name: None,
     };
     let mut it = std::env::args().skip(1);
     while let Some(f) = it.next() {
         match f.as_str() {
             "--config" => a.config = Some(it.next().ok_or("--config needs a file")?),
             "--allow-non-rt" => a.allow_non_rt = true,
+            "--name" => a.name = Some(it.next().ok_or("--name needs a gripper name")?),
             "--run-ticks" => {
                 let v = it.next().ok_or("--run-ticks needs a number")?;
                 a.run_ticks = Some(
@@ -101,6 +107,21 @@ fn main() -> ExitCode {
             }
         },
     };
+    // --name overrides ipc.name, checked by the same validation as the file.
+    let cfg = match args.name {
+        None => cfg,
+        Some(n) => {
+            let mut c = cfg.config.clone();
+            c.ipc.name = n;
+            match c.validate(&format!("{} with --name", cfg.origin)) {
+                Ok(v) => v,
+                Err(e) => {
+                    eprintln!("microgripd: configuration error: {e}");
+                    return ExitCode::from(78);
+                }
+            }
+        }
+    };
     let l = &cfg.config.loop_;
     eprintln!(
         "microgripd: config {} ({} Hz, backend sim, start mode {})",
@@ -133,6 +154,20 @@ fn main() -> ExitCode {
         }
     });
 
+    // The link's sample ring holds 0.8 s of ticks: slack for an IPC thread that stalls.
+    let (mut rt_end, ipc_end) = link(16_384, Arc::clone(&shared));
+    // The IPC thread is SCHED_OTHER and unpinned too; it owns every iceoryx2 port.
+    let ipc_thread = match ipc::spawn(IpcParams::from_config(&cfg), ipc_end, Arc::clone(&shared)) {
+        Ok(h) => h,
+        Err(e) => {
+            eprintln!("microgripd: cannot start: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    eprintln!(
+        "microgripd: serving microgrip/{}/{{state,telemetry,command}}",
+        cfg.config.ipc.name
+    );
     let mut tick = match Tick::new(&cfg, SimBackend::new(cfg.plant)) {
         Ok(t) => t,
         Err(e) => {
@@ -141,6 +176,12 @@ fn main() -> ExitCode {
         }
     };
     let report = rt::setup_current_thread(l.cpu, l.sched_fifo_priority);
+    shared
+        .rt_flags
+        .store(report.flags() as u64, Ordering::Relaxed);
+    shared
+        .realtime
+        .store(report.is_realtime(), Ordering::Relaxed);
     for p in &report.parts {
         match &p.result {
             Ok(()) => eprintln!("microgripd: real-time {}: active", p.name),
@@ -159,6 +200,8 @@ fn main() -> ExitCode {
             }
         );
         if !allowed {
+            shared.finished.store(true, Ordering::Release);
+            let _ = ipc_thread.join();
             return ExitCode::FAILURE;
         }
     }
@@ -169,8 +212,13 @@ fn main() -> ExitCode {
         max_ticks: args.run_ticks,
         stats_every: l.rate_hz as u64,
     };
-    let summary = run(&mut tick, &params, &STOP, &shared, |_, _| {});
+    let summary = run(&mut tick, &params, &STOP, &shared, &mut rt_end);
     let parked = tick.park();
+    // The IPC thread publishes the last samples (the ramp), answers what is in flight, exits.
+    shared.finished.store(true, Ordering::Release);
+    if ipc_thread.join().is_err() {
+        eprintln!("microgripd: the IPC thread panicked");
+    }
     eprintln!(
         "microgripd: stopped after {} ticks, {} missed periods, lateness p50 {:.2} us p99 {:.2} us p99.9 {:.2} us max {:.1} us, compute p50 {:.2} us max {:.1} us, fault {}",
         summary.ticks,

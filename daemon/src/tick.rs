@@ -34,6 +34,10 @@ pub struct ArmIo {
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct TickSample {
     pub tick: u64,
+    /// `Mode` code.
+    pub mode: u8,
+    /// Measured opening: rest gap minus both measured deflections (um).
+    pub opening_um: f64,
     pub setpoint_um: [f64; 2],
     pub reference_um: [f64; 2],
     pub measured_um: [f64; 2],
@@ -54,6 +58,30 @@ pub struct Tick<B: Backend> {
     fault: u32,
     tick: u64,
     last_y_um: [f64; 2],
+    rest_gap_um: f64,
+    max_speed_um_s: f64,
+    tick_s: f64,
+    shutting_down: bool,
+}
+
+/// A command as the control thread applies it (validated for range by the IPC thread).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum TickCommand {
+    /// Deflection setpoints per arm and the reference speed (um/s; 0 = configured maximum).
+    SetDeflections {
+        um: [f64; 2],
+        speed_um_s: f64,
+    },
+    SetMode(Mode),
+    Stop,
+    ClearFault,
+}
+
+/// Why the control thread refused a command (the stateful checks).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TickRefusal {
+    Faulted,
+    ShuttingDown,
 }
 
 impl<B: Backend> Tick<B> {
@@ -69,6 +97,7 @@ impl<B: Backend> Tick<B> {
         let mk = |i: usize| ArmController::new(&cfg.arms[i]).map_err(|e| format!("arm {i}: {e}"));
         let shaper = RateLimiter::new(0.0, c.controller.max_speed_um_s, cfg.tick_s)
             .map_err(|e| e.to_string())?;
+        let microgrip_config::BackendConfig::Sim(sim) = &c.backend;
         let mut t = Tick {
             backend,
             ctrl: [mk(0)?, mk(1)?],
@@ -82,6 +111,10 @@ impl<B: Backend> Tick<B> {
             fault: fault::NONE,
             tick: 0,
             last_y_um: [0.0; 2],
+            rest_gap_um: sim.rest_gap_um,
+            max_speed_um_s: c.controller.max_speed_um_s,
+            tick_s: cfg.tick_s,
+            shutting_down: false,
         };
         for c in &mut t.ctrl {
             c.switch_mode(cfg.start_mode, 0.0, 0.0);
@@ -122,6 +155,54 @@ impl<B: Backend> Tick<B> {
         }
     }
 
+    /// Applies a command now (before this tick's controller step). Range checks are the IPC
+    /// thread's; the checks here depend on the loop's state. O(1), allocation-free.
+    pub fn apply(&mut self, c: TickCommand) -> Result<(), TickRefusal> {
+        match c {
+            TickCommand::Stop => {
+                self.stop();
+                Ok(())
+            }
+            TickCommand::ClearFault => {
+                self.fault = fault::NONE;
+                self.stale = 0;
+                Ok(())
+            }
+            _ if self.shutting_down => Err(TickRefusal::ShuttingDown),
+            TickCommand::SetMode(Mode::Off) => {
+                self.stop();
+                Ok(())
+            }
+            _ if self.fault != fault::NONE => Err(TickRefusal::Faulted),
+            TickCommand::SetMode(m) => {
+                self.set_mode(m);
+                Ok(())
+            }
+            TickCommand::SetDeflections { um, speed_um_s } => {
+                let speed = if speed_um_s > 0.0 {
+                    speed_um_s
+                } else {
+                    self.max_speed_um_s
+                };
+                for sh in &mut self.shaper {
+                    sh.set_rate(speed, self.tick_s);
+                }
+                self.setpoint_um = um;
+                Ok(())
+            }
+        }
+    }
+
+    /// From now on only stop and clear-fault are accepted; the loop ramps down.
+    pub fn begin_shutdown(&mut self) {
+        self.shutting_down = true;
+        self.stop();
+    }
+
+    pub fn rest_gap_um(&self) -> f64 {
+        self.rest_gap_um
+    }
+
     /// Ramps both outputs to 0 V over the configured stop ramp, then holds them off.
     pub fn stop(&mut self) {
         for c in &mut self.ctrl {
@@ -148,6 +229,7 @@ impl<B: Backend> Tick<B> {
     pub fn step(&mut self) -> TickSample {
         let mut s = TickSample {
             tick: self.tick,
+            mode: self.ctrl[0].mode() as u8,
             setpoint_um: self.setpoint_um,
             ..TickSample::default()
         };
@@ -188,6 +270,7 @@ impl<B: Backend> Tick<B> {
             self.stop();
         }
         s.fault = self.fault;
+        s.opening_um = self.rest_gap_um - s.measured_um[0] - s.measured_um[1];
         self.tick += 1;
         s
     }

@@ -5,8 +5,12 @@ use std::io::Read;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
+/// A daemon under a gripper name of its own (tests run in parallel).
 fn daemon() -> Command {
+    static N: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
+    let n = N.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     let mut c = Command::new(env!("CARGO_BIN_EXE_microgripd"));
+    c.args(["--name", &format!("proc-{}-{n}", std::process::id())]);
     c.stdout(Stdio::null()).stderr(Stdio::piped());
     c
 }
@@ -98,5 +102,12 @@ fn malformed_config_fails_with_the_field() {
     );
     let out = daemon().arg("--frobnicate").output().unwrap();
     assert_eq!(out.status.code(), Some(2));
+    let out = daemon()
+        .args(["--name", "no spaces allowed"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(78), "{err}");
+    assert!(err.contains("ipc.name"), "{err}");
     let _ = std::fs::remove_dir_all(dir);
 }
