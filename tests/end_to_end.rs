@@ -1,0 +1,393 @@
+//! microgripd, the client crate and gripctl as real processes on the simulated plant.
+
+mod common;
+
+use common::{Daemon, collect, gripctl};
+use microgrip::design::{DesignSetup, report};
+use microgrip_client::{ClientError, Command, Gripper, Mode, Reason, TelemetrySample};
+use std::time::{Duration, Instant};
+
+const STEP_UM: f64 = 5.0;
+
+fn settle_at(g: &mut Gripper, mode: Mode, opening_um: f64) {
+    g.set_mode(mode).unwrap();
+    g.set_opening_um(opening_um).unwrap();
+    g.wait_settled(0.02, Duration::from_secs(5)).unwrap();
+}
+
+/// t5 (ms) of the measured opening after `from_tick`, from telemetry: the last exit from the
+/// +-5 % band around the final value (mean of the last 10 ms).
+fn t5_ms(samples: &[TelemetrySample], from_tick: u64, initial: f64, rate_hz: f64) -> f64 {
+    let after: Vec<&TelemetrySample> = samples.iter().filter(|s| s.tick >= from_tick).collect();
+    let tail = (0.010 * rate_hz) as usize;
+    let final_v = after[after.len() - tail..]
+        .iter()
+        .map(|s| s.opening_um)
+        .sum::<f64>()
+        / tail as f64;
+    let band = 0.05 * (final_v - initial).abs();
+    let last_out = after
+        .iter()
+        .rposition(|s| (s.opening_um - final_v).abs() > band)
+        .expect("the step moved");
+    (after[last_out + 1].tick - from_tick) as f64 / rate_hz * 1e3
+}
+
+fn step_t5(mode: Mode) -> (f64, f64) {
+    let d = Daemon::start("step");
+    let mut g = d.client();
+    settle_at(&mut g, mode, 100.0);
+    let sub = g.telemetry().unwrap();
+    std::thread::sleep(Duration::from_millis(20));
+    let ack = g.set_opening_um(100.0 - STEP_UM).unwrap();
+    let end = ack.effective_tick + 2000; // 100 ms
+    let samples = collect(&sub, Duration::from_secs(5), |s| {
+        s.last().is_some_and(|l| l.tick >= end)
+    });
+    assert!(samples.last().unwrap().tick >= end, "telemetry stopped");
+    // The command took effect exactly at the tick the reply names.
+    let at = samples
+        .iter()
+        .find(|s| s.tick == ack.effective_tick)
+        .expect("effective tick in telemetry");
+    let before = samples
+        .iter()
+        .find(|s| s.tick == ack.effective_tick - 1)
+        .expect("tick before");
+    assert_eq!(before.left.setpoint_um, 0.0);
+    assert_eq!(at.left.setpoint_um, STEP_UM / 2.0);
+    let t5 = t5_ms(&samples, ack.effective_tick, 100.0, 20_000.0);
+    let r = report(&DesignSetup::default()).unwrap();
+    let design = match mode {
+        Mode::HacLac => r.discrete.hac_lac.closed_loop.t5_ms.unwrap(),
+        _ => r.discrete.rst.closed_loop.t5_ms.unwrap(),
+    };
+    (t5, design)
+}
+
+#[test]
+fn status_json_answers_with_units_in_the_names() {
+    let d = Daemon::start("status");
+    let out = gripctl(&d.name, &["status", "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("one JSON object");
+    for key in [
+        "/tick",
+        "/mode",
+        "/opening_um",
+        "/realtime",
+        "/rt_flags",
+        "/left/measured_um",
+        "/right/command_v",
+        "/missed_periods",
+        "/lateness_p99_us",
+        "/lateness_max_us",
+        "/fault",
+    ] {
+        assert!(v.pointer(key).is_some(), "missing {key} in {v}");
+    }
+    assert_eq!(v["mode"], "hac-lac");
+    assert!(v["tick"].as_u64().unwrap() > 0);
+    let out = gripctl("no-such-gripper", &["status"]);
+    assert_eq!(
+        out.status.code(),
+        Some(4),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+#[test]
+fn hac_lac_step_settles_like_the_design_report() {
+    let (t5, design) = step_t5(Mode::HacLac);
+    eprintln!("HAC/LAC 5 um opening step: t5 {t5:.2} ms (design, discrete: {design:.2} ms)");
+    assert!(
+        (t5 - design).abs() <= 0.2 * design,
+        "t5 {t5:.2} ms vs design {design:.2} ms"
+    );
+}
+
+#[test]
+fn rst_step_settles_like_the_design_report() {
+    let (t5, design) = step_t5(Mode::Rst);
+    eprintln!("RST 5 um opening step: t5 {t5:.2} ms (design, discrete: {design:.2} ms)");
+    assert!(
+        (t5 - design).abs() <= 0.2 * design,
+        "t5 {t5:.2} ms vs design {design:.2} ms"
+    );
+}
+
+#[test]
+fn live_switch_between_hac_lac_and_rst_is_bumpless() {
+    let d = Daemon::start("switch");
+    let mut g = d.client();
+    settle_at(&mut g, Mode::HacLac, 100.0 - STEP_UM);
+    let sub = g.telemetry().unwrap();
+    for to in [Mode::Rst, Mode::HacLac] {
+        std::thread::sleep(Duration::from_millis(20));
+        let ack = g.set_mode(to).unwrap();
+        let end = ack.effective_tick + 200;
+        let s = collect(&sub, Duration::from_secs(5), |s| {
+            s.last().is_some_and(|l| l.tick >= end)
+        });
+        let i = s
+            .iter()
+            .position(|x| x.tick == ack.effective_tick)
+            .expect("switch tick in telemetry");
+        assert_eq!(s[i].mode, to as u8);
+        assert_ne!(s[i - 1].mode, to as u8);
+        for arm in [
+            |x: &TelemetrySample| x.left.command_v,
+            |x: &TelemetrySample| x.right.command_v,
+        ] {
+            let jump = (arm(&s[i]) - arm(&s[i - 1])).abs();
+            let after = (i + 1..i + 100)
+                .map(|k| (arm(&s[k]) - arm(&s[k - 1])).abs())
+                .fold(0.0, f64::max);
+            assert!(
+                jump <= after.max(0.01),
+                "switch to {}: {jump} V at the switch, {after} V/tick after",
+                to.name()
+            );
+        }
+    }
+}
+
+#[test]
+fn bad_commands_are_rejected_while_the_loop_keeps_controlling() {
+    let d = Daemon::start("bad");
+    let mut g = d.client();
+    settle_at(&mut g, Mode::HacLac, 95.0);
+    let before = g.state().unwrap();
+    let cases: [(Command, Reason); 8] = [
+        (
+            Command {
+                kind: 1,
+                opening_um: f64::NAN,
+                ..Command::default()
+            },
+            Reason::NotFinite,
+        ),
+        (
+            Command {
+                kind: 1,
+                opening_um: f64::INFINITY,
+                ..Command::default()
+            },
+            Reason::NotFinite,
+        ),
+        (
+            Command {
+                kind: 1,
+                opening_um: 20.0,
+                ..Command::default()
+            },
+            Reason::OutOfRange,
+        ),
+        (
+            Command {
+                kind: 2,
+                left_um: 7.0,
+                right_um: 0.0,
+                ..Command::default()
+            },
+            Reason::OutOfRange,
+        ),
+        (
+            Command {
+                kind: 1,
+                opening_um: 96.0,
+                speed_um_s: -5.0,
+                ..Command::default()
+            },
+            Reason::BadSpeed,
+        ),
+        (
+            Command {
+                kind: 3,
+                mode: 42,
+                ..Command::default()
+            },
+            Reason::UnknownMode,
+        ),
+        (
+            Command {
+                kind: 77,
+                ..Command::default()
+            },
+            Reason::UnknownCommand,
+        ),
+        (
+            Command {
+                kind: 2,
+                left_um: f64::NEG_INFINITY,
+                right_um: 1.0,
+                ..Command::default()
+            },
+            Reason::NotFinite,
+        ),
+    ];
+    for (c, want) in cases {
+        match g.send_raw(c) {
+            Err(ClientError::Rejected { reason }) => assert_eq!(reason, want, "{c:?}"),
+            other => panic!("{c:?}: expected rejection {want:?}, got {other:?}"),
+        }
+    }
+    let out = gripctl(&d.name, &["mode", "pid"]);
+    assert_eq!(out.status.code(), Some(2));
+    let out = gripctl(&d.name, &["open", "1000"]);
+    assert_eq!(
+        out.status.code(),
+        Some(3),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    std::thread::sleep(Duration::from_millis(50));
+    let after = g.state().unwrap();
+    assert!(
+        after.tick > before.tick + 500,
+        "the loop kept ticking: {} -> {}",
+        before.tick,
+        after.tick
+    );
+    assert_eq!(after.mode, Mode::HacLac as u8);
+    assert_eq!(after.fault, 0);
+    assert!(
+        (after.opening_um - 95.0).abs() < 0.05,
+        "opening held: {}",
+        after.opening_um
+    );
+    assert!(after.commands_rejected >= 9, "{}", after.commands_rejected);
+}
+
+#[test]
+fn sigterm_ramps_to_zero_volts_and_exits_zero() {
+    let mut d = Daemon::start("term");
+    let mut g = d.client();
+    settle_at(&mut g, Mode::HacLac, 95.0);
+    let v0 = g.state().unwrap().left.command_v;
+    assert!(v0 > 20.0, "{v0}");
+    let sub = g.telemetry().unwrap();
+    std::thread::sleep(Duration::from_millis(10));
+    d.signal(libc::SIGTERM);
+    let s = collect(&sub, Duration::from_secs(3), |s| {
+        s.last()
+            .is_some_and(|l| l.left.command_v == 0.0 && l.right.command_v == 0.0)
+    });
+    let (status, err) = d.wait_exit(Duration::from_secs(5));
+    assert_eq!(status.code(), Some(0), "{err}");
+    let last = s.last().expect("telemetry during the ramp");
+    assert_eq!((last.left.command_v, last.right.command_v), (0.0, 0.0));
+    // The ramp: from ~v0 to 0 V, never faster than v0 over the 200 ms stop ramp per tick.
+    let start = s
+        .iter()
+        .position(|x| x.mode == Mode::Off as u8)
+        .expect("mode off during the ramp");
+    let max_step = s[start..]
+        .windows(2)
+        .map(|w| (w[1].left.command_v - w[0].left.command_v).abs())
+        .fold(0.0, f64::max);
+    assert!(
+        max_step <= v0 / 4000.0 * 1.01 + 1e-9,
+        "ramp step {max_step} V/tick for {v0} V over 4000 ticks"
+    );
+    let ramp_ticks = s.len() - start;
+    assert!(ramp_ticks >= 3900, "ramp lasted {ramp_ticks} ticks");
+}
+
+#[test]
+fn sigkill_then_restart_works_and_clients_see_daemon_gone() {
+    let name = common::unique_name("kill");
+    let mut d = Daemon::start_named(&name);
+    let mut g = d.client();
+    g.set_opening_um(98.0).unwrap();
+    d.signal(libc::SIGKILL);
+    let _ = d.wait_exit(Duration::from_secs(5));
+    // The old client gets "daemon gone" from a command and from a wait, not a hang.
+    let t = Instant::now();
+    match g.set_opening_um(97.0) {
+        Err(ClientError::DaemonGone) => {}
+        other => panic!("expected DaemonGone, got {other:?}"),
+    }
+    match g.next_state(Duration::from_secs(5)) {
+        Err(ClientError::DaemonGone) => {}
+        other => panic!("expected DaemonGone, got {other:?}"),
+    }
+    assert!(t.elapsed() < Duration::from_secs(10));
+    // A new daemon with the same name starts (stale resources cleaned) and serves.
+    let d2 = Daemon::start_named(&name);
+    let mut g2 = d2.client();
+    let ack = g2.set_opening_um(97.0).unwrap();
+    assert!(ack.effective_tick > 0);
+    let out = gripctl(&name, &["status", "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+#[test]
+fn a_second_daemon_with_the_same_name_refuses_to_start() {
+    let d = Daemon::start("dup");
+    let out = std::process::Command::new(common::bin("microgripd"))
+        .args(["--name", &d.name, "--allow-non-rt"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(err.contains("another microgripd already serves"), "{err}");
+    // The first one is unaffected.
+    assert!(d.client().state().unwrap().tick > 0);
+}
+
+#[test]
+fn gripctl_record_writes_full_rate_csv() {
+    let d = Daemon::start("record");
+    let path = std::env::temp_dir().join(format!("{}.csv", d.name));
+    let out = gripctl(
+        &d.name,
+        &[
+            "record",
+            "--seconds",
+            "0.5",
+            "--out",
+            path.to_str().unwrap(),
+        ],
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = std::fs::read_to_string(&path).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    for col in [
+        "tick",
+        "time_s",
+        "mode",
+        "opening_um",
+        "left_setpoint_um",
+        "left_measured_um",
+        "left_command_v",
+        "right_setpoint_um",
+        "right_measured_um",
+        "right_command_v",
+    ] {
+        assert!(header.contains(&col), "missing column {col}");
+    }
+    let ticks: Vec<u64> = lines
+        .map(|l| l.split(',').next().unwrap().parse().unwrap())
+        .collect();
+    assert!(ticks.len() > 5000, "{} rows in 0.5 s", ticks.len());
+    assert!(
+        ticks.windows(2).all(|w| w[1] == w[0] + 1),
+        "every tick, in order"
+    );
+    let _ = std::fs::remove_file(path);
+}
