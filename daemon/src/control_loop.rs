@@ -112,11 +112,8 @@ pub fn run<B: Backend>(
             missed += skip;
             deadline += skip as i64 * p.period_ns;
             consecutive += 1;
-            if p.max_consecutive_overruns > 0
-                && consecutive >= p.max_consecutive_overruns
-                && tick.fault() == fault::NONE
-            {
-                tick.stop();
+            if p.max_consecutive_overruns > 0 && consecutive >= p.max_consecutive_overruns {
+                tick.raise_fault(fault::OVERRUN);
             }
         } else {
             consecutive = 0;

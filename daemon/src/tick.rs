@@ -193,6 +193,15 @@ impl<B: Backend> Tick<B> {
         }
     }
 
+    /// Records the first fault and drives the outputs safe (ramp to 0 V, then off). Later
+    /// faults do not overwrite the first: it is the cause.
+    pub fn raise_fault(&mut self, code: u32) {
+        if self.fault == fault::NONE {
+            self.fault = code;
+            self.stop();
+        }
+    }
+
     /// From now on only stop and clear-fault are accepted; the loop ramps down.
     pub fn begin_shutdown(&mut self) {
         self.shutting_down = true;
@@ -250,9 +259,8 @@ impl<B: Backend> Tick<B> {
         } else {
             // Hold the last good measurement; after too many, drive the outputs safe.
             self.stale += 1;
-            if self.stale >= self.stale_limit && self.fault == fault::NONE {
-                self.fault = fault::SENSOR;
-                self.stop();
+            if self.stale >= self.stale_limit {
+                self.raise_fault(fault::SENSOR);
             }
         }
         let mut dac = [0.0; 2];
@@ -265,9 +273,8 @@ impl<B: Backend> Tick<B> {
             s.command_v[i] = cmd.command_v;
             dac[i] = cmd.command_v / self.io[i].amplifier_gain;
         }
-        if self.backend.write(dac).is_err() && self.fault == fault::NONE {
-            self.fault = fault::OUTPUT;
-            self.stop();
+        if self.backend.write(dac).is_err() {
+            self.raise_fault(fault::OUTPUT);
         }
         s.fault = self.fault;
         s.opening_um = self.rest_gap_um - s.measured_um[0] - s.measured_um[1];
