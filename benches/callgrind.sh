@@ -2,13 +2,13 @@
 # Deterministic cost of one step, in instructions (valgrind callgrind), for each component.
 # Usage: benches/callgrind.sh [--check]   (--check compares with benches/callgrind_baseline.txt
 # and fails when a count grew more than 10 %).
-# Method: run each component N1 and N2 times inside a non-inlined function, collect only inside
-# it (--toggle-collect), and report (Ir(N2) - Ir(N1)) / (N2 - N1): set-up and the warm-up call
-# cancel out.
+# Method: each component is called out of line (through a black_boxed function pointer) N1 and
+# N2 times; callgrind collects only inside it (--toggle-collect), and the script reports
+# (Ir(N2) - Ir(N1)) / (N2 - N1): set-up and warm-up cancel out, the harness loop is not counted.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 command -v valgrind >/dev/null || { echo "valgrind is required (apt-get install valgrind)" >&2; exit 1; }
-cargo build --release --bench step_cost -q
+cargo bench --bench step_cost --no-run -q 2>/dev/null
 bin=$(ls -t target/release/deps/step_cost-* | grep -v '\.d$' | head -n 1)
 N1=2000
 N2=12000
@@ -20,14 +20,15 @@ ir() { # component n fn-pattern
     rm -f "$out"
 }
 declare -A FN=(
-    [controller-hac-lac]='*measured_controller_steps*'
-    [controller-rst]='*measured_controller_steps*'
-    [controller-open-loop]='*measured_controller_steps*'
-    [plant-arm]='*measured_arm_plant_steps*'
-    [plant-gripper]='*measured_gripper_plant_steps*'
+    [controller-hac-lac]='*ArmController::step*'
+    [controller-rst]='*ArmController::step*'
+    [controller-open-loop]='*ArmController::step*'
+    [plant-arm]='*arm_plant_tick*'
+    [plant-gripper]='*gripper_plant_tick*'
+    [full-tick]='*daemon_tick*'
 )
 status=0
-for c in controller-hac-lac controller-rst controller-open-loop plant-arm plant-gripper; do
+for c in controller-hac-lac controller-rst controller-open-loop plant-arm plant-gripper full-tick; do
     a=$(ir "$c" "$N1" "${FN[$c]}")
     b=$(ir "$c" "$N2" "${FN[$c]}")
     per=$(( (b - a) / (N2 - N1) ))

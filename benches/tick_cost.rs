@@ -1,0 +1,109 @@
+//! Wall-clock cost of the tick's parts (criterion). Deterministic instruction counts of the same
+//! parts come from `benches/callgrind.sh`; host steal makes these wall-clock figures noisy.
+//!
+//! cargo bench --bench tick_cost
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use microgrip_client::State;
+use microgrip_client::service::DaemonPorts;
+use microgrip_config::Config;
+use microgrip_control::arm::{ArmController, Mode};
+use microgrip_plant_sim::arm::ArmPlant;
+use microgrip_plant_sim::gripper::GripperPlant;
+use microgripd::backend::sim::SimBackend;
+use microgripd::control_loop::{SharedStats, TickHooks};
+use microgripd::rt_link::{LinkCommand, link};
+use microgripd::tick::{Tick, TickCommand};
+use std::hint::black_box;
+use std::sync::Arc;
+
+fn controllers(c: &mut Criterion) {
+    let cfg = Config::embedded_default();
+    for mode in [Mode::HacLac, Mode::Rst, Mode::OpenLoop] {
+        let mut ctrl = ArmController::new(&cfg.arms[0]).unwrap();
+        ctrl.switch_mode(mode, 0.0, 0.0);
+        let mut k = 0u32;
+        c.bench_function(&format!("controller_step/{}", mode.name()), |b| {
+            b.iter(|| {
+                k = k.wrapping_add(1);
+                black_box(ctrl.step(black_box(2.0), black_box(1.0 + (k & 7) as f64 * 1e-3)))
+            })
+        });
+    }
+}
+
+fn plants(c: &mut Criterion) {
+    let cfg = Config::embedded_default();
+    let mut arm = ArmPlant::new(cfg.plant.arms[0]);
+    let mut k = 0u32;
+    c.bench_function("plant_step/arm", |b| {
+        b.iter(|| {
+            k = k.wrapping_add(1);
+            let r = arm.read();
+            arm.write(black_box(if k & 1024 == 0 { 0.5 } else { -0.5 }), 0.0);
+            black_box(r)
+        })
+    });
+    let mut g = GripperPlant::new(cfg.plant);
+    c.bench_function("plant_step/gripper", |b| {
+        b.iter(|| {
+            k = k.wrapping_add(1);
+            let r = g.read();
+            let u = if k & 1024 == 0 { 0.5 } else { -0.5 };
+            g.write(black_box([u, u]));
+            black_box(r)
+        })
+    });
+}
+
+/// The daemon's tick on the control thread: command poll, read, two arms of HAC/LAC, write,
+/// sample hand-off to the IPC thread (drained here every 1024 ticks, as the IPC thread would).
+fn full_tick(c: &mut Criterion) {
+    let cfg = Config::embedded_default();
+    let shared = Arc::new(SharedStats::default());
+    let (mut rt_end, mut ipc_end) = link(16_384, shared);
+    let mut tick = Tick::new(&cfg, SimBackend::new(cfg.plant)).unwrap();
+    tick.apply(TickCommand::SetDeflections {
+        um: [2.5, 2.5],
+        speed_um_s: 0.0,
+    })
+    .unwrap();
+    let mut k = 0u64;
+    c.bench_function("full_tick/hac_lac_two_arms_with_link", |b| {
+        b.iter(|| {
+            k += 1;
+            if k % 1024 == 0 {
+                while ipc_end.samples.pop().is_some() {}
+                while ipc_end.acks.pop().is_some() {}
+                let d = (k / 1024 % 4) as f64;
+                let _ = ipc_end.commands.push(LinkCommand {
+                    token: k,
+                    command: TickCommand::SetDeflections {
+                        um: [d, d],
+                        speed_um_s: 0.0,
+                    },
+                });
+            }
+            rt_end.before_step(&mut tick);
+            let s = tick.step();
+            TickHooks::<SimBackend>::after_step(&mut rt_end, &s, k as i64);
+            black_box(s)
+        })
+    });
+}
+
+/// Off the control thread: the IPC thread's iceoryx2 state publish (send_copy + notify).
+fn ipc_publish(c: &mut Criterion) {
+    let name = format!("bench-{}", std::process::id());
+    let ports = DaemonPorts::create(&name).expect("iceoryx2 ports");
+    let mut st = State::default();
+    c.bench_function("ipc_thread/publish_state", |b| {
+        b.iter(|| {
+            st.tick += 1;
+            ports.publish_state(black_box(&st)).unwrap()
+        })
+    });
+}
+
+criterion_group!(benches, controllers, plants, full_tick, ipc_publish);
+criterion_main!(benches);
