@@ -72,7 +72,7 @@ fn full_tick(c: &mut Criterion) {
     c.bench_function("full_tick/hac_lac_two_arms_with_link", |b| {
         b.iter(|| {
             k += 1;
-            if k % 1024 == 0 {
+            if k.is_multiple_of(1024) {
                 while ipc_end.samples.pop().is_some() {}
                 while ipc_end.acks.pop().is_some() {}
                 let d = (k / 1024 % 4) as f64;
