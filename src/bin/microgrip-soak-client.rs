@@ -1,0 +1,145 @@
+//! Soak load generator: sends a mix of valid and invalid commands to microgripd as fast as the
+//! replies come, checks each reply against what that command deserves, and prints one JSON
+//! line of counts. Used by `tests/soak.rs`.
+//!
+//! microgrip-soak-client --gripper NAME --seconds S [--seed K]
+
+use microgrip_client::{ClientError, Command, Gripper, Reason};
+use std::time::{Duration, Instant};
+
+struct Rng(u64);
+impl Rng {
+    fn next(&mut self) -> u64 {
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        self.0 >> 33
+    }
+    fn unit(&mut self) -> f64 {
+        self.next() as f64 / (1u64 << 31) as f64
+    }
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let get = |n: &str| {
+        args.iter()
+            .position(|a| a == n)
+            .and_then(|i| args.get(i + 1))
+            .cloned()
+    };
+    let gripper = get("--gripper").unwrap_or_else(|| "default".into());
+    let seconds: f64 = get("--seconds").and_then(|s| s.parse().ok()).unwrap_or(5.0);
+    let mut rng = Rng(get("--seed").and_then(|s| s.parse().ok()).unwrap_or(1));
+    let mut g = match Gripper::connect(&gripper) {
+        Ok(g) => g,
+        Err(e) => {
+            eprintln!("soak-client: {e}");
+            std::process::exit(4);
+        }
+    };
+    let (mut sent, mut accepted, mut rejected_ok, mut wrong, mut timeouts, mut errors) =
+        (0u64, 0u64, 0u64, 0u64, 0u64, 0u64);
+    let start = Instant::now();
+    while start.elapsed() < Duration::from_secs_f64(seconds) {
+        let pick = rng.next() % 12;
+        // (command, the reason it must be rejected with, or None for valid)
+        let (c, expect): (Command, Option<Reason>) = match pick {
+            0..=3 => (
+                Command {
+                    kind: 1,
+                    opening_um: 90.0 + 10.0 * rng.unit(),
+                    ..Command::default()
+                },
+                None,
+            ),
+            4 => (
+                Command {
+                    kind: 2,
+                    left_um: 5.0 * rng.unit(),
+                    right_um: 5.0 * rng.unit(),
+                    speed_um_s: 100.0 + 5000.0 * rng.unit(),
+                    ..Command::default()
+                },
+                None,
+            ),
+            5 => (
+                Command {
+                    kind: 3,
+                    mode: [3u8, 4][(rng.next() % 2) as usize],
+                    ..Command::default()
+                },
+                None,
+            ),
+            6 => (
+                Command {
+                    kind: 1,
+                    opening_um: f64::NAN,
+                    ..Command::default()
+                },
+                Some(Reason::NotFinite),
+            ),
+            7 => (
+                Command {
+                    kind: 2,
+                    left_um: f64::INFINITY,
+                    ..Command::default()
+                },
+                Some(Reason::NotFinite),
+            ),
+            8 => (
+                Command {
+                    kind: 1,
+                    opening_um: 10.0 + 50.0 * rng.unit(),
+                    ..Command::default()
+                },
+                Some(Reason::OutOfRange),
+            ),
+            9 => (
+                Command {
+                    kind: 3,
+                    mode: 5 + (rng.next() % 200) as u8,
+                    ..Command::default()
+                },
+                Some(Reason::UnknownMode),
+            ),
+            10 => (
+                Command {
+                    kind: 6 + (rng.next() % 100) as u8,
+                    ..Command::default()
+                },
+                Some(Reason::UnknownCommand),
+            ),
+            _ => (
+                Command {
+                    kind: 1,
+                    opening_um: 95.0,
+                    speed_um_s: -1.0 - rng.unit(),
+                    ..Command::default()
+                },
+                Some(Reason::BadSpeed),
+            ),
+        };
+        sent += 1;
+        match (g.send_raw(c), expect) {
+            (Ok(_), None) => accepted += 1,
+            (Err(ClientError::Rejected { reason }), Some(want)) if reason == want => {
+                rejected_ok += 1
+            }
+            (Err(ClientError::Timeout), _) => timeouts += 1,
+            (Err(ClientError::DaemonGone), _) | (Err(ClientError::DaemonNotRunning(_)), _) => {
+                errors += 1;
+                break;
+            }
+            (other, want) => {
+                eprintln!("soak-client: {c:?}: expected {want:?}, got {other:?}");
+                wrong += 1;
+            }
+        }
+    }
+    println!(
+        "{{\"sent\":{sent},\"accepted\":{accepted},\"rejected_as_expected\":{rejected_ok},\"wrong\":{wrong},\"timeouts\":{timeouts},\"errors\":{errors},\"seconds\":{:.3}}}",
+        start.elapsed().as_secs_f64()
+    );
+}
