@@ -4,13 +4,13 @@
 # only figures from the same run are compared).
 #
 # Usage: benches/compare_cyclictest.sh [ROUNDS] [TICKS] [CPU] [PRIORITY] [PERIOD_US] [SPIN_US]
-# Defaults: 5 rounds of 200000 ticks (10 s each) on CPU 1, priority 80, 50 us, spin 10 us.
+# Defaults: 5 rounds of 200000 ticks (10 s each) on CPU 1, priority 80, 50 us, spin 25 us (sim.ron).
 # Each round runs: cyclictest (sleep only), our loop with spin 0 (sleep only: the
 # like-for-like comparison), our loop with the spin margin (what the daemon does).
 # Needs root (SCHED_FIFO, mlockall) and rt-tests (apt-get install rt-tests).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-ROUNDS=${1:-5}; TICKS=${2:-200000}; CPU=${3:-1}; PRIO=${4:-80}; PERIOD=${5:-50}; SPIN=${6:-10}
+ROUNDS=${1:-5}; TICKS=${2:-200000}; CPU=${3:-1}; PRIO=${4:-80}; PERIOD=${5:-50}; SPIN=${6:-25}
 command -v cyclictest >/dev/null || { echo "cyclictest not found: apt-get install rt-tests" >&2; exit 1; }
 cargo bench --bench jitter --no-run -q 2>/dev/null
 bin=$(ls -t target/release/deps/jitter-* | grep -v '\.d$' | head -n 1)

@@ -30,7 +30,7 @@ fn main() {
     let cpu: u32 = arg(&args, "--cpu", 1);
     let priority: u8 = arg(&args, "--priority", 80);
     let period_us: f64 = arg(&args, "--period-us", 50.0);
-    let spin_us: f64 = arg(&args, "--spin-us", 10.0);
+    let spin_us: f64 = arg(&args, "--spin-us", 25.0);
     let cfg = Config::embedded_default();
     let shared = Arc::new(SharedStats::default());
     let (mut rt_end, mut ipc_end) = link(16_384, Arc::clone(&shared));

@@ -56,12 +56,26 @@ fn main() {
                 "controller-rst" => Mode::Rst,
                 _ => Mode::OpenLoop,
             };
+            // In closed loop on the simulated arm with a +-2 um square-wave reference, so the
+            // controller works in its linear regime (an open-loop harness winds it into the
+            // voltage limit, where the anti-windup freezes the state and the cost is not the
+            // real one). Only ArmController::step is collected.
             let mut c = ArmController::new(&cfg.arms[0]).unwrap();
             c.switch_mode(mode, 0.0, 0.0);
+            let mut plant = ArmPlant::new(cfg.plant.arms[0]);
+            let k_v = cfg.config.arms.left.sensor_v_per_um;
             let step: fn(&mut ArmController, f64, f64) -> ArmCommand = ArmController::step;
             let step = black_box(step);
             for k in 0..n {
-                acc += step(&mut c, 2.0, 1.0 + (k & 7) as f64 * 1e-3).command_v;
+                let y = plant.read().adc_v / k_v;
+                let r = if k & 2048 == 0 { 2.0 } else { -2.0 };
+                let u = step(&mut c, r, y).command_v;
+                assert!(
+                    u.abs() < 99.0,
+                    "limited: the measurement would not be the linear regime"
+                );
+                plant.write(u / 50.0, 0.0);
+                acc += u;
             }
         }
         "plant-arm" => {

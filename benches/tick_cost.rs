@@ -17,16 +17,26 @@ use microgripd::tick::{Tick, TickCommand};
 use std::hint::black_box;
 use std::sync::Arc;
 
+/// Controller step in closed loop with the simulated arm (a +-2 um square-wave reference keeps
+/// it in its linear regime; fed a measurement that never responds, it winds into the voltage
+/// limit, where the anti-windup freezes the state and the step is artificially cheap). The
+/// figure includes one arm's plant step: subtract `plant_step/arm`.
 fn controllers(c: &mut Criterion) {
     let cfg = Config::embedded_default();
+    let k_v = cfg.config.arms.left.sensor_v_per_um;
     for mode in [Mode::HacLac, Mode::Rst, Mode::OpenLoop] {
         let mut ctrl = ArmController::new(&cfg.arms[0]).unwrap();
         ctrl.switch_mode(mode, 0.0, 0.0);
+        let mut plant = ArmPlant::new(cfg.plant.arms[0]);
         let mut k = 0u32;
-        c.bench_function(&format!("controller_step/{}", mode.name()), |b| {
+        c.bench_function(&format!("controller_and_arm_plant/{}", mode.name()), |b| {
             b.iter(|| {
                 k = k.wrapping_add(1);
-                black_box(ctrl.step(black_box(2.0), black_box(1.0 + (k & 7) as f64 * 1e-3)))
+                let y = plant.read().adc_v / k_v;
+                let r = if k & 2048 == 0 { 2.0 } else { -2.0 };
+                let u = ctrl.step(black_box(r), black_box(y)).command_v;
+                plant.write(u / 50.0, 0.0);
+                black_box(u)
             })
         });
     }
