@@ -65,7 +65,7 @@ fn out_of_range_values_name_field_and_unit() {
             "loop.sched_fifo_priority",
         ),
         (
-            "spin_margin_us: 10.0,",
+            "spin_margin_us: 25.0,",
             "spin_margin_us: 80.0,",
             "loop.spin_margin_us",
         ),
