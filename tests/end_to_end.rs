@@ -391,3 +391,60 @@ fn gripctl_record_writes_full_rate_csv() {
     );
     let _ = std::fs::remove_file(path);
 }
+
+fn now_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+#[test]
+fn commands_take_effect_at_the_tick_the_reply_names() {
+    let d = Daemon::start("latency");
+    let mut g = d.client();
+    settle_at(&mut g, Mode::HacLac, 99.0);
+    let sub = g.telemetry().unwrap();
+    std::thread::sleep(Duration::from_millis(10));
+    let mut sent = Vec::new();
+    for k in 0..200 {
+        let opening = if k % 2 == 0 { 98.0 } else { 99.0 };
+        let t = now_ns();
+        let ack = g.set_opening_um(opening).unwrap();
+        sent.push((t, ack.effective_tick, (100.0 - opening) / 2.0));
+        std::thread::sleep(Duration::from_micros(700));
+    }
+    let last = sent.last().unwrap().1;
+    let s = collect(&sub, Duration::from_secs(5), |s| {
+        s.last().is_some_and(|l| l.tick > last + 10)
+    });
+    let mut lat_us: Vec<f64> = Vec::new();
+    for (t_send, tick, setpoint) in &sent {
+        let i = s
+            .iter()
+            .position(|x| x.tick == *tick)
+            .expect("effective tick in telemetry");
+        assert_eq!(
+            s[i].left.setpoint_um, *setpoint,
+            "applied at the named tick"
+        );
+        assert_ne!(s[i - 1].left.setpoint_um, *setpoint, "not before it");
+        assert!(
+            s[i].time_ns > *t_send,
+            "a command cannot act before it was sent"
+        );
+        lat_us.push((s[i].time_ns - t_send) as f64 / 1e3);
+    }
+    lat_us.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    let q = |p: f64| lat_us[((p * lat_us.len() as f64).ceil() as usize).clamp(1, lat_us.len()) - 1];
+    eprintln!(
+        "command send -> actuation over {} commands: p50 {:.0} us, p90 {:.0} us, p99 {:.0} us, max {:.0} us (IPC poll 250 us + next tick)",
+        lat_us.len(),
+        q(0.5),
+        q(0.9),
+        q(0.99),
+        q(1.0)
+    );
+}

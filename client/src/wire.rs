@@ -105,6 +105,9 @@ pub struct State {
 #[type_name("microgrip::TelemetrySample")]
 pub struct TelemetrySample {
     pub tick: u64,
+    /// CLOCK_MONOTONIC of the tick's wake-up (ns). Ticks skipped after a missed period leave
+    /// a gap in `tick` and in time alike.
+    pub time_ns: u64,
     pub mode: u8,
     pub fault: u32,
     pub left: ArmSample,

@@ -116,6 +116,7 @@ fn arm(s: &LinkSample, i: usize) -> ArmSample {
 fn telemetry_sample(s: &LinkSample) -> TelemetrySample {
     TelemetrySample {
         tick: s.sample.tick,
+        time_ns: s.woke_ns as u64,
         mode: s.sample.mode,
         fault: s.sample.fault,
         left: arm(s, 0),

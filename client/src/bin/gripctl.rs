@@ -138,7 +138,7 @@ fn flag<'a>(args: &'a [String], name: &str) -> Option<&'a String> {
 }
 
 fn record(g: &mut Gripper, seconds: f64, out: &str) -> Result<(), Failure> {
-    let rate = g.state()?.rate_hz as f64;
+    g.state()?;
     let sub = g.telemetry()?;
     let mut f = std::io::BufWriter::new(
         std::fs::File::create(out).map_err(|e| Failure::Other(format!("{out}: {e}")))?,
@@ -170,7 +170,7 @@ fn record(g: &mut Gripper, seconds: f64, out: &str) -> Result<(), Failure> {
                     format!(
                         "{},{:.6},{},{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6}\n",
                         s.tick,
-                        s.tick as f64 / rate,
+                        s.time_ns as f64 / 1e9,
                         mode_name(s.mode),
                         s.fault,
                         s.opening_um,
