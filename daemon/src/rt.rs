@@ -73,7 +73,8 @@ pub fn prefault_stack(bytes: usize) {
     let n = bytes.min(buf.len());
     let mut i = 0;
     while i < n {
-        // SAFETY-free volatile write through a raw pointer keeps the touch from being elided.
+        // SAFETY: i < n <= buf.len(), so the pointer stays inside buf. The volatile write keeps
+        // the touch from being optimized away.
         unsafe { std::ptr::write_volatile(buf.as_mut_ptr().add(i), 1) };
         i += CHUNK;
     }
