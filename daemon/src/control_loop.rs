@@ -28,6 +28,8 @@ pub struct SharedStats {
     pub acks_dropped: AtomicU64,
     /// Set when the loop has ended and the outputs are parked.
     pub finished: AtomicBool,
+    /// Set by the IPC thread if it ends or panics while the loop runs.
+    pub ipc_failed: AtomicBool,
 }
 
 impl SharedStats {
@@ -126,7 +128,12 @@ pub fn run<B: Backend>(
             // Amortized: one pass over the buckets per stats period.
             shared.publish_lateness(&lateness);
         }
-        if !stopping && (stop.load(Ordering::Relaxed) || p.max_ticks.is_some_and(|m| n >= m)) {
+        // A lost IPC thread means nobody can command the gripper: ramp down like a stop, so
+        // that the process exits and its supervisor (systemd) restarts it.
+        let lost_ipc = shared.ipc_failed.load(Ordering::Relaxed);
+        if !stopping
+            && (stop.load(Ordering::Relaxed) || lost_ipc || p.max_ticks.is_some_and(|m| n >= m))
+        {
             stopping = true;
             tick.begin_shutdown();
         }

@@ -287,7 +287,15 @@ pub fn spawn(
                     return;
                 }
             };
-            run(&mut ports, &p, end, &shared);
+            // Whatever ends this thread while the loop still runs (a panic included) is a
+            // failure the control loop must see.
+            let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                run(&mut ports, &p, end, &shared)
+            }));
+            if result.is_err() || !shared.finished.load(Ordering::Acquire) {
+                eprintln!("microgripd: the IPC thread ended unexpectedly; ramping down");
+                shared.ipc_failed.store(true, Ordering::Release);
+            }
         })
         .map_err(|e| format!("cannot start the IPC thread: {e}"))?;
     match ready_rx.recv() {

@@ -235,5 +235,11 @@ fn main() -> ExitCode {
         eprintln!("microgripd: could not park the outputs at 0 V: {e}");
         return ExitCode::FAILURE;
     }
+    if shared.ipc_failed.load(Ordering::Acquire) {
+        eprintln!(
+            "microgripd: exiting with failure: the IPC thread was lost (outputs parked at 0 V)"
+        );
+        return ExitCode::FAILURE;
+    }
     ExitCode::SUCCESS
 }

@@ -167,3 +167,34 @@ fn skip_ahead_counts_missed_periods_and_never_bursts() {
         "{elapsed} s for {periods} periods"
     );
 }
+
+#[test]
+fn a_lost_ipc_thread_ramps_the_outputs_down_and_ends_the_loop() {
+    let cfg = Config::embedded_default();
+    let mut t = Tick::new(&cfg, SimBackend::new(cfg.plant)).unwrap();
+    t.apply(TickCommand::SetDeflections {
+        um: [2.5, 2.5],
+        speed_um_s: 0.0,
+    })
+    .unwrap();
+    let shared = SharedStats::default();
+    let p = LoopParams {
+        period_ns: 50_000,
+        spin_ns: 10_000,
+        max_consecutive_overruns: 0,
+        max_ticks: None,
+        stats_every: 20_000,
+    };
+    // Let it track for a while on a separate thread of its own, then lose the IPC side.
+    std::thread::scope(|sc| {
+        let h = sc.spawn(|| run(&mut t, &p, &AtomicBool::new(false), &shared, &mut NoHooks));
+        std::thread::sleep(std::time::Duration::from_millis(300));
+        shared
+            .ipc_failed
+            .store(true, std::sync::atomic::Ordering::Release);
+        let s = h.join().unwrap();
+        // It ended by itself (no stop flag, no tick limit), after the 200 ms ramp.
+        assert!(s.ticks >= 4000, "{}", s.ticks);
+    });
+    assert!(t.is_parked(), "outputs at 0 V");
+}
