@@ -81,67 +81,54 @@ pub fn prefault_stack(bytes: usize) {
     std::hint::black_box(&buf);
 }
 
+/// The outcome of one set-up call that returns 0 on success and sets errno otherwise (read
+/// here, right after the call).
+fn part(name: &'static str, r: libc::c_int, what: impl FnOnce() -> String) -> RtPart {
+    let result = if r == 0 {
+        Ok(())
+    } else {
+        Err(format!("{}: {}", what(), errno_text()))
+    };
+    RtPart { name, result }
+}
+
 /// Applies every part for the calling thread.
 pub fn setup_current_thread(cpu: u32, priority: u8) -> RtReport {
     let mut parts = Vec::new();
-    // mlockall: no page faults once the loop runs.
+    // mlockall: no page faults once the loop runs (MCL_FUTURE also populates later mappings,
+    // which is the heap's prefault).
     let r = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
-    parts.push(RtPart {
-        name: "mlockall",
-        result: if r == 0 {
-            Ok(())
-        } else {
-            Err(format!("mlockall: {}", errno_text()))
-        },
-    });
+    parts.push(part("mlockall", r, || "mlockall".into()));
     prefault_stack(64 * 1024);
     parts.push(RtPart {
         name: "prefault",
         result: Ok(()),
     });
-    // Affinity.
-    let r = unsafe {
-        let mut set: libc::cpu_set_t = std::mem::zeroed();
-        libc::CPU_ZERO(&mut set);
-        if (cpu as usize) < libc::CPU_SETSIZE as usize {
+    if (cpu as usize) < libc::CPU_SETSIZE as usize {
+        let r = unsafe {
+            let mut set: libc::cpu_set_t = std::mem::zeroed();
+            libc::CPU_ZERO(&mut set);
             libc::CPU_SET(cpu as usize, &mut set);
             libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)
-        } else {
-            -1
-        }
-    };
-    parts.push(RtPart {
-        name: "affinity",
-        result: if r == 0 {
-            Ok(())
-        } else {
-            Err(format!("pin to CPU {cpu}: {}", errno_text()))
-        },
-    });
-    // SCHED_FIFO.
+        };
+        parts.push(part("affinity", r, || format!("pin to CPU {cpu}")));
+    } else {
+        parts.push(RtPart {
+            name: "affinity",
+            result: Err(format!("CPU {cpu} is beyond CPU_SETSIZE")),
+        });
+    }
     let param = libc::sched_param {
         sched_priority: priority as i32,
     };
     let r = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
-    parts.push(RtPart {
-        name: "sched_fifo",
-        result: if r == 0 {
-            Ok(())
-        } else {
-            Err(format!("SCHED_FIFO priority {priority}: {}", errno_text()))
-        },
-    });
+    parts.push(part("sched_fifo", r, || {
+        format!("SCHED_FIFO priority {priority}")
+    }));
     // Timer slack: 1 ns (SCHED_FIFO has none, but if FIFO failed the default 50 us would
     // stretch every 50 us sleep by half).
     let r = unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong, 0, 0, 0) };
-    parts.push(RtPart {
-        name: "timer_slack",
-        result: if r == 0 {
-            Ok(())
-        } else {
-            Err(format!("PR_SET_TIMERSLACK: {}", errno_text()))
-        },
-    });
+    parts.push(part("timer_slack", r, || "PR_SET_TIMERSLACK".into()));
     let dma = File::options()
         .write(true)
         .open("/dev/cpu_dma_latency")

@@ -111,3 +111,67 @@ fn malformed_config_fails_with_the_field() {
     assert!(err.contains("ipc.name"), "{err}");
     let _ = std::fs::remove_dir_all(dir);
 }
+
+fn config_with(dir_tag: &str, from: &str, to: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("microgripd-{dir_tag}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("cfg.ron");
+    assert!(microgrip_config::EMBEDDED_SIM_RON.contains(from));
+    std::fs::write(
+        &path,
+        microgrip_config::EMBEDDED_SIM_RON.replacen(from, to, 1),
+    )
+    .unwrap();
+    path
+}
+
+#[test]
+fn a_failed_real_time_part_is_said_loudly_and_required_real_time_refuses() {
+    // CPU 63 does not exist here: pinning fails.
+    let path = config_with("nort", "cpu: 1,", "cpu: 63,");
+    let out = daemon()
+        .args(["--config", path.to_str().unwrap(), "--run-ticks", "2000"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        out.status.success(),
+        "require_realtime is false in sim.ron: it runs\n{err}"
+    );
+    assert!(
+        err.contains("real-time affinity: FAILED") && err.contains("NOT REAL-TIME"),
+        "{err}"
+    );
+    let path = config_with(
+        "rtreq",
+        "require_realtime: false,",
+        "require_realtime: true,",
+    );
+    let text = std::fs::read_to_string(&path)
+        .unwrap()
+        .replacen("cpu: 1,", "cpu: 63,", 1);
+    std::fs::write(&path, text).unwrap();
+    let out = daemon()
+        .args(["--config", path.to_str().unwrap(), "--run-ticks", "2000"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{err}");
+    assert!(err.contains("Refusing to run"), "{err}");
+    // --allow-non-rt overrides the requirement.
+    let out = daemon()
+        .args([
+            "--config",
+            path.to_str().unwrap(),
+            "--run-ticks",
+            "2000",
+            "--allow-non-rt",
+        ])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
