@@ -87,6 +87,6 @@ fn main() {
         l.max_ns() as f64 / 1e3,
         c.quantile_ns(0.5) as f64 / 1e3,
         c.quantile_ns(0.99) as f64 / 1e3,
-        s.compute_max_ns as f64 / 1e3,
+        s.compute.max_ns() as f64 / 1e3,
     );
 }

@@ -60,7 +60,6 @@ pub struct LoopSummary {
     pub missed_periods: u64,
     pub lateness: LatencyHistogram,
     pub compute: LatencyHistogram,
-    pub compute_max_ns: u64,
     pub fault: u32,
 }
 
@@ -91,7 +90,7 @@ pub fn run<B: Backend>(
 ) -> LoopSummary {
     let mut lateness = LatencyHistogram::default();
     let mut compute = LatencyHistogram::default();
-    let (mut missed, mut consecutive, mut compute_max) = (0u64, 0u32, 0u64);
+    let (mut missed, mut consecutive) = (0u64, 0u32);
     let mut stopping = false;
     let mut deadline = now_ns() + p.period_ns;
     let mut n = 0u64;
@@ -105,7 +104,6 @@ pub fn run<B: Backend>(
         let done = now_ns();
         let took = (done - woke).max(0) as u64;
         compute.record(took);
-        compute_max = compute_max.max(took);
         n += 1;
         // Next deadline; on a miss, skip whole periods (never burst) and count them.
         deadline += p.period_ns;
@@ -123,7 +121,9 @@ pub fn run<B: Backend>(
         shared.ticks.store(n, Ordering::Relaxed);
         shared.missed_periods.store(missed, Ordering::Relaxed);
         shared.compute_last_ns.store(took, Ordering::Relaxed);
-        shared.compute_max_ns.store(compute_max, Ordering::Relaxed);
+        shared
+            .compute_max_ns
+            .store(compute.max_ns(), Ordering::Relaxed);
         if n.is_multiple_of(p.stats_every) {
             // Amortized: one pass over the buckets per stats period.
             shared.publish_lateness(&lateness);
@@ -147,7 +147,6 @@ pub fn run<B: Backend>(
         missed_periods: missed,
         lateness,
         compute,
-        compute_max_ns: compute_max,
         fault: tick.fault(),
     }
 }

@@ -228,7 +228,7 @@ fn main() -> ExitCode {
         summary.lateness.quantile_ns(0.999) as f64 / 1e3,
         summary.lateness.max_ns() as f64 / 1e3,
         summary.compute.quantile_ns(0.5) as f64 / 1e3,
-        summary.compute_max_ns as f64 / 1e3,
+        summary.compute.max_ns() as f64 / 1e3,
         summary.fault
     );
     if let Err(e) = parked {
