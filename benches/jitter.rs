@@ -7,10 +7,12 @@
 //! cargo bench --bench jitter -- [--ticks N] [--cpu C] [--priority P] [--period-us US] [--spin-us US]
 
 use microgrip_config::Config;
-use microgripd::backend::sim::SimBackend;
-use microgripd::control_loop::{LoopParams, SharedStats, run};
+use microgripd::backend;
+use microgripd::control_loop::{LoopParams, run};
+use microgripd::lifecycle::Lifecycle;
 use microgripd::rt;
 use microgripd::rt_link::link;
+use microgripd::stats::SharedStats;
 use microgripd::tick::{Tick, TickCommand};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -49,7 +51,7 @@ fn main() {
         }
         n
     });
-    let mut tick = Tick::new(&cfg, SimBackend::new(cfg.plant)).expect("tick");
+    let mut tick = Tick::new(&cfg, backend::open(&cfg).expect("backend")).expect("tick");
     tick.apply(TickCommand::SetDeflections {
         um: [2.5, 2.5],
         speed_um_s: 0.0,
@@ -63,13 +65,7 @@ fn main() {
         max_ticks: Some(ticks),
         stats_every: 20_000,
     };
-    let s = run(
-        &mut tick,
-        &params,
-        &AtomicBool::new(false),
-        &shared,
-        &mut rt_end,
-    );
+    let s = run(&mut tick, &params, &Lifecycle::new(), &shared, &mut rt_end);
     done.store(true, Ordering::Release);
     let drained = drain.join().unwrap();
     let l = &s.lateness;

@@ -3,26 +3,39 @@
 //! whatever the inliner does elsewhere; callgrind collects only inside the component's own
 //! functions (`--toggle-collect`), and the script divides by the number of calls.
 //!
-//! Usage: step_cost <controller-hac-lac|controller-rst|controller-open-loop|plant-arm|plant-gripper|full-tick> N
+//! Usage: step_cost <controller-hac-lac|controller-rst|controller-open-loop|plant-arm|plant-gripper|full-tick|comedi-exchange> N [CONFIG]
+//! (`comedi-exchange` needs a Comedi config and the device: `benches/callgrind.sh` starts the
+//! emulated card and preloads the interposer.)
 
 use microgrip_config::Config;
 use microgrip_control::arm::{ArmCommand, ArmController, Mode};
 use microgrip_plant_sim::arm::{ArmPlant, ArmReading};
 use microgrip_plant_sim::gripper::GripperPlant;
-use microgripd::backend::sim::SimBackend;
-use microgripd::control_loop::{SharedStats, TickHooks};
+use microgrip_wire::TelemetrySample;
+use microgripd::backend::comedi::ComediBackend;
+use microgripd::backend::{self, AnyBackend, Backend};
+use microgripd::control_loop::TickHooks;
 use microgripd::rt_link::{RtEnd, link};
-use microgripd::tick::{Tick, TickCommand, TickSample};
+use microgripd::stats::SharedStats;
+use microgripd::tick::{Tick, TickCommand};
 use std::hint::black_box;
 
 /// The whole tick of the daemon's control thread (one measured function): command poll,
 /// read, both arms, write, sample hand-off.
 #[inline(never)]
-fn daemon_tick(tick: &mut Tick<SimBackend>, rt: &mut RtEnd) -> TickSample {
+fn daemon_tick(tick: &mut Tick<AnyBackend>, rt: &mut RtEnd) -> TelemetrySample {
     rt.before_step(tick);
-    let s = tick.step();
-    TickHooks::<SimBackend>::after_step(rt, &s, 0);
+    let s = tick.step(0);
+    TickHooks::<AnyBackend>::after_step(rt, &s);
     s
+}
+
+/// The Comedi backend's exchange of one tick (both outputs and inputs, one instruction list).
+#[inline(never)]
+fn comedi_exchange(b: &mut ComediBackend, dac_v: f64) -> f64 {
+    b.exchange([dac_v, -dac_v])
+        .map(|v| v[0])
+        .unwrap_or(f64::NAN)
 }
 
 /// One arm's plant tick (read, then write), as the simulated backend does it.
@@ -60,10 +73,10 @@ fn main() {
             // controller works in its linear regime (an open-loop harness winds it into the
             // voltage limit, where the anti-windup freezes the state and the cost is not the
             // real one). Only ArmController::step is collected.
-            let mut c = ArmController::new(&cfg.arms[0]).unwrap();
+            let mut c = ArmController::new(&cfg.controller.arms[0]).unwrap();
             c.switch_mode(mode, 0.0, 0.0);
-            let mut plant = ArmPlant::new(cfg.plant.arms[0]);
-            let k_v = cfg.config.arms.left.sensor_v_per_um;
+            let mut plant = ArmPlant::new(cfg.sim_plant().unwrap().arms[0]);
+            let k_v = cfg.gripper.arms[0].physics.sensor_v_per_um;
             let step: fn(&mut ArmController, f64, f64) -> ArmCommand = ArmController::step;
             let step = black_box(step);
             for k in 0..n {
@@ -79,14 +92,14 @@ fn main() {
             }
         }
         "plant-arm" => {
-            let mut p = ArmPlant::new(cfg.plant.arms[0]);
+            let mut p = ArmPlant::new(cfg.sim_plant().unwrap().arms[0]);
             let f = black_box(arm_plant_tick as fn(&mut ArmPlant, f64) -> ArmReading);
             for k in 0..n {
                 acc += f(&mut p, if k & 1024 == 0 { 0.5 } else { -0.5 }).adc_v;
             }
         }
         "plant-gripper" => {
-            let mut p = GripperPlant::new(cfg.plant);
+            let mut p = GripperPlant::new(*cfg.sim_plant().unwrap());
             let f = black_box(gripper_plant_tick as fn(&mut GripperPlant, f64) -> f64);
             for k in 0..n {
                 acc += f(&mut p, if k & 1024 == 0 { 0.5 } else { -0.5 });
@@ -95,20 +108,37 @@ fn main() {
         "full-tick" => {
             let shared = std::sync::Arc::new(SharedStats::default());
             let (mut rt, mut ipc) = link(16_384, shared);
-            let mut tick = Tick::new(&cfg, SimBackend::new(cfg.plant)).unwrap();
+            let mut tick = Tick::new(&cfg, backend::open(&cfg).unwrap()).unwrap();
             tick.apply(TickCommand::SetDeflections {
                 um: [2.5, 2.5],
                 speed_um_s: 0.0,
             })
             .unwrap();
-            let f = black_box(daemon_tick as fn(&mut Tick<SimBackend>, &mut RtEnd) -> TickSample);
+            let f =
+                black_box(daemon_tick as fn(&mut Tick<AnyBackend>, &mut RtEnd) -> TelemetrySample);
             for k in 0..n {
-                acc += f(&mut tick, &mut rt).command_v[0];
+                acc += f(&mut tick, &mut rt).left.command_v;
                 // Drained outside the measured function, as the IPC thread would.
                 if k % 1000 == 999 {
                     while ipc.samples.pop().is_some() {}
                 }
             }
+        }
+        "comedi-exchange" => {
+            let path = args
+                .get(3)
+                .expect("comedi-exchange needs a Comedi config file");
+            let spec = Config::from_file(path).unwrap_or_else(|e| panic!("{e}"));
+            let microgrip_config::BackendSpec::Comedi(c) = &spec.backend else {
+                panic!("{path}: not a Comedi config");
+            };
+            let mut b = ComediBackend::open(c, &spec.gripper, &spec.safety)
+                .unwrap_or_else(|e| panic!("{e}"));
+            let f = black_box(comedi_exchange as fn(&mut ComediBackend, f64) -> f64);
+            for k in 0..n {
+                acc += f(&mut b, if k & 1024 == 0 { 0.5 } else { -0.5 });
+            }
+            assert!(acc.is_finite(), "an exchange failed");
         }
         other => {
             eprintln!("unknown component {other}");

@@ -4,15 +4,16 @@
 //! cargo bench --bench tick_cost
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use microgrip_client::State;
-use microgrip_client::service::DaemonPorts;
 use microgrip_config::Config;
 use microgrip_control::arm::{ArmController, Mode};
 use microgrip_plant_sim::arm::ArmPlant;
 use microgrip_plant_sim::gripper::GripperPlant;
-use microgripd::backend::sim::SimBackend;
-use microgripd::control_loop::{SharedStats, TickHooks};
+use microgrip_wire::State;
+use microgripd::backend::{self, AnyBackend};
+use microgripd::control_loop::TickHooks;
+use microgripd::ipc::server::DaemonPorts;
 use microgripd::rt_link::{LinkCommand, link};
+use microgripd::stats::SharedStats;
 use microgripd::tick::{Tick, TickCommand};
 use std::hint::black_box;
 use std::sync::Arc;
@@ -23,11 +24,11 @@ use std::sync::Arc;
 /// figure includes one arm's plant step: subtract `plant_step/arm`.
 fn controllers(c: &mut Criterion) {
     let cfg = Config::embedded_default();
-    let k_v = cfg.config.arms.left.sensor_v_per_um;
+    let k_v = cfg.gripper.arms[0].physics.sensor_v_per_um;
     for mode in [Mode::HacLac, Mode::Rst, Mode::OpenLoop] {
-        let mut ctrl = ArmController::new(&cfg.arms[0]).unwrap();
+        let mut ctrl = ArmController::new(&cfg.controller.arms[0]).unwrap();
         ctrl.switch_mode(mode, 0.0, 0.0);
-        let mut plant = ArmPlant::new(cfg.plant.arms[0]);
+        let mut plant = ArmPlant::new(cfg.sim_plant().unwrap().arms[0]);
         let mut k = 0u32;
         c.bench_function(&format!("controller_and_arm_plant/{}", mode.name()), |b| {
             b.iter(|| {
@@ -44,7 +45,7 @@ fn controllers(c: &mut Criterion) {
 
 fn plants(c: &mut Criterion) {
     let cfg = Config::embedded_default();
-    let mut arm = ArmPlant::new(cfg.plant.arms[0]);
+    let mut arm = ArmPlant::new(cfg.sim_plant().unwrap().arms[0]);
     let mut k = 0u32;
     c.bench_function("plant_step/arm", |b| {
         b.iter(|| {
@@ -54,7 +55,7 @@ fn plants(c: &mut Criterion) {
             black_box(r)
         })
     });
-    let mut g = GripperPlant::new(cfg.plant);
+    let mut g = GripperPlant::new(*cfg.sim_plant().unwrap());
     c.bench_function("plant_step/gripper", |b| {
         b.iter(|| {
             k = k.wrapping_add(1);
@@ -72,7 +73,7 @@ fn full_tick(c: &mut Criterion) {
     let cfg = Config::embedded_default();
     let shared = Arc::new(SharedStats::default());
     let (mut rt_end, mut ipc_end) = link(16_384, shared);
-    let mut tick = Tick::new(&cfg, SimBackend::new(cfg.plant)).unwrap();
+    let mut tick = Tick::new(&cfg, backend::open(&cfg).unwrap()).unwrap();
     tick.apply(TickCommand::SetDeflections {
         um: [2.5, 2.5],
         speed_um_s: 0.0,
@@ -95,8 +96,8 @@ fn full_tick(c: &mut Criterion) {
                 });
             }
             rt_end.before_step(&mut tick);
-            let s = tick.step();
-            TickHooks::<SimBackend>::after_step(&mut rt_end, &s, k as i64);
+            let s = tick.step(k as i64);
+            TickHooks::<AnyBackend>::after_step(&mut rt_end, &s);
             black_box(s)
         })
     });
@@ -109,7 +110,7 @@ fn ipc_publish(c: &mut Criterion) {
     let mut st = State::default();
     c.bench_function("ipc_thread/publish_state", |b| {
         b.iter(|| {
-            st.tick += 1;
+            st.sample.tick += 1;
             ports.publish_state(black_box(&st)).unwrap()
         })
     });

@@ -21,7 +21,7 @@ pub fn simulate_step(
     let h = s.tick_s();
     let mut plant_p = ArmPlantParams::paper_default();
     plant_p.tick_s = h;
-    plant_p.variant = s.variant;
+    plant_p.dynamics = s.dynamics;
     plant_p.coleman = ColemanParams::paper(s.coleman);
     plant_p.creep_gain = 0.0;
     let mut plant = ArmPlant::new(plant_p);

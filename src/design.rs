@@ -10,8 +10,8 @@ use microgrip_control::analysis::{
 use microgrip_control::bezout::{RstDesign, design_rst};
 use microgrip_control::error::DesignError;
 use microgrip_control::models::{
-    HacParams, PlantVariant, PpfParams, d_tf, damped_plant_ss, filter_tf, hac_lac_closed_loop_ss,
-    modal_terms, plant_ss, plant_tf,
+    Dynamics, HacParams, PlantVariant, PpfParams, damped_plant_ss, filter_tf,
+    hac_lac_closed_loop_ss, plant_ss, plant_tf,
 };
 use microgrip_control::paper;
 use microgrip_control::ss::StateSpace;
@@ -21,7 +21,10 @@ use serde::Serialize;
 /// What the report is computed for (defaults: the paper with the conventions' readings).
 #[derive(Clone, Debug)]
 pub struct DesignSetup {
-    pub variant: PlantVariant,
+    /// The design model's D(s).
+    pub dynamics: Dynamics,
+    /// Its name in reports ("modal", "n-corrected", "eq5-printed", "identified").
+    pub dynamics_name: String,
     pub coleman: ColemanReading,
     pub alpha0_um_v: f64,
     pub alpha_e_um_v: f64,
@@ -35,7 +38,8 @@ pub struct DesignSetup {
 impl Default for DesignSetup {
     fn default() -> Self {
         DesignSetup {
-            variant: PlantVariant::Modal,
+            dynamics: Dynamics::paper(PlantVariant::Modal),
+            dynamics_name: PlantVariant::Modal.name().to_string(),
             coleman: ColemanReading::AmplifierInputVolts,
             alpha0_um_v: paper::ALPHA0_UM_V,
             alpha_e_um_v: paper::ALPHA_E_UM_V,
@@ -53,8 +57,17 @@ impl DesignSetup {
         1.0 / self.rate_hz
     }
 
+    /// The setup with one of the paper's readings of D(s).
+    pub fn with_variant(self, v: PlantVariant) -> Self {
+        DesignSetup {
+            dynamics: Dynamics::paper(v),
+            dynamics_name: v.name().to_string(),
+            ..self
+        }
+    }
+
     pub fn rst_design(&self) -> Result<RstDesign, DesignError> {
-        let g = plant_tf(self.alpha0_um_v, self.variant);
+        let g = plant_tf(self.alpha0_um_v, &self.dynamics);
         design_rst(&g.den, &g.num, self.rst_tc_s, self.rst_tf_s, 5000.0)
     }
 }
@@ -216,15 +229,15 @@ fn loop_report(m: &Margins, step: &Response, stable: bool) -> LoopReport {
 
 /// L(jw) = H_L G_d, G_d = G / (1 - K G): the HAC/LAC loop, continuous.
 pub fn hac_lac_loop(s: &DesignSetup, alpha: f64) -> impl Fn(f64) -> Complex {
-    let (g, k, h) = (plant_tf(alpha, s.variant), s.ppf.tf(), s.hac.tf());
+    let (g, k, h) = (plant_tf(alpha, &s.dynamics), s.ppf.tf(), s.hac.tf());
     move |w| {
         let gg = g.freq(w);
         h.freq(w) * gg / (Complex::new(1.0, 0.0) - k.freq(w) * gg)
     }
 }
 
-fn open_loop_t5_ms(alpha: f64, v: PlantVariant) -> Option<f64> {
-    let r = step_response(&plant_ss(alpha, v), STEP_DT_S, 0.3);
+fn open_loop_t5_ms(alpha: f64, d: &Dynamics) -> Option<f64> {
+    let r = step_response(&plant_ss(alpha, d), STEP_DT_S, 0.3);
     let y: Vec<f64> = r.y.iter().map(|y| y / alpha).collect();
     step_metrics(&Response { t_s: r.t_s, y }, 1.0)
         .t5_s
@@ -232,12 +245,12 @@ fn open_loop_t5_ms(alpha: f64, v: PlantVariant) -> Option<f64> {
 }
 
 pub fn hac_lac_continuous(s: &DesignSetup, alpha: f64) -> Result<HacLacReport, DesignError> {
-    let cl = hac_lac_closed_loop_ss(alpha, s.variant, &s.ppf, &s.hac)?;
+    let cl = hac_lac_closed_loop_ss(alpha, &s.dynamics, &s.ppf, &s.hac)?;
     let m = margins(hac_lac_loop(s, alpha), W_LO, W_HI, GRID);
     let step = step_response(&cl, STEP_DT_S, STEP_T_END_S);
     Ok(HacLacReport {
         closed_loop: loop_report(&m, &step, is_stable_continuous(&cl.poles())),
-        open_loop_t5_ms: open_loop_t5_ms(alpha, s.variant),
+        open_loop_t5_ms: open_loop_t5_ms(alpha, &s.dynamics),
     })
 }
 
@@ -252,7 +265,7 @@ pub struct DiscreteModels {
 pub fn discrete_models(s: &DesignSetup, rst: &RstDesign) -> Result<DiscreteModels, DesignError> {
     let h = s.tick_s();
     Ok(DiscreteModels {
-        plant: plant_ss(s.alpha0_um_v, s.variant).c2d_zoh(h),
+        plant: plant_ss(s.alpha0_um_v, &s.dynamics).c2d_zoh(h),
         ppf: s.ppf.ss().c2d_tustin(h, Some(s.ppf.wf_rad_s))?,
         hac: s.hac.ss().c2d_tustin(h, None)?,
         rst: rst.controller_ss().c2d_tustin(h, None)?,
@@ -282,7 +295,7 @@ pub fn discrete_report(s: &DesignSetup, rst: &RstDesign) -> Result<DiscreteRepor
     let m = margins(l, W_LO, w_hi, GRID);
     let hac_lac = HacLacReport {
         closed_loop: loop_report(&m, &discrete_step(&cl, h), is_stable_discrete(&cl.poles())),
-        open_loop_t5_ms: open_loop_t5_ms(s.alpha0_um_v, s.variant),
+        open_loop_t5_ms: open_loop_t5_ms(s.alpha0_um_v, &s.dynamics),
     };
     // RST: L = (R/S) G, the controller's y channel is -R/S.
     let cl = d.plant.close_two_input(&d.rst)?;
@@ -303,8 +316,8 @@ pub fn discrete_report(s: &DesignSetup, rst: &RstDesign) -> Result<DiscreteRepor
 }
 
 pub fn rst_continuous(s: &DesignSetup, rst: &RstDesign) -> Result<RstReport, DesignError> {
-    let g = plant_tf(s.alpha0_um_v, s.variant);
-    let cl = plant_ss(s.alpha0_um_v, s.variant).close_two_input(&rst.controller_ss())?;
+    let g = plant_tf(s.alpha0_um_v, &s.dynamics);
+    let cl = plant_ss(s.alpha0_um_v, &s.dynamics).close_two_input(&rst.controller_ss())?;
     let m = margins(
         |w| rst.feedback_tf(Complex::new(0.0, w)) * g.freq(w),
         W_LO,
@@ -325,15 +338,15 @@ pub fn rst_continuous(s: &DesignSetup, rst: &RstDesign) -> Result<RstReport, Des
 }
 
 fn ppf_stable(s: &DesignSetup, alpha: f64) -> bool {
-    damped_plant_ss(alpha, s.variant, &s.ppf)
+    damped_plant_ss(alpha, &s.dynamics, &s.ppf)
         .map(|cl| is_stable_continuous(&cl.poles()))
         .unwrap_or(false)
 }
 
 pub fn ppf_report(s: &DesignSetup) -> Result<PpfReport, DesignError> {
-    let cl = damped_plant_ss(s.alpha0_um_v, s.variant, &s.ppf)?;
+    let cl = damped_plant_ss(s.alpha0_um_v, &s.dynamics, &s.ppf)?;
     let modes = oscillatory_modes(&cl.poles());
-    let open = oscillatory_modes(&d_tf(s.variant).poles());
+    let open = oscillatory_modes(&s.dynamics.tf().poles());
     let structural_modes = open
         .iter()
         .filter_map(|o| {
@@ -370,7 +383,7 @@ pub fn ppf_report(s: &DesignSetup) -> Result<PpfReport, DesignError> {
 }
 
 pub fn plant_report(s: &DesignSetup) -> PlantReport {
-    let d = d_tf(s.variant);
+    let d = s.dynamics.tf();
     let (fw, fz) = paper::filter_section();
     let anti = d
         .zeros()
@@ -379,12 +392,12 @@ pub fn plant_report(s: &DesignSetup) -> PlantReport {
         .map(|z| z.norm())
         .fold(f64::NAN, f64::min);
     PlantReport {
-        variant: s.variant.name().to_string(),
+        variant: s.dynamics_name.clone(),
         modes: oscillatory_modes(&d.poles())
             .into_iter()
             .map(Into::into)
             .collect(),
-        modal_gains: modal_terms().iter().map(|m| m.gain).collect(),
+        modal_gains: s.dynamics.modal_gains(),
         antiresonance_rad_s: anti,
         filter_wn_rad_s: fw,
         filter_zeta: fz,

@@ -1,87 +1,182 @@
-//! `microgrip-design identify`: the paper's identification procedure (section IV) run against
-//! the simulated plant through the daemon's [`Backend`] interface, so the same code can be
-//! pointed at a real card.
+//! `microgrip-design identify`: the paper's identification procedure (section IV) on whatever
+//! backend a configuration names: the simulated plant, the emulated card, a real card. The same
+//! code drives them all through the daemon's [`Backend`] interface, paced by the wall clock
+//! when the backend's converters run on their own.
+//!
+//! It fits the quadrilateral of the 0.5 Hz +-100 V stationary loop (alpha0, alphaE), the
+//! resonances and their -3 dB damping (the paper's method), then refines both modes and the
+//! modal gains jointly by a least-squares fit of |D|, which puts the antiresonance and the
+//! static gain where the measurement has them (the paper's criterion after Table I) without the
+//! -3 dB method's bias next to an antiresonance, and writes the result as a RON fragment to
+//! paste into `controller: (..)`.
 
-use crate::design::DesignSetup;
 use crate::hysteresis::{Quadrilateral, fit_quadrilateral};
-use microgrip_config::ValidConfig;
+use microgrip_config::{ArmSpec, Spec};
 use microgrip_control::Complex;
 use microgrip_control::analysis::Mode as PoleMode;
-use microgrip_control::models::{d_tf, filter_tf};
-use microgripd::backend::Backend;
-use microgripd::backend::sim::SimBackend;
+use microgrip_control::models::{Dynamics, ModalTerm, filter_tf};
+use microgripd::backend::{Backend, BackendClock};
+use microgripd::clock::{now_ns, wait_until};
 use std::f64::consts::PI;
+use std::io::Write;
 
-/// Volts <-> um and V <-> DAQ volts for one arm, from the config's calibration.
-#[derive(Clone, Copy, Debug)]
-pub struct Calibration {
-    pub sensor_v_per_um: f64,
-    pub sensor_offset_v: f64,
-    pub amplifier_gain: f64,
+/// One arm driven through a backend, one tick per call, paced when the backend is real.
+pub struct Driver<'a, B: Backend> {
+    backend: &'a mut B,
+    arm: usize,
+    spec: ArmSpec,
+    tick_s: f64,
+    period_ns: i64,
+    deadline: Option<i64>,
+    last_v: f64,
+    pending_dac: [f64; 2],
+    /// Ticks driven so far (the progress bar's unit).
+    pub ticks: u64,
 }
 
-impl Calibration {
-    pub fn of(c: &ValidConfig, arm: usize) -> Self {
-        let a = if arm == 0 {
-            &c.config.arms.left
-        } else {
-            &c.config.arms.right
-        };
-        Calibration {
-            sensor_v_per_um: a.sensor_v_per_um,
-            sensor_offset_v: a.sensor_offset_v,
-            amplifier_gain: a.amplifier_gain,
+impl<'a, B: Backend> Driver<'a, B> {
+    pub fn new(backend: &'a mut B, spec: &Spec, arm: usize) -> Self {
+        let paced = backend.clock() == BackendClock::Real;
+        Driver {
+            backend,
+            arm,
+            spec: spec.gripper.arms[arm],
+            tick_s: spec.tick_s(),
+            period_ns: spec.loop_.period_ns,
+            deadline: paced.then(|| now_ns() + spec.loop_.period_ns),
+            last_v: 0.0,
+            pending_dac: [0.0; 2],
+            ticks: 0,
         }
     }
 
-    pub fn um(&self, v: f64) -> f64 {
-        (v - self.sensor_offset_v) / self.sensor_v_per_um
+    pub fn tick_s(&self) -> f64 {
+        self.tick_s
     }
-}
 
-/// Drives the left arm with `u(t)` piezo volts for `ticks`, returning the measured um.
-fn drive(
-    b: &mut dyn Backend,
-    cal: &Calibration,
-    tick_s: f64,
-    ticks: usize,
-    u: impl Fn(f64) -> f64,
-    mut sink: impl FnMut(f64, f64, f64),
-) -> Result<(), String> {
-    for k in 0..ticks {
-        let t = k as f64 * tick_s;
-        let y = cal.um(b.read().map_err(|e| e.to_string())?[0]);
-        let uk = u(t);
-        sink(t, uk, y);
-        b.write([uk / cal.amplifier_gain, 0.0])
+    /// The largest amplitude the arm's voltage limits allow (V).
+    pub fn max_amplitude_v(&self) -> f64 {
+        self.spec.limits.max_v.min(-self.spec.limits.min_v)
+    }
+
+    /// One tick: applies `u_v` piezo volts (through the arm's voltage and slew limits) and
+    /// returns the measured deflection (um).
+    pub fn step(&mut self, u_v: f64) -> Result<f64, String> {
+        if let Some(d) = self.deadline {
+            wait_until(d, 0);
+            self.deadline = Some(d + self.period_ns);
+        }
+        let volts = self
+            .backend
+            .exchange(self.pending_dac)
             .map_err(|e| e.to_string())?;
+        let (u, _) = self.spec.limits.apply(u_v, self.last_v);
+        self.last_v = u;
+        self.pending_dac = [0.0; 2];
+        self.pending_dac[self.arm] = self.spec.dac_v(u);
+        self.ticks += 1;
+        Ok(self.spec.deflection_um(volts[self.arm]))
     }
-    Ok(())
+
+    /// Drives `u(t)` for `ticks` ticks; `sink(t, u, y)` sees each tick.
+    pub fn drive(
+        &mut self,
+        ticks: usize,
+        t0: f64,
+        u: impl Fn(f64) -> f64,
+        mut sink: impl FnMut(f64, f64, f64),
+    ) -> Result<(), String> {
+        for k in 0..ticks {
+            let t = t0 + k as f64 * self.tick_s;
+            let uk = u(t);
+            let y = self.step(uk)?;
+            sink(t, uk, y);
+        }
+        Ok(())
+    }
+
+    /// Back to 0 V at the slew limit.
+    pub fn rest(&mut self) -> Result<(), String> {
+        while self.last_v != 0.0 {
+            self.step(0.0)?;
+        }
+        Ok(())
+    }
 }
 
-/// The 0.5 Hz +-100 V loop, repeated until the loop closes on itself (the mean deflection at
-/// the two zero crossings changes by less than 1 nm over three periods), then fitted.
-pub fn identify_hysteresis(
-    b: &mut dyn Backend,
-    cal: &Calibration,
-    tick_s: f64,
+/// Progress of a long step on stderr: a bar redrawn in place on a terminal, a line per 10 %
+/// otherwise (logs, CI).
+pub struct Progress {
+    what: &'static str,
+    total: usize,
+    last_decile: usize,
+    tty: bool,
+    quiet: bool,
+}
+
+impl Progress {
+    pub fn new(what: &'static str, total: usize, quiet: bool) -> Self {
+        // SAFETY: isatty only inspects the descriptor.
+        let tty = unsafe { libc::isatty(2) } == 1;
+        Progress {
+            what,
+            total: total.max(1),
+            last_decile: usize::MAX,
+            tty,
+            quiet,
+        }
+    }
+
+    pub fn update(&mut self, done: usize, note: &str) {
+        if self.quiet {
+            return;
+        }
+        let frac = done.min(self.total) as f64 / self.total as f64;
+        if self.tty {
+            let n = (frac * 30.0).round() as usize;
+            eprint!(
+                "\r{} [{}{}] {:>3.0} % {note}   ",
+                self.what,
+                "#".repeat(n),
+                "-".repeat(30 - n),
+                frac * 100.0
+            );
+            if done >= self.total {
+                eprintln!();
+            }
+        } else {
+            let decile = (frac * 10.0).floor() as usize;
+            if decile != self.last_decile {
+                self.last_decile = decile;
+                eprintln!("{}: {:.0} % {note}", self.what, frac * 100.0);
+            }
+        }
+        let _ = std::io::stderr().flush();
+    }
+}
+
+/// The 0.5 Hz loop at `amplitude_v`, repeated until it closes on itself (the quadrilateral's
+/// width changes by less than 1 nm over three periods), then fitted.
+pub fn identify_hysteresis<B: Backend>(
+    d: &mut Driver<B>,
     amplitude_v: f64,
     frequency_hz: f64,
+    quiet: bool,
 ) -> Result<Quadrilateral, String> {
-    let per_period = (1.0 / (frequency_hz * tick_s)).round() as usize;
+    const MAX_PERIODS: usize = 400;
+    let per_period = (1.0 / (frequency_hz * d.tick_s())).round() as usize;
     let w = 2.0 * PI * frequency_hz;
     let mut last = f64::INFINITY;
     let mut calm = 0;
-    for period in 1..=400 {
+    let mut progress = Progress::new("identify: hysteresis loop", 3, quiet);
+    for period in 1..=MAX_PERIODS {
         let (mut us, mut ys) = (
             Vec::with_capacity(per_period),
             Vec::with_capacity(per_period),
         );
-        drive(
-            b,
-            cal,
-            tick_s,
+        d.drive(
             per_period,
+            0.0,
             |t| amplitude_v * (w * t).sin(),
             |_, u, y| {
                 us.push(u);
@@ -96,63 +191,54 @@ pub fn identify_hysteresis(
             0
         };
         last = marker;
+        progress.update(calm, &format!("period {period}, width {marker:.4} um"));
         if calm >= 3 {
+            d.rest()?;
             return Ok(q);
         }
     }
-    Err("the hysteresis loop did not close within 400 periods".into())
+    Err(format!(
+        "the hysteresis loop did not close within {MAX_PERIODS} periods"
+    ))
 }
 
 /// One point of the swept sine: the fundamental of the response by correlation.
-fn response_at(
-    b: &mut dyn Backend,
-    cal: &Calibration,
-    tick_s: f64,
-    w: f64,
-    amp_v: f64,
-) -> Result<Complex, String> {
+fn response_at<B: Backend>(d: &mut Driver<B>, w: f64, amp_v: f64) -> Result<Complex, String> {
+    let h = d.tick_s();
     // Settle five time constants of the slowest mode (zeta ~ 2 %), then integrate whole periods.
-    let settle = (0.16 / tick_s) as usize;
-    let period_ticks = 2.0 * PI / w / tick_s;
-    let periods = ((0.05 / tick_s) / period_ticks).ceil().max(4.0);
+    let settle = (0.16 / h) as usize;
+    let period_ticks = 2.0 * PI / w / h;
+    let periods = ((0.05 / h) / period_ticks).ceil().max(4.0);
     let measure = (periods * period_ticks).round() as usize;
-    drive(
-        b,
-        cal,
-        tick_s,
-        settle,
-        |t| amp_v * (w * t).sin(),
-        |_, _, _| {},
-    )?;
-    let t0 = settle as f64 * tick_s;
-    let (mut re, mut im, mut mean) = (0.0, 0.0, 0.0);
+    d.drive(settle, 0.0, |t| amp_v * (w * t).sin(), |_, _, _| {})?;
+    let t0 = settle as f64 * h;
     let mut ys = Vec::with_capacity(measure);
-    drive(
-        b,
-        cal,
-        tick_s,
+    d.drive(
         measure,
-        |t| amp_v * (w * (t + t0)).sin(),
-        |t, _, y| ys.push((t + t0, y)),
+        t0,
+        |t| amp_v * (w * t).sin(),
+        |t, _, y| ys.push((t, y)),
     )?;
-    for (_, y) in &ys {
-        mean += y / ys.len() as f64;
-    }
+    let n = ys.len() as f64;
+    let mean = ys.iter().map(|(_, y)| y).sum::<f64>() / n;
+    let (mut re, mut im) = (0.0, 0.0);
     for (t, y) in &ys {
         re += (y - mean) * (w * t).sin();
         im += (y - mean) * (w * t).cos();
     }
-    let n = ys.len() as f64;
-    // Only the magnitude is used (peaks and bandwidths), so the tick's delay is not removed.
+    // Only the magnitude is used (peaks, bandwidths, the antiresonance), so the tick's delay
+    // is not removed.
     Ok(Complex::new(2.0 * re / n, 2.0 * im / n) / amp_v)
 }
 
 /// Largest damping ratio the -3 dB method accepts as a structural mode.
 pub const MAX_MODE_ZETA: f64 = 0.2;
 
-/// Peaks of |D| and their -3 dB bandwidths: zeta = (w2 - w1) / (2 w_peak).
+/// Peaks of |D| and their -3 dB bandwidths: zeta = (w2 - w1) / (2 w_peak). A local maximum
+/// inside the -3 dB band of a higher peak is that peak's noise, not another mode.
 pub fn modes_from_response(ws: &[f64], mag: &[f64]) -> Vec<PoleMode> {
-    let mut out = Vec::new();
+    // (peak magnitude, band low, band high, mode)
+    let mut found: Vec<(f64, f64, f64, PoleMode)> = Vec::new();
     for i in 1..ws.len() - 1 {
         if mag[i] > mag[i - 1] && mag[i] >= mag[i + 1] {
             let half = mag[i] / 2f64.sqrt();
@@ -173,105 +259,227 @@ pub fn modes_from_response(ws: &[f64], mag: &[f64]) -> Vec<PoleMode> {
                 // Only lightly damped resonances are structural modes; a broad bump is noise
                 // (where the F(s) compensation amplifies the sensor's quantization).
                 if zeta < MAX_MODE_ZETA {
-                    out.push(PoleMode {
+                    let mode = PoleMode {
                         wn_rad_s: ws[i] / (1.0 - 2.0 * zeta * zeta).sqrt(),
                         zeta,
-                    });
+                    };
+                    found.push((mag[i], w1, w2, mode));
                 }
             }
         }
     }
-    out
+    let kept: Vec<PoleMode> = found
+        .iter()
+        .filter(|(m, _, _, p)| {
+            !found
+                .iter()
+                .any(|(m2, lo, hi, _)| m2 > m && p.wn_rad_s > *lo && p.wn_rad_s < *hi)
+        })
+        .map(|f| f.3)
+        .collect();
+    kept
+}
+
+/// The modal gain k2 of eq (4) from the antiresonance `wa` between the modes `w1 < w2` (the
+/// undamped D vanishes there) with k1 = 1 - k2: the paper's way of fixing k1 and k2.
+pub fn modal_gain_from_antiresonance(w1: f64, w2: f64, wa: f64) -> f64 {
+    let x = wa * wa;
+    (1.0 - x / (w2 * w2)) / (x / (w1 * w1) - x / (w2 * w2))
 }
 
 pub struct ModalIdentification {
+    /// The resonances by the paper's -3 dB method.
     pub modes: Vec<PoleMode>,
+    /// The deepest minimum of |D| between the first two modes (rad/s).
+    pub antiresonance_rad_s: Option<f64>,
+    /// The two modes and the second's modal gain, refined by the joint least-squares fit of
+    /// |D| ([`fit_modes`]), when two modes were found.
+    pub fitted: Option<(PoleMode, PoleMode, f64)>,
     pub static_gain_um_v: f64,
 }
 
+/// |D(jw)| of two modal terms with gains 1 - k2 and k2.
+fn modal_magnitude(m1: &PoleMode, m2: &PoleMode, k2: f64, w: f64) -> f64 {
+    let term = |m: &PoleMode, k: f64| {
+        let x = w / m.wn_rad_s;
+        Complex::new(k, 0.0) / Complex::new(1.0 - x * x, 2.0 * m.zeta * x)
+    };
+    (term(m1, 1.0 - k2) + term(m2, k2)).norm()
+}
+
+/// Refines two modes and the modal gain together: the least-squares fit of the measured |D|
+/// (log magnitude) by Nelder-Mead, started from the -3 dB estimates. The -3 dB method is biased
+/// where a mode sits next to an antiresonance (mode 1 here); the joint fit is not.
+pub fn fit_modes(
+    m1: &PoleMode,
+    m2: &PoleMode,
+    ws: &[f64],
+    mag: &[f64],
+) -> (PoleMode, PoleMode, f64) {
+    let unpack = |p: &[f64]| {
+        (
+            PoleMode {
+                wn_rad_s: p[0].exp(),
+                zeta: p[1].exp(),
+            },
+            PoleMode {
+                wn_rad_s: p[2].exp(),
+                zeta: p[3].exp(),
+            },
+            1.0 / (1.0 + (-p[4]).exp()),
+        )
+    };
+    let cost = |p: &[f64]| -> f64 {
+        let (a, b, k2) = unpack(p);
+        ws.iter()
+            .zip(mag)
+            .filter(|(_, m)| **m > 0.0)
+            .map(|(w, m)| (modal_magnitude(&a, &b, k2, *w).ln() - m.ln()).powi(2))
+            .sum()
+    };
+    // Start from the -3 dB modes and an even split of the gain (logit 0).
+    let x0 = [
+        m1.wn_rad_s.ln(),
+        m1.zeta.ln(),
+        m2.wn_rad_s.ln(),
+        m2.zeta.ln(),
+        0.0,
+    ];
+    let (best, _) = microgrip_control::optimize::nelder_mead(
+        cost,
+        &x0,
+        &[0.02, 0.3, 0.02, 0.3, 1.0],
+        1e-12,
+        4000,
+    );
+    unpack(&best)
+}
+
+impl ModalIdentification {
+    /// The identified D(s) (two modes and their fitted gains), if both modes were found.
+    pub fn dynamics(&self) -> Option<Dynamics> {
+        let (m1, m2, k2) = self.fitted.as_ref()?;
+        let k2 = *k2;
+        let d = Dynamics::Modal([
+            ModalTerm {
+                gain: 1.0 - k2,
+                wn_rad_s: m1.wn_rad_s,
+                zeta: m1.zeta,
+            },
+            ModalTerm {
+                gain: k2,
+                wn_rad_s: m2.wn_rad_s,
+                zeta: m2.zeta,
+            },
+        ]);
+        d.validate().ok().map(|_| d)
+    }
+}
+
 /// Swept sine of small amplitude (hysteresis negligible), F(s) compensated (its components
-/// are known), peaks and -3 dB bandwidths of |D|.
-pub fn identify_modes(
-    b: &mut dyn Backend,
-    cal: &Calibration,
-    tick_s: f64,
+/// are known), peaks and -3 dB bandwidths of |D|, then the antiresonance between them.
+/// `coarse_points` log-spaced frequencies from 600 to 10^4 rad/s (120 by default), refined
+/// around each peak and dip.
+pub fn identify_modes<B: Backend>(
+    d: &mut Driver<B>,
     amp_v: f64,
+    coarse_points: usize,
+    quiet: bool,
 ) -> Result<ModalIdentification, String> {
     let f = filter_tf();
-    let dc =
-        response_at(b, cal, tick_s, 2.0 * PI * 5.0, amp_v)?.norm() / f.freq(2.0 * PI * 5.0).norm();
-    // 600 .. 10^4 rad/s holds both modes; above it F(s) attenuates the response into the noise.
-    let mut ws: Vec<f64> = (0..120)
-        .map(|i| 600.0 * (10_000.0f64 / 600.0).powf(i as f64 / 119.0))
+    let w_dc = 2.0 * PI * 5.0;
+    let dc = response_at(d, w_dc, amp_v)?.norm() / f.freq(w_dc).norm();
+    let mut ws: Vec<f64> = (0..coarse_points)
+        .map(|i| 600.0 * (10_000.0f64 / 600.0).powf(i as f64 / (coarse_points - 1) as f64))
         .collect();
+    let fine_per_feature = 60;
+    // Two peaks and one dip refined: the bar's total is known up front.
+    let total = coarse_points + 3 * (fine_per_feature + 1);
+    let mut progress = Progress::new("identify: swept sine", total, quiet);
+    let mut done = 0;
+    let mut measure = |d: &mut Driver<B>, w: f64, done: &mut usize| -> Result<f64, String> {
+        let r = response_at(d, w, amp_v).map(|r| (r / f.freq(w)).norm() / dc);
+        *done += 1;
+        progress.update(*done, &format!("{w:.0} rad/s"));
+        r
+    };
     let coarse: Vec<f64> = ws
         .iter()
-        .map(|&w| response_at(b, cal, tick_s, w, amp_v).map(|r| (r / f.freq(w)).norm()))
+        .map(|&w| measure(d, w, &mut done))
         .collect::<Result<_, _>>()?;
-    // Refine around each coarse peak with a linear grid.
-    let mut fine = Vec::new();
-    for i in 1..ws.len() - 1 {
-        if coarse[i] > coarse[i - 1] && coarse[i] >= coarse[i + 1] {
-            let (lo, hi) = (ws[i - 1], ws[i + 1]);
-            fine.extend((0..=60).map(|k| lo + (hi - lo) * k as f64 / 60.0));
-        }
+    // Refine around each coarse peak, and around the dip between the first two peaks.
+    let peaks: Vec<usize> = (1..ws.len() - 1)
+        .filter(|&i| coarse[i] > coarse[i - 1] && coarse[i] >= coarse[i + 1])
+        .collect();
+    let mut features = peaks.clone();
+    if peaks.len() >= 2 {
+        let dip = (peaks[0]..=peaks[1])
+            .min_by(|&a, &b| coarse[a].total_cmp(&coarse[b]))
+            .expect("non-empty");
+        features.push(dip);
     }
-    ws.extend(fine);
-    ws.sort_by(|a, b| a.partial_cmp(b).unwrap());
-    ws.dedup();
-    let mag: Vec<f64> = ws
-        .iter()
-        .map(|&w| response_at(b, cal, tick_s, w, amp_v).map(|r| (r / f.freq(w)).norm() / dc))
-        .collect::<Result<_, _>>()?;
+    let mut fine = Vec::new();
+    for i in features {
+        let (lo, hi) = (ws[i - 1], ws[(i + 1).min(ws.len() - 1)]);
+        fine.extend(
+            (0..=fine_per_feature).map(|k| lo + (hi - lo) * k as f64 / fine_per_feature as f64),
+        );
+    }
+    let mut all: Vec<(f64, f64)> = ws.iter().copied().zip(coarse.iter().copied()).collect();
+    for w in fine {
+        all.push((w, measure(d, w, &mut done)?));
+    }
+    progress.update(total, "done");
+    all.sort_by(|a, b| a.0.total_cmp(&b.0));
+    all.dedup_by(|a, b| a.0 == b.0);
+    ws = all.iter().map(|p| p.0).collect();
+    let mag: Vec<f64> = all.iter().map(|p| p.1).collect();
+    let modes = modes_from_response(&ws, &mag);
+    let antiresonance_rad_s = if modes.len() >= 2 {
+        ws.iter()
+            .zip(&mag)
+            .filter(|(w, _)| **w > modes[0].wn_rad_s && **w < modes[1].wn_rad_s)
+            .min_by(|a, b| a.1.total_cmp(b.1))
+            .map(|(w, _)| *w)
+    } else {
+        None
+    };
+    let fitted = (modes.len() >= 2).then(|| fit_modes(&modes[0], &modes[1], &ws, &mag));
+    d.rest()?;
     Ok(ModalIdentification {
-        modes: modes_from_response(&ws, &mag),
+        modes,
+        antiresonance_rad_s,
+        fitted,
         static_gain_um_v: dc,
     })
 }
 
-pub fn run(setup: &DesignSetup) -> Result<(), String> {
-    let mut cfg = microgrip_config::Config::embedded_default();
-    // The plant as the setup describes it, creep and noise as configured.
-    for a in &mut cfg.plant.arms {
-        a.variant = setup.variant;
-        a.coleman = microgrip_plant_sim::coleman::ColemanParams::paper(setup.coleman);
-    }
-    let cal = Calibration::of(&cfg, 0);
-    let mut backend = SimBackend::new(cfg.plant);
-    println!(
-        "identification against the simulated plant (backend {}), left arm",
-        backend.name()
-    );
-    let q = identify_hysteresis(&mut backend, &cal, cfg.tick_s, 100.0, 0.5)?;
-    println!(
-        "hysteresis, 0.5 Hz +-100 V, stationary after {} periods:",
-        q.periods
-    );
-    println!(
-        "  alpha_M {:.4}  alpha_m {:.4}  alpha0 {:.4} [paper 0.0640]  alphaE {:.4} [paper 0.0122] um/V",
-        q.alpha_max_um_v, q.alpha_min_um_v, q.alpha0_um_v, q.alpha_e_um_v
-    );
-    let mut backend = SimBackend::new(cfg.plant);
-    let m = identify_modes(&mut backend, &cal, cfg.tick_s, 2.0)?;
-    let configured = microgrip_control::analysis::oscillatory_modes(&d_tf(setup.variant).poles());
-    println!(
-        "swept sine, +-2 V, F(s) compensated: small-signal static gain {:.4} um/V",
-        m.static_gain_um_v
-    );
-    println!(
-        "  {:<8} {:>14} {:>14} {:>10} {:>10}",
-        "mode", "wn fitted", "wn configured", "zeta fit", "zeta cfg"
-    );
-    for (i, fit) in m.modes.iter().enumerate() {
-        let c = configured.get(i);
-        println!(
-            "  {:<8} {:>10.1} rad/s {:>8.1} rad/s {:>9.2} % {:>9.2} %",
-            i + 1,
-            fit.wn_rad_s,
-            c.map(|c| c.wn_rad_s).unwrap_or(f64::NAN),
-            fit.zeta * 100.0,
-            c.map(|c| c.zeta * 100.0).unwrap_or(f64::NAN)
-        );
-    }
-    Ok(())
+/// The RON fragment of the fitted design model, to paste into `controller: (..)`.
+pub fn ron_fragment(
+    header: &str,
+    q: &Quadrilateral,
+    m: &ModalIdentification,
+) -> Result<String, String> {
+    let dyn_ = m.dynamics().ok_or_else(|| {
+        format!(
+            "the swept sine did not find two lightly damped modes and an antiresonance ({} modes)",
+            m.modes.len()
+        )
+    })?;
+    let Dynamics::Modal([m1, m2]) = dyn_ else {
+        unreachable!("identification gives the modal form")
+    };
+    let term = |t: &ModalTerm| {
+        format!(
+            "        (gain: {:.4}, wn_rad_s: {:.1}, zeta: {:.4}),\n",
+            t.gain, t.wn_rad_s, t.zeta
+        )
+    };
+    Ok(format!(
+        "{header}// Paste into the `controller: (..)` section of the config.\nalpha0_um_v: {:.4},\nalpha_e_um_v: {:.4},\ndynamics: Modal([\n{}{}]),\n",
+        q.alpha0_um_v,
+        q.alpha_e_um_v,
+        term(&m1),
+        term(&m2)
+    ))
 }

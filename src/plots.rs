@@ -27,7 +27,7 @@ fn db(z: Complex) -> f64 {
 /// Bode magnitude and phase of G, G_d and the HAC/LAC loop (Figs. 9 and 17).
 fn bode(s: &DesignSetup) -> [Plot; 2] {
     let ws = logspace(10.0, 6.0e4, 1500);
-    let g = plant_tf(s.alpha0_um_v, s.variant);
+    let g = plant_tf(s.alpha0_um_v, &s.dynamics);
     let k = s.ppf.tf();
     let l = hac_lac_loop(s, s.alpha0_um_v);
     let gd = |w: f64| g.freq(w) / (Complex::new(1.0, 0.0) - k.freq(w) * g.freq(w));
@@ -90,7 +90,7 @@ fn bode(s: &DesignSetup) -> [Plot; 2] {
 
 /// Closed-loop poles of the PPF loop for g from 0 to 3x the chosen gain (Figs. 14, 15).
 fn locus(s: &DesignSetup) -> Plot {
-    let plant = microgrip_control::models::plant_ss(s.alpha0_um_v, s.variant);
+    let plant = microgrip_control::models::plant_ss(s.alpha0_um_v, &s.dynamics);
     let mut unit = s.ppf;
     unit.gain = 1.0;
     let gains: Vec<f64> = (0..=600)

@@ -11,10 +11,10 @@ use microgrip_plant_sim::arm::ArmPlant;
 /// the change at the switch tick, and the largest change in the 50 ticks after it).
 fn switch(from: Mode, to: Mode) -> (f64, f64, f64) {
     let cfg = Config::embedded_default();
-    let mut plant = ArmPlant::new(cfg.plant.arms[0]);
-    let mut c = ArmController::new(&cfg.arms[0]).unwrap();
-    let k_v = cfg.config.arms.left.sensor_v_per_um;
-    let gain = cfg.config.arms.left.amplifier_gain;
+    let mut plant = ArmPlant::new(cfg.sim_plant().unwrap().arms[0]);
+    let mut c = ArmController::new(&cfg.controller.arms[0]).unwrap();
+    let k_v = cfg.gripper.arms[0].physics.sensor_v_per_um;
+    let gain = cfg.gripper.arms[0].physics.amplifier_gain;
     c.switch_mode(from, 0.0, 0.0);
     let mut prev = 0.0;
     let mut moving_max = 0.0f64;
@@ -31,8 +31,7 @@ fn switch(from: Mode, to: Mode) -> (f64, f64, f64) {
     }
     // As the daemon's Tick::set_mode does: an integrating controller starts with the shaped
     // reference at the measurement, which then moves to the setpoint at the configured speed.
-    let mut shaper =
-        RateLimiter::new(2.5, cfg.config.controller.max_speed_um_s, cfg.tick_s).unwrap();
+    let mut shaper = RateLimiter::new(2.5, cfg.controller.max_speed_um_s, cfg.tick_s()).unwrap();
     if to.has_integral_action() {
         shaper.reset_to(y);
     }
@@ -88,12 +87,12 @@ fn a_switch_without_the_bumpless_start_would_jump() {
     // The check above can fail: switching HAC/LAC -> RST with the RST state left at zero (a
     // controller that never ran) jumps by volts.
     let cfg = Config::embedded_default();
-    let mut plant = ArmPlant::new(cfg.plant.arms[0]);
-    let mut hac = ArmController::new(&cfg.arms[0]).unwrap();
-    let mut rst_cold = ArmController::new(&cfg.arms[0]).unwrap();
+    let mut plant = ArmPlant::new(cfg.sim_plant().unwrap().arms[0]);
+    let mut hac = ArmController::new(&cfg.controller.arms[0]).unwrap();
+    let mut rst_cold = ArmController::new(&cfg.controller.arms[0]).unwrap();
     hac.switch_mode(Mode::HacLac, 0.0, 0.0);
     rst_cold.switch_mode(Mode::Rst, 0.0, 0.0);
-    let k_v = cfg.config.arms.left.sensor_v_per_um;
+    let k_v = cfg.gripper.arms[0].physics.sensor_v_per_um;
     let mut u = 0.0;
     let mut y = 0.0;
     for _ in 0..2000 {

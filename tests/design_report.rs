@@ -55,11 +55,7 @@ fn hac_lac_margins_match_the_conventions() {
 
 #[test]
 fn corrected_numerator_form_agrees() {
-    let r = report(&DesignSetup {
-        variant: PlantVariant::NCorrected,
-        ..DesignSetup::default()
-    })
-    .unwrap();
+    let r = report(&DesignSetup::default().with_variant(PlantVariant::NCorrected)).unwrap();
     near(
         "GM dB (N_c)",
         r.hac_lac.closed_loop.gain_margin_db.unwrap(),

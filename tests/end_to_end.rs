@@ -249,17 +249,17 @@ fn bad_commands_are_rejected_while_the_loop_keeps_controlling() {
     std::thread::sleep(Duration::from_millis(50));
     let after = g.state().unwrap();
     assert!(
-        after.tick > before.tick + 500,
+        after.sample.tick > before.sample.tick + 500,
         "the loop kept ticking: {} -> {}",
-        before.tick,
-        after.tick
+        before.sample.tick,
+        after.sample.tick
     );
-    assert_eq!(after.mode, Mode::HacLac as u8);
-    assert_eq!(after.fault, 0);
+    assert_eq!(after.sample.mode, Mode::HacLac as u8);
+    assert_eq!(after.sample.fault(), None);
     assert!(
-        (after.opening_um - 95.0).abs() < 0.05,
+        (after.sample.opening_um - 95.0).abs() < 0.05,
         "opening held: {}",
-        after.opening_um
+        after.sample.opening_um
     );
     assert!(after.commands_rejected >= 9, "{}", after.commands_rejected);
 }
@@ -269,7 +269,7 @@ fn sigterm_ramps_to_zero_volts_and_exits_zero() {
     let mut d = Daemon::start("term");
     let mut g = d.client();
     settle_at(&mut g, Mode::HacLac, 95.0);
-    let v0 = g.state().unwrap().left.command_v;
+    let v0 = g.state().unwrap().sample.left.command_v;
     assert!(v0 > 20.0, "{v0}");
     let sub = g.telemetry().unwrap();
     std::thread::sleep(Duration::from_millis(10));
@@ -310,11 +310,11 @@ fn sigkill_then_restart_works_and_clients_see_daemon_gone() {
     // The old client gets "daemon gone" from a command and from a wait, not a hang.
     let t = Instant::now();
     match g.set_opening_um(97.0) {
-        Err(ClientError::DaemonGone) => {}
+        Err(ClientError::DaemonGone(_)) => {}
         other => panic!("expected DaemonGone, got {other:?}"),
     }
     match g.next_state(Duration::from_secs(5)) {
-        Err(ClientError::DaemonGone) => {}
+        Err(ClientError::DaemonGone(_)) => {}
         other => panic!("expected DaemonGone, got {other:?}"),
     }
     assert!(t.elapsed() < Duration::from_secs(10));
@@ -342,7 +342,7 @@ fn a_second_daemon_with_the_same_name_refuses_to_start() {
     assert!(!out.status.success());
     assert!(err.contains("another microgripd already serves"), "{err}");
     // The first one is unaffected.
-    assert!(d.client().state().unwrap().tick > 0);
+    assert!(d.client().state().unwrap().sample.tick > 0);
 }
 
 #[test]
@@ -397,6 +397,7 @@ fn now_ns() -> u64 {
         tv_sec: 0,
         tv_nsec: 0,
     };
+    // SAFETY: writes one timespec through a valid pointer.
     unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }

@@ -1,60 +1,39 @@
-//! No controller or plant `step` allocates: a counting global allocator over many steps after
+//! No controller or plant step allocates: a counting global allocator over many steps after
 //! warm-up, in every controller mode and through mode switches.
 
+#[path = "common/counting_alloc.rs"]
+mod counting_alloc;
+
+use counting_alloc::{Counting, count, counting};
 use microgrip_config::Config;
 use microgrip_control::arm::{ArmController, Mode};
 use microgrip_plant_sim::gripper::GripperPlant;
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
-
-struct Counting;
-static ALLOCS: AtomicUsize = AtomicUsize::new(0);
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { System.dealloc(p, l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        ALLOCS.fetch_add(1, Ordering::Relaxed);
-        unsafe { System.realloc(p, l, n) }
-    }
-}
 
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
 #[test]
 fn controller_and_plant_steps_do_not_allocate() {
-    let cfg = Config::embedded_default();
-    let mut plant = GripperPlant::new(cfg.plant);
+    let spec = Config::embedded_default();
+    let mut plant = GripperPlant::new(*spec.sim_plant().unwrap());
     let mut ctrl = [
-        ArmController::new(&cfg.arms[0]).unwrap(),
-        ArmController::new(&cfg.arms[1]).unwrap(),
+        ArmController::new(&spec.controller.arms[0]).unwrap(),
+        ArmController::new(&spec.controller.arms[1]).unwrap(),
     ];
-    let cal = [
-        cfg.config.arms.left.sensor_v_per_um,
-        cfg.config.arms.right.sensor_v_per_um,
-    ];
-    let gain = [
-        cfg.config.arms.left.amplifier_gain,
-        cfg.config.arms.right.amplifier_gain,
-    ];
+    let arms = spec.gripper.arms;
     let tick = |plant: &mut GripperPlant, ctrl: &mut [ArmController; 2], r: f64| {
         let y = plant.read();
         let mut dac = [0.0; 2];
         for i in 0..2 {
-            dac[i] = ctrl[i].step(r, y[i].adc_v / cal[i]).command_v / gain[i];
+            dac[i] = arms[i].dac_v(ctrl[i].step(r, arms[i].deflection_um(y[i].adc_v)).command_v);
         }
         plant.write(dac);
     };
     for _ in 0..1000 {
         tick(&mut plant, &mut ctrl, 0.0);
     }
-    let before = ALLOCS.load(Ordering::Relaxed);
+    counting(true);
+    let before = count();
     let mut ticks = 0;
     for mode in [
         Mode::OpenLoop,
@@ -78,9 +57,11 @@ fn controller_and_plant_steps_do_not_allocate() {
     for _ in 0..200 {
         tick(&mut plant, &mut ctrl, 0.0);
     }
-    let allocs = ALLOCS.load(Ordering::Relaxed) - before;
-    assert_eq!(allocs, 0, "{allocs} allocations in {ticks} ticks");
+    let allocs = count() - before;
     // The counter does count: a Vec allocates.
     let v: Vec<u8> = Vec::with_capacity(16);
-    assert!(ALLOCS.load(Ordering::Relaxed) > before, "{}", v.capacity());
+    let counted = count() - before - allocs;
+    counting(false);
+    assert_eq!(allocs, 0, "{allocs} allocations in {ticks} ticks");
+    assert_eq!(counted, 1, "the counter saw the Vec ({})", v.capacity());
 }

@@ -122,8 +122,8 @@ fn soak_under_command_flood_with_a_killed_client() {
     );
     let rss_end = rss_kib(pid);
     let s1 = g.state().unwrap();
-    let elapsed_s = (s1.time_ns - s0.time_ns) as f64 / 1e9;
-    let periods = (s1.tick - s0.tick) + (s1.missed_periods - s0.missed_periods);
+    let elapsed_s = (s1.sample.time_ns - s0.sample.time_ns) as f64 / 1e9;
+    let periods = (s1.sample.tick - s0.sample.tick) + (s1.missed_periods - s0.missed_periods);
     let expected = elapsed_s * s1.rate_hz as f64;
     let rows = std::fs::read_to_string(&path).unwrap().lines().count() - 1;
     let _ = std::fs::remove_file(&path);
@@ -135,7 +135,7 @@ fn soak_under_command_flood_with_a_killed_client() {
         totals.0,
         totals.1,
         totals.2,
-        s1.tick - s0.tick,
+        s1.sample.tick - s0.sample.tick,
         s1.missed_periods - s0.missed_periods,
         rss_end as i64 - rss_warm as i64,
         s1.lateness_p50_ns as f64 / 1e3,
@@ -146,7 +146,7 @@ fn soak_under_command_flood_with_a_killed_client() {
         s1.samples_dropped,
         t0.elapsed().as_secs_f64()
     );
-    assert_eq!(s1.fault, 0, "valid traffic raised a fault");
+    assert_eq!(s1.sample.fault(), None, "valid traffic raised a fault");
     assert_eq!(s1.samples_dropped, 0, "the control thread dropped samples");
     // Every period is either a tick or a counted skip.
     assert!(

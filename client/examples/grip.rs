@@ -15,11 +15,11 @@ fn main() -> Result<(), ClientError> {
     let s = g.wait_settled(0.05, Duration::from_secs(2))?;
     println!(
         "settled at {:.3} um (tick {}), left arm {:.2} V",
-        s.opening_um, s.tick, s.left.command_v
+        s.sample.opening_um, s.sample.tick, s.sample.left.command_v
     );
     // A slower release: 500 um/s per arm.
     g.move_opening_um(100.0, 500.0)?;
     let s = g.wait_settled(0.05, Duration::from_secs(2))?;
-    println!("released to {:.3} um", s.opening_um);
+    println!("released to {:.3} um", s.sample.opening_um);
     Ok(())
 }

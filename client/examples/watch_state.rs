@@ -2,7 +2,8 @@
 //!
 //! cargo run --release -p microgrip-client --example watch_state [GRIPPER]
 
-use microgrip_client::{ClientError, Gripper, Mode};
+use microgrip_client::wire::mode_name;
+use microgrip_client::{ClientError, Gripper};
 use std::time::Duration;
 
 fn main() -> Result<(), ClientError> {
@@ -10,13 +11,14 @@ fn main() -> Result<(), ClientError> {
     let mut g = Gripper::connect(&name)?;
     for _ in 0..50 {
         let s = g.next_state(Duration::from_secs(1))?;
-        let mode = Mode::from_code(s.mode).map(Mode::name).unwrap_or("?");
+        let t = &s.sample;
+        let fault = t.fault().map_or("none".into(), |f| f.to_string());
         println!(
-            "tick {:>9}  {:<9} opening {:>8.3} um  real-time {}  missed {}  lateness p99 {:.1} us",
-            s.tick,
-            mode,
-            s.opening_um,
-            s.realtime,
+            "tick {:>9}  {:<9} fault {fault}  opening {:>8.3} um  real-time {}  missed {}  lateness p99 {:.1} us",
+            t.tick,
+            mode_name(t.mode),
+            t.opening_um,
+            s.realtime != 0,
             s.missed_periods,
             s.lateness_p99_ns as f64 / 1e3
         );

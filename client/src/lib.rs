@@ -11,75 +11,33 @@
 //! let ack = g.set_opening_um(95.0)?;          // symmetric: each arm closes 2.5 um
 //! println!("applied at tick {}", ack.effective_tick);
 //! let s = g.wait_settled(0.05, Duration::from_secs(1))?;
-//! println!("opening {:.3} um", s.opening_um);
+//! println!("opening {:.3} um", s.sample.opening_um);
 //! g.stop()?;                                  // ramp to 0 V, then off
 //! # Ok(())
 //! # }
 //! ```
 
-pub mod service;
-pub mod wire;
+pub mod error;
+pub mod ports;
 
-pub use service::{ConnectError, IpcError, TelemetrySubscriber};
-pub use wire::{
-    Command, Mode, Reason, Reply, State, TELEMETRY_BATCH, TelemetryBatch, TelemetrySample,
+pub use error::{ClientError, ConnectError, IpcError};
+pub use microgrip_wire as wire;
+pub use microgrip_wire::{
+    Arm, ArmSample, Command, CommandKind, Fault, FaultCode, Mode, Reason, Reply, Shaping, State,
+    TELEMETRY_BATCH, TelemetryBatch, TelemetrySample, WIRE_VERSION,
 };
+pub use ports::TelemetrySubscriber;
 
-use core::fmt;
-use service::ClientPorts;
+use ports::ClientPorts;
 use std::time::{Duration, Instant};
 
-/// How long a command may wait for the daemon's reply.
+/// How long a command may wait for the daemon's reply while the daemon is alive.
 pub const REPLY_TIMEOUT: Duration = Duration::from_secs(2);
-/// A state older than this, from a daemon whose process is gone, means the daemon is gone.
-pub const STALE_STATE: Duration = Duration::from_millis(500);
-
-/// Why an operation failed.
-#[derive(Debug, Clone, PartialEq)]
-pub enum ClientError {
-    /// No daemon serves this gripper name.
-    DaemonNotRunning(String),
-    /// The daemon stopped answering and its process is gone (killed or exited).
-    DaemonGone,
-    /// The daemon refused the command; the loop keeps controlling as before.
-    Rejected {
-        reason: Reason,
-    },
-    /// Nothing happened in time (the daemon is alive).
-    Timeout,
-    Ipc(IpcError),
-}
-
-impl fmt::Display for ClientError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            ClientError::DaemonNotRunning(n) => {
-                write!(f, "no microgripd is running for gripper {n:?}")
-            }
-            ClientError::DaemonGone => write!(f, "the daemon is gone (its process ended)"),
-            ClientError::Rejected { reason } => write!(f, "rejected: {}", reason.text()),
-            ClientError::Timeout => write!(f, "timed out"),
-            ClientError::Ipc(e) => write!(f, "{e}"),
-        }
-    }
-}
-
-impl std::error::Error for ClientError {}
-
-impl From<IpcError> for ClientError {
-    fn from(e: IpcError) -> Self {
-        ClientError::Ipc(e)
-    }
-}
-
-impl From<ConnectError> for ClientError {
-    fn from(e: ConnectError) -> Self {
-        match e {
-            ConnectError::DaemonNotRunning(n) => ClientError::DaemonNotRunning(n),
-            ConnectError::Ipc(e) => ClientError::Ipc(e),
-        }
-    }
-}
+/// The liveness bound: while its loop runs the daemon publishes a new state every IPC cycle
+/// (at most every few milliseconds even under load); no new state for this long means the
+/// daemon is gone (killed, exited, hung, stopped or a zombie), and every wait (a command in
+/// flight included) ends with [`ClientError::DaemonGone`] within this bound plus one poll.
+pub const LIVENESS_BOUND: Duration = Duration::from_millis(500);
 
 /// An accepted command.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -93,13 +51,8 @@ pub struct Gripper {
     ports: ClientPorts,
     next_id: u64,
     last: Option<State>,
-    last_seen: Instant,
-}
-
-fn process_alive(pid: u32) -> bool {
-    pid != 0
-        && (unsafe { libc::kill(pid as libc::pid_t, 0) } == 0
-            || std::io::Error::last_os_error().raw_os_error() != Some(libc::ESRCH))
+    /// When a state with a new `published_ns` last arrived (the daemon's heartbeat).
+    last_fresh: Instant,
 }
 
 impl Gripper {
@@ -110,7 +63,7 @@ impl Gripper {
             ports,
             next_id: 1,
             last: None,
-            last_seen: Instant::now(),
+            last_fresh: Instant::now(),
         };
         g.next_state(Duration::from_secs(2))?;
         Ok(g)
@@ -118,26 +71,29 @@ impl Gripper {
 
     fn refresh(&mut self) -> Result<Option<State>, ClientError> {
         if let Some(s) = self.ports.latest_state()? {
+            if self.last.is_none_or(|l| l.published_ns != s.published_ns) {
+                self.last_fresh = Instant::now();
+            }
             self.last = Some(s);
-            self.last_seen = Instant::now();
             return Ok(Some(s));
         }
         Ok(None)
     }
 
-    /// The daemon is gone when no state came for a while and its process no longer exists.
+    /// The daemon is gone when its heartbeat (new states) stopped for [`LIVENESS_BOUND`].
     fn check_alive(&self) -> Result<(), ClientError> {
-        if self.last_seen.elapsed() >= STALE_STATE {
-            match self.last {
-                Some(s) if !process_alive(s.daemon_pid) => return Err(ClientError::DaemonGone),
-                None => return Err(ClientError::Timeout),
-                _ => {}
-            }
+        let quiet = self.last_fresh.elapsed();
+        if quiet >= LIVENESS_BOUND {
+            return Err(ClientError::DaemonGone(format!(
+                "no new state for {} ms (liveness bound {} ms): the daemon was killed, exited, hangs or is stopped",
+                quiet.as_millis(),
+                LIVENESS_BOUND.as_millis()
+            )));
         }
         Ok(())
     }
 
-    /// The newest state (without waiting if one is already known).
+    /// The newest state (without waiting if one is already known and fresh).
     pub fn state(&mut self) -> Result<State, ClientError> {
         self.refresh()?;
         match self.last {
@@ -152,10 +108,10 @@ impl Gripper {
     /// Blocks until a state newer than the last one seen arrives.
     pub fn next_state(&mut self, timeout: Duration) -> Result<State, ClientError> {
         let start = Instant::now();
-        let seen = self.last.map(|s| s.tick);
+        let seen = self.last.map(|s| s.sample.tick);
         loop {
             if let Some(s) = self.refresh()?
-                && Some(s.tick) != seen
+                && Some(s.sample.tick) != seen
             {
                 return Ok(s);
             }
@@ -164,7 +120,7 @@ impl Gripper {
                 .checked_sub(start.elapsed())
                 .ok_or(ClientError::Timeout)?;
             self.ports
-                .wait_for_state_event(left.min(Duration::from_millis(100)))?;
+                .wait_for_state_event(left.min(Duration::from_millis(50)))?;
         }
     }
 
@@ -173,48 +129,41 @@ impl Gripper {
         self.next_id += 1;
         let pending = self.ports.send(c)?;
         let start = Instant::now();
+        let mut checked = Instant::now();
         loop {
             if let Some(r) = ClientPorts::receive_reply(&pending)? {
-                return if r.accepted {
-                    Ok(Ack {
-                        effective_tick: r.effective_tick,
-                    })
-                } else {
-                    Err(ClientError::Rejected {
-                        reason: Reason::from_code(r.reason),
-                    })
-                };
+                return r
+                    .outcome()
+                    .map(|effective_tick| Ack { effective_tick })
+                    .map_err(|reason| ClientError::Rejected { reason });
             }
-            if start.elapsed() > REPLY_TIMEOUT {
+            // The heartbeat, every few milliseconds: a dead daemon ends the wait within the
+            // liveness bound instead of the reply timeout.
+            if checked.elapsed() >= Duration::from_millis(5) {
                 self.refresh()?;
                 self.check_alive()?;
-                return match self.last {
-                    Some(s) if !process_alive(s.daemon_pid) => Err(ClientError::DaemonGone),
-                    _ => Err(ClientError::Timeout),
-                };
+                checked = Instant::now();
             }
-            // The daemon answers within a few of its IPC polls (250 us); sleep, don't spin.
+            if start.elapsed() > REPLY_TIMEOUT {
+                return Err(ClientError::Timeout);
+            }
             std::thread::sleep(Duration::from_micros(100));
         }
     }
 
     /// Symmetric grip: both arms move to (rest gap - opening) / 2 at the configured speed.
     pub fn set_opening_um(&mut self, opening_um: f64) -> Result<Ack, ClientError> {
-        self.command(Command {
-            kind: wire::kind::SET_OPENING,
-            opening_um,
-            ..Command::default()
-        })
+        self.move_opening_um(opening_um, 0.0)
     }
 
-    /// Like [`Gripper::set_opening_um`] with a reference speed (um/s, per arm).
+    /// Like [`Gripper::set_opening_um`] with a reference speed (um/s, per arm; 0 = maximum).
     pub fn move_opening_um(
         &mut self,
         opening_um: f64,
         speed_um_s: f64,
     ) -> Result<Ack, ClientError> {
         self.command(Command {
-            kind: wire::kind::SET_OPENING,
+            kind: CommandKind::SetOpening.code(),
             opening_um,
             speed_um_s,
             ..Command::default()
@@ -229,7 +178,7 @@ impl Gripper {
         speed_um_s: f64,
     ) -> Result<Ack, ClientError> {
         self.command(Command {
-            kind: wire::kind::SET_DEFLECTIONS,
+            kind: CommandKind::SetDeflections.code(),
             left_um,
             right_um,
             speed_um_s,
@@ -238,29 +187,30 @@ impl Gripper {
     }
 
     pub fn set_mode(&mut self, mode: Mode) -> Result<Ack, ClientError> {
-        self.set_mode_code(mode as u8)
+        self.set_mode_code(mode.code())
     }
 
     /// Sends a raw mode code (codes outside [`Mode`] are rejected by the daemon).
     pub fn set_mode_code(&mut self, code: u8) -> Result<Ack, ClientError> {
         self.command(Command {
-            kind: wire::kind::SET_MODE,
+            kind: CommandKind::SetMode.code(),
             mode: code,
             ..Command::default()
         })
     }
 
-    /// Ramps both outputs to 0 V, then mode off.
+    /// Ramps both outputs to 0 V, then mode off. A stop while stopping keeps the running ramp.
     pub fn stop(&mut self) -> Result<Ack, ClientError> {
         self.command(Command {
-            kind: wire::kind::STOP,
+            kind: CommandKind::Stop.code(),
             ..Command::default()
         })
     }
 
+    /// Clears a fault: the daemon stays in mode off at 0 V and accepts commands again.
     pub fn clear_fault(&mut self) -> Result<Ack, ClientError> {
         self.command(Command {
-            kind: wire::kind::CLEAR_FAULT,
+            kind: CommandKind::ClearFault.code(),
             ..Command::default()
         })
     }
@@ -285,9 +235,10 @@ impl Gripper {
                 .checked_sub(start.elapsed())
                 .ok_or(ClientError::Timeout)?;
             let s = self.next_state(left)?;
-            let shaped = s.left.reference_um == s.left.setpoint_um
-                && s.right.reference_um == s.right.setpoint_um;
-            if shaped && (s.opening_um - s.opening_setpoint_um).abs() <= tolerance_um {
+            let t = &s.sample;
+            let shaped = t.left.reference_um == t.left.setpoint_um
+                && t.right.reference_um == t.right.setpoint_um;
+            if shaped && (t.opening_um - t.opening_setpoint_um).abs() <= tolerance_um {
                 let since = *inside_since.get_or_insert_with(Instant::now);
                 if since.elapsed() >= HOLD {
                     return Ok(s);

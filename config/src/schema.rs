@@ -1,5 +1,9 @@
-//! The RON schema. Field names carry their units.
+//! The RON schema. Field names carry their units. What the gripper physically is (`gripper`)
+//! is apart from how it is reached (`backend`), so one gripper description serves the
+//! simulated plant, an emulated card and a real card alike.
 
+pub use microgrip_control::models::DynamicsConfig;
+pub use microgrip_plant_sim::config::{ConverterConfig, ObjectConfig, PlantModelConfig, SimConfig};
 use serde::{Deserialize, Serialize};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -7,8 +11,8 @@ use serde::{Deserialize, Serialize};
 pub struct Config {
     #[serde(rename = "loop")]
     pub loop_: LoopConfig,
+    pub gripper: GripperConfig,
     pub backend: BackendConfig,
-    pub arms: ArmsConfig,
     pub controller: ControllerConfig,
     pub ipc: IpcConfig,
     pub safety: SafetyConfig,
@@ -25,41 +29,13 @@ pub struct LoopConfig {
     pub require_realtime: bool,
 }
 
+/// The gripper as it physically is: geometry, sensors, amplifiers, and the limits the piezo
+/// must never see exceeded.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub enum BackendConfig {
-    /// The in-process simulated plant.
-    Sim(SimConfig),
-}
-
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct SimConfig {
-    /// D(s) variant: "modal", "n-corrected", "eq5-printed".
-    pub plant: String,
-    /// Eq (6) reading: "default", "as-printed".
-    pub coleman: String,
+pub struct GripperConfig {
+    /// Opening between the jaws with both arms at rest (um).
     pub rest_gap_um: f64,
-    pub creep_gain: f64,
-    pub sensor_noise_rms_um: f64,
-    pub seed: u64,
-    pub object: Option<ObjectConfig>,
-    pub dac_bits: u32,
-    pub dac_range_v: f64,
-    pub adc_bits: u32,
-    pub adc_range_v: f64,
-}
-
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ObjectConfig {
-    pub width_um: f64,
-    pub stiffness_n_per_um: f64,
-}
-
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ArmsConfig {
     pub left: ArmConfig,
     pub right: ArmConfig,
 }
@@ -82,13 +58,77 @@ pub struct ArmConfig {
     pub max_deflection_um: f64,
 }
 
+/// How the gripper is reached.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum BackendConfig {
+    /// The in-process simulated plant (the default).
+    Sim(SimConfig),
+    /// A DAQ card through Comedi (a real card, or the emulated one of `microgrip-card`).
+    Comedi(ComediConfig),
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ComediConfig {
+    /// The device node, e.g. "/dev/comedi0".
+    pub device: String,
+    /// The sensors: one channel per arm.
+    pub analog_input: ComediChannels,
+    /// The amplifier inputs: one channel per arm.
+    pub analog_output: ComediChannels,
+    pub calibration: CalibrationConfig,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ComediChannels {
+    pub subdevice: u32,
+    pub left_channel: u32,
+    pub right_channel: u32,
+    pub range: RangeConfig,
+    pub aref: ArefConfig,
+}
+
+/// A range of the device's table: by index, or the narrowest range that contains
+/// `[min_v, max_v]` (resolved at start against the device).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub enum RangeConfig {
+    Index(u32),
+    Volts(f64, f64),
+}
+
+/// The analog reference (`AREF_*`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum ArefConfig {
+    Ground,
+    Common,
+    Diff,
+    Other,
+}
+
+/// How codes become volts.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum CalibrationConfig {
+    /// The card's own: its soft-calibration file (the default path of `comedi_soft_calibrate`)
+    /// on a soft-calibrated board (start fails if there is none), the range table's linear
+    /// conversion on a hardware-calibrated one.
+    Auto,
+    /// The range table's linear conversion, whatever the board.
+    Linear,
+    /// A soft-calibration file at this path.
+    File(String),
+}
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ControllerConfig {
     /// "off", "open-loop", "ppf", "hac-lac", "rst".
     pub start_mode: String,
+    /// The design model's static gain and its uncertainty radius (eqs 8-10).
     pub alpha0_um_v: f64,
     pub alpha_e_um_v: f64,
+    /// The design model's D(s): `Paper("modal")` or identified `Modal([..])`.
+    pub dynamics: DynamicsConfig,
     pub ppf: PpfConfig,
     pub hac: HacConfig,
     pub rst: RstConfig,

@@ -1,18 +1,19 @@
-//! Validation: every check names the field and the problem, and the derived runtime
-//! parameters are built here, once, so the daemon never sees an inconsistent config.
+//! Validation: every check names the field and the problem, and the runtime parameters are
+//! derived here, once, into a [`Spec`]: the daemon's only source of configuration.
 
 use crate::schema::*;
 use core::fmt;
 use microgrip_control::analysis::is_stable_continuous;
 use microgrip_control::arm::{ArmControllerParams, Mode};
 use microgrip_control::bezout::{RstDesign, design_rst};
+use microgrip_control::check::{Checker, FieldError};
 use microgrip_control::models::{
-    HacParams, PlantVariant, PpfParams, damped_plant_ss, hac_lac_closed_loop_ss, plant_tf,
+    Dynamics, HacParams, PpfParams, damped_plant_ss, hac_lac_closed_loop_ss, plant_tf,
 };
 use microgrip_control::runtime::OutputLimits;
-use microgrip_plant_sim::arm::{ArmPlantParams, Converter};
-use microgrip_plant_sim::coleman::{ColemanParams, ColemanReading};
-use microgrip_plant_sim::gripper::{ContactObject, GripperPlantParams, MAX_CONTACT_LOOP_GAIN};
+use microgrip_plant_sim::config::ArmPhysics;
+use microgrip_plant_sim::gripper::GripperPlantParams;
+use microgrip_wire::services::check_gripper_name;
 
 /// A configuration problem: which file, which field (dotted path), what is wrong.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -34,340 +35,548 @@ impl fmt::Display for ConfigError {
 
 impl std::error::Error for ConfigError {}
 
-/// A configuration that passed every check, with its derived runtime parameters.
-#[derive(Clone, Debug)]
-pub struct ValidConfig {
-    pub config: Config,
-    pub origin: String,
+impl ConfigError {
+    pub fn at(file: &str, e: FieldError) -> ConfigError {
+        ConfigError {
+            file: file.to_string(),
+            field: e.field,
+            problem: e.problem,
+        }
+    }
+}
+
+/// The loop's timing and real-time set-up.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LoopSpec {
+    pub rate_hz: u32,
+    pub period_ns: i64,
     pub tick_s: f64,
+    pub cpu: u32,
+    pub sched_fifo_priority: u8,
+    pub spin_ns: i64,
+    pub max_consecutive_overruns: u32,
+    pub require_realtime: bool,
+}
+
+/// One arm: its physics (sensor, amplifier) and its limits.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ArmSpec {
+    pub physics: ArmPhysics,
+    pub limits: OutputLimits,
+    pub min_deflection_um: f64,
+    pub max_deflection_um: f64,
+}
+
+impl ArmSpec {
+    /// Measured volts at the card's input -> deflection (um).
+    #[inline(always)]
+    pub fn deflection_um(&self, adc_v: f64) -> f64 {
+        (adc_v - self.physics.sensor_offset_v) / self.physics.sensor_v_per_um
+    }
+
+    /// Piezo volts -> volts at the card's output.
+    #[inline(always)]
+    pub fn dac_v(&self, piezo_v: f64) -> f64 {
+        piezo_v / self.physics.amplifier_gain
+    }
+}
+
+/// The gripper: geometry and both arms.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GripperSpec {
+    pub rest_gap_um: f64,
+    pub arms: [ArmSpec; 2],
+}
+
+impl GripperSpec {
+    /// The opening between the jaws for the arms' inward deflections: the one place this
+    /// geometry is written.
+    #[inline(always)]
+    pub fn opening_um(&self, deflections_um: [f64; 2]) -> f64 {
+        self.rest_gap_um - deflections_um[0] - deflections_um[1]
+    }
+
+    /// The symmetric deflections that give `opening_um`.
+    pub fn deflections_for(&self, opening_um: f64) -> [f64; 2] {
+        let d = (self.rest_gap_um - opening_um) / 2.0;
+        [d, d]
+    }
+}
+
+/// How the gripper is reached, validated. (Built once at start; the size difference between
+/// the variants costs nothing.)
+#[derive(Clone, Debug)]
+#[allow(clippy::large_enum_variant)]
+pub enum BackendSpec {
+    Sim(GripperPlantParams),
+    Comedi(ComediSpec),
+}
+
+impl BackendSpec {
+    pub fn name(&self) -> &'static str {
+        match self {
+            BackendSpec::Sim(_) => "sim",
+            BackendSpec::Comedi(_) => "comedi",
+        }
+    }
+}
+
+/// A Comedi range as asked for (resolved against the device at start).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum RangeSelect {
+    Index(u32),
+    /// The narrowest range containing `[min_v, max_v]`.
+    Volts(f64, f64),
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ChannelsSpec {
+    /// The config section, for messages (`backend.Comedi.analog_input`).
+    pub field: &'static str,
+    pub subdevice: u32,
+    pub channels: [u32; 2],
+    pub range: RangeSelect,
+    /// `AREF_*` value.
+    pub aref: u32,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub enum CalibrationSpec {
+    Auto,
+    Linear,
+    File(String),
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct ComediSpec {
+    pub device: String,
+    pub analog_input: ChannelsSpec,
+    pub analog_output: ChannelsSpec,
+    pub calibration: CalibrationSpec,
+}
+
+/// The controllers of both arms and their design model.
+#[derive(Clone, Debug)]
+pub struct ControllerSpec {
     pub start_mode: Mode,
-    pub variant: PlantVariant,
-    pub coleman: ColemanReading,
+    pub dynamics: Dynamics,
+    pub alpha0_um_v: f64,
+    pub alpha_e_um_v: f64,
     pub ppf: PpfParams,
     pub hac: HacParams,
     pub rst: RstDesign,
     pub arms: [ArmControllerParams; 2],
-    pub plant: GripperPlantParams,
+    pub max_speed_um_s: f64,
 }
 
-struct Checker<'a> {
-    file: &'a str,
+#[derive(Clone, Debug, PartialEq)]
+pub struct IpcSpec {
+    pub name: String,
 }
 
-impl Checker<'_> {
-    fn err(&self, field: &str, problem: impl Into<String>) -> ConfigError {
-        ConfigError {
-            file: self.file.to_string(),
-            field: field.to_string(),
-            problem: problem.into(),
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SafetySpec {
+    pub sensor_min_v: f64,
+    pub sensor_max_v: f64,
+    pub stale_sample_limit: u32,
+    pub stop_ramp_ticks: u64,
+}
+
+/// A configuration that passed every check, with everything derived from it.
+#[derive(Clone, Debug)]
+pub struct Spec {
+    /// The file it came from (for messages).
+    pub origin: String,
+    /// The configuration as written.
+    pub config: Config,
+    pub loop_: LoopSpec,
+    pub gripper: GripperSpec,
+    pub backend: BackendSpec,
+    pub controller: ControllerSpec,
+    pub ipc: IpcSpec,
+    pub safety: SafetySpec,
+}
+
+impl Spec {
+    pub fn tick_s(&self) -> f64 {
+        self.loop_.tick_s
+    }
+
+    /// The simulated plant, when the backend is the simulation.
+    pub fn sim_plant(&self) -> Option<&GripperPlantParams> {
+        match &self.backend {
+            BackendSpec::Sim(p) => Some(p),
+            BackendSpec::Comedi(_) => None,
         }
     }
 
-    fn range(&self, field: &str, v: f64, lo: f64, hi: f64, unit: &str) -> Result<f64, ConfigError> {
-        if v.is_finite() && v >= lo && v <= hi {
-            Ok(v)
-        } else {
-            Err(self.err(field, format!("{v} {unit} is outside [{lo}, {hi}] {unit}")))
-        }
-    }
-
-    fn positive(&self, field: &str, v: f64, unit: &str) -> Result<f64, ConfigError> {
-        if v.is_finite() && v > 0.0 {
-            Ok(v)
-        } else {
-            Err(self.err(field, format!("{v} {unit} must be finite and > 0")))
-        }
+    /// The same spec serving another gripper name (only the name is checked again).
+    pub fn with_name(mut self, name: &str, origin: &str) -> Result<Spec, ConfigError> {
+        check_gripper_name(name).map_err(|problem| ConfigError {
+            file: origin.to_string(),
+            field: "ipc.name".into(),
+            problem,
+        })?;
+        self.ipc.name = name.to_string();
+        self.config.ipc.name = name.to_string();
+        self.origin = origin.to_string();
+        Ok(self)
     }
 }
 
-fn arm_limits(
-    c: &Checker,
-    name: &str,
-    a: &ArmConfig,
-    dac_range_v: f64,
-    tick_s: f64,
-) -> Result<OutputLimits, ConfigError> {
-    let f = |s: &str| format!("arms.{name}.{s}");
-    c.positive(&f("sensor_v_per_um"), a.sensor_v_per_um, "V/um")?;
-    c.range(&f("sensor_offset_v"), a.sensor_offset_v, -10.0, 10.0, "V")?;
-    c.positive(&f("amplifier_gain"), a.amplifier_gain, "V/V")?;
-    c.positive(&f("amplifier_max_v"), a.amplifier_max_v, "V")?;
-    let reach = a.amplifier_max_v.min(a.amplifier_gain * dac_range_v);
+fn arm(c: &Checker, a: &ArmConfig, tick_s: f64) -> Result<ArmSpec, FieldError> {
+    c.range("sensor_v_per_um", a.sensor_v_per_um, 1e-3, 100.0, "V/um")?;
+    c.range("sensor_offset_v", a.sensor_offset_v, -10.0, 10.0, "V")?;
+    c.range("amplifier_gain", a.amplifier_gain, 0.1, 1000.0, "V/V")?;
+    c.range("amplifier_max_v", a.amplifier_max_v, 1.0, 1000.0, "V")?;
     c.range(
-        &f("max_v"),
+        "max_v",
         a.max_v,
         0.0,
-        reach,
-        "V (the amplifier's reach)",
+        a.amplifier_max_v,
+        "V (0 to the amplifier's maximum)",
     )?;
     c.range(
-        &f("min_v"),
+        "min_v",
         a.min_v,
-        -reach,
+        -a.amplifier_max_v,
         0.0,
-        "V (the amplifier's reach)",
+        "V (the amplifier's minimum to 0)",
     )?;
     if a.max_v <= a.min_v {
-        return Err(c.err(&f("max_v"), "must be above min_v"));
+        return Err(c.err("max_v", "must be above min_v"));
     }
-    c.positive(&f("slew_v_per_s"), a.slew_v_per_s, "V/s")?;
+    c.range("slew_v_per_s", a.slew_v_per_s, 1.0, 1e7, "V/s")?;
+    c.range("min_deflection_um", a.min_deflection_um, -50.0, 0.0, "um")?;
+    c.range("max_deflection_um", a.max_deflection_um, 0.0, 50.0, "um")?;
+    let limits = OutputLimits::new(a.min_v, a.max_v, a.slew_v_per_s, tick_s)
+        .map_err(|e| c.err("min_v", e.to_string()))?;
+    Ok(ArmSpec {
+        physics: ArmPhysics {
+            sensor_v_per_um: a.sensor_v_per_um,
+            sensor_offset_v: a.sensor_offset_v,
+            amplifier_gain: a.amplifier_gain,
+            amplifier_max_v: a.amplifier_max_v,
+        },
+        limits,
+        min_deflection_um: a.min_deflection_um,
+        max_deflection_um: a.max_deflection_um,
+    })
+}
+
+fn channels(
+    c: &Checker,
+    field: &'static str,
+    ch: &ComediChannels,
+) -> Result<ChannelsSpec, FieldError> {
+    let c = c.sub(field.rsplit('.').next().unwrap_or(field));
+    if ch.left_channel == ch.right_channel {
+        return Err(c.err("right_channel", "both arms use the same channel"));
+    }
+    let range = match ch.range {
+        RangeConfig::Index(i) => RangeSelect::Index(i),
+        RangeConfig::Volts(lo, hi) => {
+            if !(lo.is_finite() && hi.is_finite() && lo < hi && lo.abs() <= 1e3 && hi.abs() <= 1e3)
+            {
+                return Err(c.err(
+                    "range",
+                    format!(
+                        "Volts({lo}, {hi}) must have min < max, both finite and within +-1000 V"
+                    ),
+                ));
+            }
+            RangeSelect::Volts(lo, hi)
+        }
+    };
+    use microgrip_plant_sim::comedi_abi::*;
+    let aref = match ch.aref {
+        ArefConfig::Ground => AREF_GROUND,
+        ArefConfig::Common => AREF_COMMON,
+        ArefConfig::Diff => AREF_DIFF,
+        ArefConfig::Other => AREF_OTHER,
+    };
+    Ok(ChannelsSpec {
+        field,
+        subdevice: ch.subdevice,
+        channels: [ch.left_channel, ch.right_channel],
+        range,
+        aref,
+    })
+}
+
+fn comedi(c: &Checker, k: &ComediConfig) -> Result<ComediSpec, FieldError> {
+    if !k.device.starts_with('/') || k.device.len() > 200 || k.device.contains('\0') {
+        return Err(c.err("device", "must be an absolute path of at most 200 bytes"));
+    }
+    let calibration = match &k.calibration {
+        CalibrationConfig::Auto => CalibrationSpec::Auto,
+        CalibrationConfig::Linear => CalibrationSpec::Linear,
+        CalibrationConfig::File(p) => {
+            if !p.starts_with('/') || p.contains('\0') {
+                return Err(c.err("calibration", "File(..) needs an absolute path"));
+            }
+            CalibrationSpec::File(p.clone())
+        }
+    };
+    Ok(ComediSpec {
+        device: k.device.clone(),
+        analog_input: channels(c, "backend.Comedi.analog_input", &k.analog_input)?,
+        analog_output: channels(c, "backend.Comedi.analog_output", &k.analog_output)?,
+        calibration,
+    })
+}
+
+fn controller(
+    c: &Checker,
+    k: &ControllerConfig,
+    gripper: &GripperSpec,
+    tick_s: f64,
+) -> Result<ControllerSpec, FieldError> {
+    let start_mode: Mode = k
+        .start_mode
+        .parse()
+        .map_err(|e: String| c.err("start_mode", e))?;
+    let dynamics = k.dynamics.build(&c.sub("dynamics"))?;
+    c.range("alpha0_um_v", k.alpha0_um_v, 1e-3, 10.0, "um/V")?;
     c.range(
-        &f("min_deflection_um"),
-        a.min_deflection_um,
-        -50.0,
+        "alpha_e_um_v",
+        k.alpha_e_um_v,
         0.0,
-        "um",
+        k.alpha0_um_v * 0.99,
+        "um/V (below alpha0)",
     )?;
-    c.range(
-        &f("max_deflection_um"),
-        a.max_deflection_um,
-        0.0,
-        50.0,
-        "um",
-    )?;
-    OutputLimits::new(a.min_v, a.max_v, a.slew_v_per_s, tick_s)
-        .map_err(|e| c.err(&f("min_v"), e.to_string()))
+    let ppf = PpfParams {
+        gain: k.ppf.gain,
+        wf_rad_s: k.ppf.wf_rad_s,
+        zeta: k.ppf.zeta,
+    };
+    ppf.validate().map_err(|e| c.err("ppf", e.to_string()))?;
+    let hac = HacParams {
+        gain_per_s: k.hac.gain_per_s,
+        lead_s: k.hac.lead_s,
+        lag_s: k.hac.lag_s,
+    };
+    hac.validate().map_err(|e| c.err("hac", e.to_string()))?;
+    c.range("rst.tc_ms", k.rst.tc_ms, 1e-3, 1e4, "ms")?;
+    c.range("rst.tf_ms", k.rst.tf_ms, 1e-3, 1e7, "ms")?;
+    c.range("max_speed_um_s", k.max_speed_um_s, 1e-3, 1e6, "um/s")?;
+    c.range("bumpless_fade_ms", k.bumpless_fade_ms, 0.1, 1e4, "ms")?;
+
+    // The loops must be stable over the whole static-gain range (eq 14).
+    let alphas = [
+        k.alpha0_um_v - k.alpha_e_um_v,
+        k.alpha0_um_v,
+        k.alpha0_um_v + k.alpha_e_um_v,
+    ];
+    for a in alphas {
+        if ppf.gain * a >= 1.0 {
+            return Err(c.err(
+                "ppf.gain",
+                format!(
+                    "g * alpha = {:.3} >= 1 at alpha = {a} um/V: the positive feedback is statically unstable",
+                    ppf.gain * a
+                ),
+            ));
+        }
+        let stable = damped_plant_ss(a, &dynamics, &ppf)
+            .map(|s| is_stable_continuous(&s.poles()))
+            .unwrap_or(false);
+        if !stable {
+            return Err(c.err(
+                "ppf",
+                format!("the PPF loop is unstable at alpha = {a} um/V (within alpha0 +- alphaE)"),
+            ));
+        }
+        let stable = hac_lac_closed_loop_ss(a, &dynamics, &ppf, &hac)
+            .map(|s| is_stable_continuous(&s.poles()))
+            .unwrap_or(false);
+        if !stable {
+            return Err(c.err(
+                "hac",
+                format!(
+                    "the HAC/LAC loop is unstable at alpha = {a} um/V (within alpha0 +- alphaE)"
+                ),
+            ));
+        }
+    }
+    let g = plant_tf(k.alpha0_um_v, &dynamics);
+    let rst = design_rst(
+        &g.den,
+        &g.num,
+        k.rst.tc_ms * 1e-3,
+        k.rst.tf_ms * 1e-3,
+        5000.0,
+    )
+    .map_err(|e| c.err("rst", e.to_string()))?;
+    let arm_params = |i: usize| ArmControllerParams {
+        tick_s,
+        alpha0_um_v: k.alpha0_um_v,
+        ppf,
+        hac,
+        rst: rst.clone(),
+        limits: gripper.arms[i].limits,
+        bumpless_fade_s: k.bumpless_fade_ms * 1e-3,
+    };
+    Ok(ControllerSpec {
+        start_mode,
+        dynamics,
+        alpha0_um_v: k.alpha0_um_v,
+        alpha_e_um_v: k.alpha_e_um_v,
+        ppf,
+        hac,
+        arms: [arm_params(0), arm_params(1)],
+        rst,
+        max_speed_um_s: k.max_speed_um_s,
+    })
 }
 
 impl Config {
-    pub fn validate(self, file: &str) -> Result<ValidConfig, ConfigError> {
-        let c = Checker { file };
+    pub fn validate(self, file: &str) -> Result<Spec, ConfigError> {
+        self.checked()
+            .map_err(|e| ConfigError::at(file, e))
+            .map(|(parts, config)| Spec {
+                origin: file.to_string(),
+                config,
+                loop_: parts.0,
+                gripper: parts.1,
+                backend: parts.2,
+                controller: parts.3,
+                ipc: parts.4,
+                safety: parts.5,
+            })
+    }
+
+    #[allow(clippy::type_complexity)]
+    fn checked(
+        self,
+    ) -> Result<
+        (
+            (
+                LoopSpec,
+                GripperSpec,
+                BackendSpec,
+                ControllerSpec,
+                IpcSpec,
+                SafetySpec,
+            ),
+            Config,
+        ),
+        FieldError,
+    > {
+        let top = Checker::new("");
+        let c = top.sub("loop");
         let l = &self.loop_;
-        if !(1_000..=100_000).contains(&l.rate_hz) {
-            return Err(c.err(
-                "loop.rate_hz",
-                format!("{} Hz is outside [1000, 100000] Hz", l.rate_hz),
-            ));
-        }
+        c.int_range("rate_hz", l.rate_hz, 1_000, 100_000, "Hz")?;
         let tick_s = 1.0 / l.rate_hz as f64;
-        if !(1..=99).contains(&l.sched_fifo_priority) {
-            return Err(c.err(
-                "loop.sched_fifo_priority",
-                format!("{} is outside [1, 99]", l.sched_fifo_priority),
-            ));
-        }
+        c.int_range("sched_fifo_priority", l.sched_fifo_priority, 1, 99, "")?;
         c.range(
-            "loop.spin_margin_us",
+            "spin_margin_us",
             l.spin_margin_us,
             0.0,
             tick_s * 1e6,
             "us (0 to one period)",
         )?;
-
-        let BackendConfig::Sim(sim) = &self.backend;
-        let variant: PlantVariant = sim
-            .plant
-            .parse()
-            .map_err(|e: String| c.err("backend.Sim.plant", e))?;
-        let coleman: ColemanReading = sim
-            .coleman
-            .parse()
-            .map_err(|e: String| c.err("backend.Sim.coleman", e))?;
-        c.positive("backend.Sim.rest_gap_um", sim.rest_gap_um, "um")?;
-        c.range("backend.Sim.creep_gain", sim.creep_gain, 0.0, 0.5, "")?;
-        c.range(
-            "backend.Sim.sensor_noise_rms_um",
-            sim.sensor_noise_rms_um,
-            0.0,
-            1.0,
-            "um",
-        )?;
-        for (field, bits) in [
-            ("backend.Sim.dac_bits", sim.dac_bits),
-            ("backend.Sim.adc_bits", sim.adc_bits),
-        ] {
-            if !(8..=24).contains(&bits) {
-                return Err(c.err(field, format!("{bits} bits is outside [8, 24]")));
-            }
-        }
-        c.positive("backend.Sim.dac_range_v", sim.dac_range_v, "V")?;
-        c.positive("backend.Sim.adc_range_v", sim.adc_range_v, "V")?;
-
-        let k = &self.controller;
-        let start_mode: Mode = k
-            .start_mode
-            .parse()
-            .map_err(|e: String| c.err("controller.start_mode", e))?;
-        c.positive("controller.alpha0_um_v", k.alpha0_um_v, "um/V")?;
-        c.range(
-            "controller.alpha_e_um_v",
-            k.alpha_e_um_v,
-            0.0,
-            k.alpha0_um_v * 0.99,
-            "um/V (below alpha0)",
-        )?;
-        let ppf = PpfParams {
-            gain: k.ppf.gain,
-            wf_rad_s: k.ppf.wf_rad_s,
-            zeta: k.ppf.zeta,
+        let loop_ = LoopSpec {
+            rate_hz: l.rate_hz,
+            period_ns: (1e9 / l.rate_hz as f64).round() as i64,
+            tick_s,
+            cpu: l.cpu,
+            sched_fifo_priority: l.sched_fifo_priority,
+            spin_ns: (l.spin_margin_us * 1e3).round() as i64,
+            max_consecutive_overruns: l.max_consecutive_overruns,
+            require_realtime: l.require_realtime,
         };
-        ppf.validate()
-            .map_err(|e| c.err("controller.ppf", e.to_string()))?;
-        let hac = HacParams {
-            gain_per_s: k.hac.gain_per_s,
-            lead_s: k.hac.lead_s,
-            lag_s: k.hac.lag_s,
+
+        let c = top.sub("gripper");
+        let g = &self.gripper;
+        c.range("rest_gap_um", g.rest_gap_um, 1.0, 1e4, "um")?;
+        let gripper = GripperSpec {
+            rest_gap_um: g.rest_gap_um,
+            arms: [
+                arm(&c.sub("left"), &g.left, tick_s)?,
+                arm(&c.sub("right"), &g.right, tick_s)?,
+            ],
         };
-        hac.validate()
-            .map_err(|e| c.err("controller.hac", e.to_string()))?;
-        c.positive("controller.rst.tc_ms", k.rst.tc_ms, "ms")?;
-        c.positive("controller.rst.tf_ms", k.rst.tf_ms, "ms")?;
-        c.positive("controller.max_speed_um_s", k.max_speed_um_s, "um/s")?;
-        c.positive("controller.bumpless_fade_ms", k.bumpless_fade_ms, "ms")?;
 
-        // The loops must be stable over the whole static-gain range (eq 14).
-        let alphas = [
-            k.alpha0_um_v - k.alpha_e_um_v,
-            k.alpha0_um_v,
-            k.alpha0_um_v + k.alpha_e_um_v,
-        ];
-        for a in alphas {
-            if ppf.gain * a >= 1.0 {
-                return Err(c.err("controller.ppf.gain", format!("g * alpha = {:.3} >= 1 at alpha = {a} um/V: the positive feedback is statically unstable", ppf.gain * a)));
-            }
-            let stable = damped_plant_ss(a, variant, &ppf)
-                .map(|s| is_stable_continuous(&s.poles()))
-                .unwrap_or(false);
-            if !stable {
-                return Err(c.err(
-                    "controller.ppf",
-                    format!(
-                        "the PPF loop is unstable at alpha = {a} um/V (within alpha0 +- alphaE)"
-                    ),
-                ));
-            }
-            let stable = hac_lac_closed_loop_ss(a, variant, &ppf, &hac)
-                .map(|s| is_stable_continuous(&s.poles()))
-                .unwrap_or(false);
-            if !stable {
-                return Err(c.err(
-                    "controller.hac",
-                    format!(
-                        "the HAC/LAC loop is unstable at alpha = {a} um/V (within alpha0 +- alphaE)"
-                    ),
-                ));
-            }
-        }
-        let g = plant_tf(k.alpha0_um_v, variant);
-        let rst = design_rst(
-            &g.den,
-            &g.num,
-            k.rst.tc_ms * 1e-3,
-            k.rst.tf_ms * 1e-3,
-            5000.0,
-        )
-        .map_err(|e| c.err("controller.rst", e.to_string()))?;
-
-        let limits = [
-            arm_limits(&c, "left", &self.arms.left, sim.dac_range_v, tick_s)?,
-            arm_limits(&c, "right", &self.arms.right, sim.dac_range_v, tick_s)?,
-        ];
         let s = &self.safety;
-        c.range(
-            "safety.sensor_min_v",
-            s.sensor_min_v,
-            -sim.adc_range_v,
-            sim.adc_range_v,
-            "V (the ADC range)",
-        )?;
-        c.range(
-            "safety.sensor_max_v",
-            s.sensor_max_v,
-            s.sensor_min_v,
-            sim.adc_range_v,
-            "V (above sensor_min_v, within the ADC range)",
-        )?;
-        if s.stale_sample_limit == 0 {
-            return Err(c.err("safety.stale_sample_limit", "must be >= 1"));
-        }
-        c.positive("safety.stop_ramp_ms", s.stop_ramp_ms, "ms")?;
-
-        let name = &self.ipc.name;
-        if name.is_empty()
-            || name.len() > 64
-            || !name
-                .chars()
-                .all(|ch| ch.is_ascii_alphanumeric() || ch == '-' || ch == '_')
-        {
+        let c = top.sub("safety");
+        c.range("sensor_min_v", s.sensor_min_v, -100.0, 100.0, "V")?;
+        c.range("sensor_max_v", s.sensor_max_v, -100.0, 100.0, "V")?;
+        if s.sensor_max_v <= s.sensor_min_v {
             return Err(c.err(
-                "ipc.name",
-                format!("{name:?} must be 1-64 characters of [A-Za-z0-9_-]"),
+                "sensor_max_v",
+                format!(
+                    "{} V must be above sensor_min_v ({} V)",
+                    s.sensor_max_v, s.sensor_min_v
+                ),
             ));
         }
+        c.int_range(
+            "stale_sample_limit",
+            s.stale_sample_limit,
+            1,
+            100_000,
+            "ticks",
+        )?;
+        c.range("stop_ramp_ms", s.stop_ramp_ms, 1.0, 5_000.0, "ms")?;
+        let safety = SafetySpec {
+            sensor_min_v: s.sensor_min_v,
+            sensor_max_v: s.sensor_max_v,
+            stale_sample_limit: s.stale_sample_limit,
+            stop_ramp_ticks: (s.stop_ramp_ms * 1e-3 / tick_s).ceil() as u64,
+        };
 
-        let arm_params = |lim: OutputLimits| ArmControllerParams {
-            tick_s,
-            alpha0_um_v: k.alpha0_um_v,
-            ppf,
-            hac,
-            rst: rst.clone(),
-            limits: lim,
-            bumpless_fade_s: k.bumpless_fade_ms * 1e-3,
-        };
-        let arm_plant = |a: &ArmConfig, seed: u64| {
-            let mut p = ArmPlantParams::paper_default();
-            p.tick_s = tick_s;
-            p.variant = variant;
-            p.coleman = ColemanParams::paper(coleman);
-            p.amplifier_gain = a.amplifier_gain;
-            p.amplifier_max_v = a.amplifier_max_v;
-            p.dac = Converter {
-                bits: sim.dac_bits,
-                range_v: sim.dac_range_v,
-            };
-            p.adc = Converter {
-                bits: sim.adc_bits,
-                range_v: sim.adc_range_v,
-            };
-            p.sensor.noise_rms_um = sim.sensor_noise_rms_um;
-            p.sensor.v_per_um = a.sensor_v_per_um;
-            p.sensor.seed = seed;
-            p.creep_gain = sim.creep_gain;
-            p
-        };
-        let object = match sim.object {
-            None => None,
-            Some(o) => {
-                c.positive("backend.Sim.object.width_um", o.width_um, "um")?;
-                c.positive(
-                    "backend.Sim.object.stiffness_n_per_um",
-                    o.stiffness_n_per_um,
-                    "N/um",
-                )?;
-                let gain =
-                    2.0 * o.stiffness_n_per_um * microgrip_control::paper::compliance_um_per_n();
-                if gain > MAX_CONTACT_LOOP_GAIN {
-                    return Err(c.err(
-                        "backend.Sim.object.stiffness_n_per_um",
-                        format!("{} N/um is too stiff for the simulated contact (2 k s_p = {gain:.3} > {MAX_CONTACT_LOOP_GAIN})", o.stiffness_n_per_um),
-                    ));
+        let backend = match &self.backend {
+            BackendConfig::Sim(sim) => {
+                let c = top.sub("backend.Sim");
+                let physics = [gripper.arms[0].physics, gripper.arms[1].physics];
+                let plant = sim.validate(&c, physics, gripper.rest_gap_um, tick_s)?;
+                // The simulated card's converters must carry the gripper's signals.
+                for (i, name) in ["left", "right"].iter().enumerate() {
+                    let a = &gripper.arms[i];
+                    let reach = a.physics.amplifier_gain * sim.dac.range_v;
+                    let ac = top.sub(&format!("gripper.{name}"));
+                    ac.range(
+                        "max_v",
+                        a.limits.max_v,
+                        0.0,
+                        reach,
+                        "V (the amplifier gain times the simulated DAC range)",
+                    )?;
+                    ac.range(
+                        "min_v",
+                        a.limits.min_v,
+                        -reach,
+                        0.0,
+                        "V (the amplifier gain times the simulated DAC range)",
+                    )?;
                 }
-                Some(ContactObject {
-                    width_um: o.width_um,
-                    stiffness_n_per_um: o.stiffness_n_per_um,
-                })
+                let adc = sim.adc.range_v;
+                let sc = top.sub("safety");
+                sc.range(
+                    "sensor_min_v",
+                    safety.sensor_min_v,
+                    -adc,
+                    adc,
+                    "V (the simulated ADC range)",
+                )?;
+                sc.range(
+                    "sensor_max_v",
+                    safety.sensor_max_v,
+                    -adc,
+                    adc,
+                    "V (the simulated ADC range)",
+                )?;
+                BackendSpec::Sim(plant)
             }
+            BackendConfig::Comedi(k) => BackendSpec::Comedi(comedi(&top.sub("backend.Comedi"), k)?),
         };
-        let plant = GripperPlantParams {
-            arms: [
-                arm_plant(&self.arms.left, sim.seed),
-                arm_plant(&self.arms.right, sim.seed.wrapping_add(1)),
-            ],
-            rest_gap_um: sim.rest_gap_um,
-            object,
+
+        let controller = controller(&top.sub("controller"), &self.controller, &gripper, tick_s)?;
+        check_gripper_name(&self.ipc.name).map_err(|p| top.err("ipc.name", p))?;
+        let ipc = IpcSpec {
+            name: self.ipc.name.clone(),
         };
-        Ok(ValidConfig {
-            tick_s,
-            start_mode,
-            variant,
-            coleman,
-            ppf,
-            hac,
-            arms: [arm_params(limits[0]), arm_params(limits[1])],
-            rst,
-            plant,
-            origin: file.to_string(),
-            config: self,
-        })
+        Ok(((loop_, gripper, backend, controller, ipc, safety), self))
     }
 }

@@ -1,6 +1,9 @@
-//! Every malformed or inconsistent config fails with the file, the field and the problem.
+//! Every malformed or inconsistent config fails with the file, the field and the problem; the
+//! shipped files are valid; the paper's values in sim.ron are those of control/src/paper.rs.
 
-use microgrip_config::{Config, EMBEDDED_SIM_RON};
+use microgrip_config::{BackendSpec, Config, EMBEDDED_SIM_RON};
+use microgrip_control::models::{Dynamics, PlantVariant};
+use microgrip_control::paper;
 
 fn with(from: &str, to: &str) -> String {
     assert!(
@@ -18,20 +21,79 @@ fn error_of(text: &str) -> String {
 }
 
 #[test]
-fn embedded_default_is_valid_and_matches_the_paper() {
+fn embedded_default_is_valid() {
     let c = Config::embedded_default();
-    assert_eq!(c.tick_s, 50e-6);
-    assert_eq!(c.start_mode.name(), "hac-lac");
-    assert_eq!(c.ppf.gain, 4.7);
-    assert_eq!(c.rst.order(), 9);
+    assert_eq!(c.tick_s(), 50e-6);
+    assert_eq!(c.controller.start_mode.name(), "hac-lac");
+    assert_eq!(c.controller.rst.order(), 9);
+    assert_eq!(c.backend.name(), "sim");
+    assert_eq!(c.safety.stop_ramp_ticks, 4000);
+}
+
+#[test]
+fn the_paper_values_in_sim_ron_are_those_of_paper_rs() {
+    let c = Config::embedded_default();
+    let k = &c.controller;
+    assert_eq!(k.alpha0_um_v, paper::ALPHA0_UM_V, "section IV.C");
+    assert_eq!(k.alpha_e_um_v, paper::ALPHA_E_UM_V, "section IV.C");
+    assert_eq!(
+        (k.ppf.gain, k.ppf.wf_rad_s, k.ppf.zeta),
+        (paper::PPF_GAIN, paper::PPF_WF_RAD_S, paper::PPF_ZETA),
+        "eq (13)"
+    );
+    assert_eq!(
+        (k.hac.gain_per_s, k.hac.lead_s, k.hac.lag_s),
+        (paper::HAC_GAIN_PER_S, paper::HAC_LEAD_S, paper::HAC_LAG_S),
+        "eq (16)"
+    );
+    assert!(
+        (c.config.controller.rst.tc_ms * 1e-3 - paper::RST_TC_S).abs() < 1e-15,
+        "section VI"
+    );
+    assert_eq!(
+        k.dynamics,
+        Dynamics::paper(PlantVariant::Modal),
+        "Table I, eq (4)"
+    );
+    assert_eq!(
+        c.loop_.rate_hz as f64,
+        paper::SAMPLE_RATE_HZ,
+        "section III.A"
+    );
+    for a in &c.gripper.arms {
+        assert_eq!(
+            a.physics.amplifier_gain,
+            paper::AMPLIFIER_GAIN,
+            "section III.A"
+        );
+        assert_eq!(a.physics.amplifier_max_v, paper::PIEZO_VOLTAGE_MAX_V);
+        assert_eq!(a.limits.max_v, paper::PIEZO_VOLTAGE_MAX_V);
+    }
+    let BackendSpec::Sim(p) = &c.backend else {
+        panic!("sim")
+    };
+    assert_eq!(p.arms[0].dynamics, Dynamics::paper(PlantVariant::Modal));
 }
 
 #[test]
 fn shipped_files_are_valid() {
-    for f in ["sim.ron"] {
+    for f in ["sim.ron", "hil.ron", "rig.ron"] {
         let path = format!("{}/{f}", env!("CARGO_MANIFEST_DIR"));
-        Config::from_file(&path).unwrap_or_else(|e| panic!("{e}"));
+        let s = Config::from_file(&path).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(
+            s.backend.name(),
+            if f == "sim.ron" { "sim" } else { "comedi" },
+            "{f}"
+        );
     }
+    let rig = Config::from_file(&format!("{}/rig.ron", env!("CARGO_MANIFEST_DIR"))).unwrap();
+    assert!(
+        rig.loop_.require_realtime,
+        "a real piezo requires real time"
+    );
+    let text = std::fs::read_to_string(format!("{}/card.ron", env!("CARGO_MANIFEST_DIR"))).unwrap();
+    let card: microgrip_plant_sim::config::CardConfig = ron::from_str(&text).unwrap();
+    card.validate().unwrap();
 }
 
 #[test]
@@ -50,7 +112,7 @@ fn missing_field_is_named() {
 fn wrong_type_is_reported() {
     let e = error_of(&with("rate_hz: 20000,", "rate_hz: \"fast\","));
     assert!(
-        e.contains("test.ron") && e.contains("field `rate_hz`") && e.contains("line 5"),
+        e.contains("test.ron") && e.contains("field `rate_hz`") && e.contains("line 7"),
         "{e}"
     );
 }
@@ -72,22 +134,22 @@ fn out_of_range_values_name_field_and_unit() {
         (
             "\n            max_v: 100.0,",
             "\n            max_v: 150.0,",
-            "arms.left.max_v",
+            "gripper.left.max_v",
         ),
         (
             "slew_v_per_s: 50000.0,",
             "slew_v_per_s: -1.0,",
-            "arms.left.slew_v_per_s",
+            "gripper.left.slew_v_per_s",
         ),
         (
-            "plant: \"modal\",",
-            "plant: \"modall\",",
-            "backend.Sim.plant",
+            "dynamics: Paper(\"modal\"),\n            coleman",
+            "dynamics: Paper(\"modall\"),\n            coleman",
+            "backend.Sim.plant.dynamics",
         ),
         (
             "coleman: \"default\",",
             "coleman: \"sideways\",",
-            "backend.Sim.coleman",
+            "backend.Sim.plant.coleman",
         ),
         (
             "start_mode: \"hac-lac\",",
@@ -103,12 +165,22 @@ fn out_of_range_values_name_field_and_unit() {
         (
             "object: None,",
             "object: Some((width_um: 50.0, stiffness_n_per_um: 1.0)),",
-            "backend.Sim.object.stiffness_n_per_um",
+            "backend.Sim.plant.object.stiffness_n_per_um",
         ),
         (
             "alpha_e_um_v: 0.0122,",
             "alpha_e_um_v: 0.5,",
             "controller.alpha_e_um_v",
+        ),
+        (
+            "dac: (bits: 16, range_v: 10.0),",
+            "dac: (bits: 16, range_v: 1.0),",
+            "gripper.left.max_v",
+        ),
+        (
+            "rest_gap_um: 100.0,",
+            "rest_gap_um: -100.0,",
+            "gripper.rest_gap_um",
         ),
     ];
     for (from, to, field) in cases {
@@ -142,4 +214,46 @@ fn unreadable_file_names_the_file() {
         e.contains("/nonexistent/x.ron") && e.contains("cannot read"),
         "{e}"
     );
+}
+
+#[test]
+fn a_config_of_the_old_layout_says_what_moved_where() {
+    let old = include_str!("legacy-sim.ron");
+    let e = error_of(old);
+    for moved in [
+        "gripper.left",
+        "gripper.rest_gap_um",
+        "backend.Sim.plant",
+        "backend.Sim.dac",
+        "controller.dynamics",
+    ] {
+        assert!(e.contains(moved), "{moved}: {e}");
+    }
+}
+
+#[test]
+fn a_comedi_backend_is_validated_before_any_device_is_opened() {
+    let hil = std::fs::read_to_string(format!("{}/hil.ron", env!("CARGO_MANIFEST_DIR"))).unwrap();
+    let bad = [
+        (
+            "device: \"/dev/comedi0\"",
+            "device: \"comedi0\"",
+            "backend.Comedi.device",
+        ),
+        (
+            "right_channel: 1, range: Volts(-10.0, 10.0)",
+            "right_channel: 0, range: Volts(-10.0, 10.0)",
+            "backend.Comedi.analog_input.right_channel",
+        ),
+        (
+            "range: Volts(-2.0, 2.0)",
+            "range: Volts(2.0, -2.0)",
+            "backend.Comedi.analog_output.range",
+        ),
+    ];
+    for (from, to, field) in bad {
+        assert!(hil.contains(from), "fixture {from}");
+        let e = error_of(&hil.replacen(from, to, 1));
+        assert!(e.contains(&format!("field `{field}`")), "{to}: {e}");
+    }
 }

@@ -5,73 +5,8 @@ use crate::bezout::RstDesign;
 use crate::error::{DesignError, require_positive};
 use crate::models::{HacParams, PpfParams};
 use crate::runtime::{Hac, OutputLimits, Ppf, Rst};
-use core::fmt;
-use core::str::FromStr;
 
-/// Control mode of an arm. The discriminants are the wire encoding.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
-#[repr(u8)]
-pub enum Mode {
-    /// Command ramps to 0 V (at the stop ramp rate) and stays there.
-    #[default]
-    Off = 0,
-    /// Feed-through: U = r / alpha0 (no feedback), with limits.
-    OpenLoop = 1,
-    /// PPF damping only, with a static feed-forward for the setpoint.
-    Ppf = 2,
-    /// PPF inner loop + integral HAC outer loop (the paper's section V).
-    HacLac = 3,
-    /// RST robust pole placement (the paper's section VI).
-    Rst = 4,
-}
-
-impl Mode {
-    pub const ALL: [Mode; 5] = [
-        Mode::Off,
-        Mode::OpenLoop,
-        Mode::Ppf,
-        Mode::HacLac,
-        Mode::Rst,
-    ];
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Mode::Off => "off",
-            Mode::OpenLoop => "open-loop",
-            Mode::Ppf => "ppf",
-            Mode::HacLac => "hac-lac",
-            Mode::Rst => "rst",
-        }
-    }
-
-    pub fn from_u8(v: u8) -> Option<Mode> {
-        Mode::ALL.get(v as usize).copied()
-    }
-
-    /// Modes with integral action track the setpoint without static error.
-    pub fn has_integral_action(self) -> bool {
-        matches!(self, Mode::HacLac | Mode::Rst)
-    }
-}
-
-impl fmt::Display for Mode {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-impl FromStr for Mode {
-    type Err = String;
-    fn from_str(s: &str) -> Result<Self, String> {
-        Mode::ALL
-            .iter()
-            .copied()
-            .find(|m| m.name() == s)
-            .ok_or_else(|| {
-                format!("unknown mode {s:?} (expected one of off, open-loop, ppf, hac-lac, rst)")
-            })
-    }
-}
+pub use microgrip_wire::Mode;
 
 /// Everything needed to build an arm's controller.
 #[derive(Clone, Debug)]
@@ -207,8 +142,12 @@ impl ArmController {
     }
 
     /// Ramps the command linearly to 0 V over `ramp_ticks` ticks (at most at the slew limit),
-    /// then holds 0 V (mode off).
+    /// then holds 0 V (mode off). Already off (ramping or parked), it keeps the ramp that runs:
+    /// restarting it from the remaining voltage at every stop would make it exponential.
     pub fn stop(&mut self, ramp_ticks: u64) {
+        if self.mode == Mode::Off {
+            return;
+        }
         self.mode = Mode::Off;
         let per_tick = self.last_v.abs() / (ramp_ticks.max(1) as f64);
         self.off_step_v = per_tick.min(self.limits.max_step_v).max(1e-12);
@@ -223,7 +162,7 @@ mod tests {
     use crate::paper;
 
     pub(crate) fn params() -> ArmControllerParams {
-        let g = plant_tf(paper::ALPHA0_UM_V, PlantVariant::Modal);
+        let g = plant_tf(paper::ALPHA0_UM_V, &PlantVariant::Modal.into());
         let rst = design_rst(&g.den, &g.num, paper::RST_TC_S, 1e3, 5000.0).unwrap();
         ArmControllerParams {
             tick_s: 1.0 / paper::SAMPLE_RATE_HZ,
@@ -240,10 +179,10 @@ mod tests {
     fn mode_names_round_trip() {
         for m in Mode::ALL {
             assert_eq!(m.name().parse::<Mode>().unwrap(), m);
-            assert_eq!(Mode::from_u8(m as u8), Some(m));
+            assert_eq!(Mode::from_code(m as u8), Some(m));
         }
         assert!("hac".parse::<Mode>().is_err());
-        assert_eq!(Mode::from_u8(9), None);
+        assert_eq!(Mode::from_code(9), None);
     }
 
     #[test]

@@ -12,8 +12,10 @@
 pub mod analysis;
 pub mod arm;
 pub mod bezout;
+pub mod check;
 pub mod error;
 pub mod models;
+pub mod optimize;
 pub mod paper;
 pub mod poly;
 pub mod runtime;
@@ -32,7 +34,7 @@ pub mod prelude {
     pub use crate::arm::{ArmCommand, ArmController, ArmControllerParams, Mode};
     pub use crate::bezout::{RstDesign, design_rst, solve_bezout};
     pub use crate::error::DesignError;
-    pub use crate::models::{HacParams, PlantVariant, PpfParams};
+    pub use crate::models::{Dynamics, HacParams, ModalTerm, PlantVariant, PpfParams};
     pub use crate::poly::Poly;
     pub use crate::runtime::{Hac, OutputLimits, Ppf, RateLimiter, Rst};
     pub use crate::sos::Biquad;

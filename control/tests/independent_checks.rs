@@ -15,7 +15,7 @@ use microgrip_control::tf::Tf;
 #[test]
 fn runtime_rst_reproduces_the_continuous_feedback_part() {
     let h = 1.0 / paper::SAMPLE_RATE_HZ;
-    let g = plant_tf(paper::ALPHA0_UM_V, PlantVariant::Modal);
+    let g = plant_tf(paper::ALPHA0_UM_V, &PlantVariant::Modal.into());
     let design = design_rst(&g.den, &g.num, paper::RST_TC_S, 1e3, 5000.0).unwrap();
     // Frequencies with a whole number of samples per period, so that the correlation window
     // is exact and the integrator's constant offset does not leak into it.

@@ -9,6 +9,8 @@ pub fn now_ns() -> i64 {
         tv_sec: 0,
         tv_nsec: 0,
     };
+    // SAFETY: clock_gettime writes one timespec through a valid pointer; CLOCK_MONOTONIC always
+    // exists on Linux, so it cannot fail (and it is served by the vDSO: no system call).
     unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
     ts.tv_sec * NS_PER_S + ts.tv_nsec
 }
@@ -23,7 +25,9 @@ pub fn wait_until(deadline_ns: i64, spin_ns: i64) -> i64 {
             tv_sec: sleep_to / NS_PER_S,
             tv_nsec: sleep_to % NS_PER_S,
         };
-        // EINTR (a signal) just ends the sleep early; the spin below and the caller cope.
+        // SAFETY: a valid timespec by reference; no remainder is requested (NULL) with
+        // TIMER_ABSTIME. Its result needs no check: EINTR (a signal) only ends the sleep early,
+        // and the spin below waits out the rest; EINVAL cannot occur for a normalized timespec.
         unsafe {
             libc::clock_nanosleep(
                 libc::CLOCK_MONOTONIC,

@@ -5,54 +5,35 @@
 use crate::backend::Backend;
 use crate::clock::{now_ns, wait_until};
 use crate::histogram::LatencyHistogram;
-use crate::tick::{Tick, TickSample, fault};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use crate::lifecycle::Lifecycle;
+use crate::stats::SharedStats;
+use crate::tick::Tick;
+use core::sync::atomic::Ordering;
+use microgrip_config::LoopSpec;
+use microgrip_wire::{Fault, FaultCode, TelemetrySample};
 
-/// Counters the loop publishes for other threads (lock-free: plain atomic stores).
-#[derive(Default)]
-pub struct SharedStats {
-    pub ticks: AtomicU64,
-    pub missed_periods: AtomicU64,
-    pub lateness_p50_ns: AtomicU64,
-    pub lateness_p99_ns: AtomicU64,
-    pub lateness_p999_ns: AtomicU64,
-    pub lateness_max_ns: AtomicU64,
-    pub compute_max_ns: AtomicU64,
-    pub compute_last_ns: AtomicU64,
-    /// Set once by the main thread after the real-time set-up.
-    pub rt_flags: AtomicU64,
-    pub realtime: AtomicBool,
-    /// Samples the control thread could not hand to the IPC thread (ring full).
-    pub samples_dropped: AtomicU64,
-    /// Acknowledgements lost the same way (the client then times out).
-    pub acks_dropped: AtomicU64,
-    /// Set when the loop has ended and the outputs are parked.
-    pub finished: AtomicBool,
-    /// Set by the IPC thread if it ends or panics while the loop runs.
-    pub ipc_failed: AtomicBool,
-}
-
-impl SharedStats {
-    /// Publishes the lateness quantiles (a pass over the histogram's buckets).
-    pub fn publish_lateness(&self, h: &LatencyHistogram) {
-        self.lateness_p50_ns
-            .store(h.quantile_ns(0.5), Ordering::Relaxed);
-        self.lateness_p99_ns
-            .store(h.quantile_ns(0.99), Ordering::Relaxed);
-        self.lateness_p999_ns
-            .store(h.quantile_ns(0.999), Ordering::Relaxed);
-        self.lateness_max_ns.store(h.max_ns(), Ordering::Relaxed);
-    }
-}
-
+/// The loop's parameters: the configured timing, plus a bound for benches and tests.
+#[derive(Clone, Debug)]
 pub struct LoopParams {
     pub period_ns: i64,
     pub spin_ns: i64,
     pub max_consecutive_overruns: u32,
-    /// Stop after this many ticks (bounded runs for benches and tests).
+    /// Begin the final ramp after this many ticks (bounded runs).
     pub max_ticks: Option<u64>,
     /// Ticks between quantile refreshes of the shared stats (~1 s).
     pub stats_every: u64,
+}
+
+impl LoopParams {
+    pub fn from_spec(l: &LoopSpec, max_ticks: Option<u64>) -> LoopParams {
+        LoopParams {
+            period_ns: l.period_ns,
+            spin_ns: l.spin_ns,
+            max_consecutive_overruns: l.max_consecutive_overruns,
+            max_ticks,
+            stats_every: l.rate_hz as u64,
+        }
+    }
 }
 
 pub struct LoopSummary {
@@ -60,7 +41,7 @@ pub struct LoopSummary {
     pub missed_periods: u64,
     pub lateness: LatencyHistogram,
     pub compute: LatencyHistogram,
-    pub fault: u32,
+    pub fault: Option<Fault>,
 }
 
 /// What the loop does around each tick besides control (commands in, samples out). Runs on
@@ -68,8 +49,8 @@ pub struct LoopSummary {
 pub trait TickHooks<B: Backend> {
     /// Before the tick's step: apply pending commands.
     fn before_step(&mut self, tick: &mut Tick<B>);
-    /// After the step, with the wake-up time of the tick.
-    fn after_step(&mut self, sample: &TickSample, woke_ns: i64);
+    /// After the step, with the tick's record.
+    fn after_step(&mut self, sample: &TelemetrySample);
 }
 
 /// No commands, no publishing (bounded runs, benches).
@@ -77,14 +58,15 @@ pub struct NoHooks;
 
 impl<B: Backend> TickHooks<B> for NoHooks {
     fn before_step(&mut self, _: &mut Tick<B>) {}
-    fn after_step(&mut self, _: &TickSample, _: i64) {}
+    fn after_step(&mut self, _: &TelemetrySample) {}
 }
 
-/// Runs until `stop` is set (then ramps the outputs to 0 V and parks) or `max_ticks`.
+/// Runs until a stop is requested, the IPC side is lost or `max_ticks` pass, then ramps the
+/// outputs to 0 V and returns once they are there.
 pub fn run<B: Backend>(
     tick: &mut Tick<B>,
     p: &LoopParams,
-    stop: &AtomicBool,
+    life: &Lifecycle,
     shared: &SharedStats,
     hooks: &mut impl TickHooks<B>,
 ) -> LoopSummary {
@@ -99,8 +81,8 @@ pub fn run<B: Backend>(
         let late = (woke - deadline).max(0) as u64;
         lateness.record(late);
         hooks.before_step(tick);
-        let sample = tick.step();
-        hooks.after_step(&sample, woke);
+        let sample = tick.step(woke);
+        hooks.after_step(&sample);
         let done = now_ns();
         let took = (done - woke).max(0) as u64;
         compute.record(took);
@@ -113,7 +95,7 @@ pub fn run<B: Backend>(
             deadline += skip as i64 * p.period_ns;
             consecutive += 1;
             if p.max_consecutive_overruns > 0 && consecutive >= p.max_consecutive_overruns {
-                tick.raise_fault(fault::OVERRUN);
+                tick.raise_fault(Fault::new(FaultCode::Overrun, None));
             }
         } else {
             consecutive = 0;
@@ -130,11 +112,11 @@ pub fn run<B: Backend>(
         }
         // A lost IPC thread means nobody can command the gripper: ramp down like a stop, so
         // that the process exits and its supervisor (systemd) restarts it.
-        let lost_ipc = shared.ipc_failed.load(Ordering::Relaxed);
         if !stopping
-            && (stop.load(Ordering::Relaxed) || lost_ipc || p.max_ticks.is_some_and(|m| n >= m))
+            && (life.stop_requested() || life.ipc_lost() || p.max_ticks.is_some_and(|m| n >= m))
         {
             stopping = true;
+            life.mark_stopping();
             tick.begin_shutdown();
         }
         if stopping && tick.is_parked() {

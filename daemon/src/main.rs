@@ -1,145 +1,334 @@
 //! `microgripd`: runs the 20 kHz control loop of both arms on the configured backend.
 //!
-//! ```text
-//! microgripd [--config FILE] [--name GRIPPER] [--allow-non-rt] [--run-ticks N] [--status-interval-s S]
-//! ```
 //! With no arguments it runs the simulated plant with the embedded `config/sim.ron`, serving
-//! `microgrip/<ipc.name>/{state,telemetry,command}` over iceoryx2.
-//! SIGTERM / SIGINT ramp both outputs to 0 V over `safety.stop_ramp_ms`, then exit 0.
+//! `microgrip/<ipc.name>/{state,telemetry,command}` over iceoryx2. SIGTERM / SIGINT ramp both
+//! outputs to 0 V over `safety.stop_ramp_ms`, then exit 0.
+//!
+//! Exit codes: 0 done, 1 a failure a restart may cure, 2 usage, 78 (EX_CONFIG) a configuration
+//! that cannot work (a restart will not help).
 
-use microgrip_config::{Config, ValidConfig};
-use microgripd::backend::sim::SimBackend;
-use microgripd::control_loop::{LoopParams, SharedStats, run};
+use clap::{Args, Parser, Subcommand};
+use microgrip_config::{BackendSpec, Config, ConfigError, Spec};
+use microgrip_wire::rt_flags;
+use microgripd::backend::{self, Backend};
+use microgripd::control_loop::{LoopParams, run};
 use microgripd::ipc::{self, IpcParams};
+use microgripd::lifecycle::Lifecycle;
 use microgripd::rt;
 use microgripd::rt_link::link;
+use microgripd::stats::SharedStats;
 use microgripd::tick::Tick;
 use std::process::ExitCode;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::Ordering;
 use std::time::Duration;
 
-static STOP: AtomicBool = AtomicBool::new(false);
+const EX_CONFIG: u8 = 78;
+
+#[derive(Parser)]
+#[command(
+    name = "microgripd",
+    version,
+    about = "The real-time control daemon of the piezo microgripper (20 kHz, both arms)",
+    args_conflicts_with_subcommands = true
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Cmd>,
+    #[command(flatten)]
+    run: RunArgs,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Run the control loop (the default).
+    Run(RunArgs),
+    /// Print what the configured device offers and whether the config fits it.
+    Probe(ConfigArg),
+    /// Validate a configuration file and print what it configures.
+    CheckConfig(ConfigArg),
+}
+
+#[derive(Args, Clone)]
+struct ConfigArg {
+    /// Configuration file (default: the embedded config/sim.ron).
+    #[arg(long, value_name = "FILE")]
+    config: Option<String>,
+}
+
+#[derive(Args, Clone)]
+struct RunArgs {
+    #[command(flatten)]
+    config: ConfigArg,
+    /// Serve this gripper name instead of the config's `ipc.name`.
+    #[arg(long, value_name = "GRIPPER")]
+    name: Option<String>,
+    /// Run even when a required real-time part fails (the state reports it).
+    #[arg(long)]
+    allow_non_rt: bool,
+    /// Begin the final ramp after N ticks (bounded runs).
+    #[arg(long, value_name = "N")]
+    run_ticks: Option<u64>,
+    /// Seconds between status lines on stderr.
+    #[arg(long, value_name = "S", default_value_t = 1.0, value_parser = positive_seconds)]
+    status_interval_s: f64,
+}
+
+fn positive_seconds(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 && v <= 86_400.0 => Ok(v),
+        _ => Err(format!("{s:?} is not a number of seconds in (0, 86400]")),
+    }
+}
+
+/// The lifecycle shared with the signal handler.
+static LIFE: Lifecycle = Lifecycle::new();
 
 extern "C" fn on_signal(_: libc::c_int) {
     // Async-signal-safe: one atomic store.
-    STOP.store(true, Ordering::Relaxed);
+    LIFE.request_stop();
 }
 
-fn install_signal_handlers() {
+fn install_signal_handlers() -> std::io::Result<()> {
     for sig in [libc::SIGTERM, libc::SIGINT] {
-        unsafe {
+        // SAFETY: a zeroed sigaction is valid (no flags, empty mask after sigemptyset); the
+        // handler is an extern "C" fn that only stores an atomic (async-signal-safe).
+        let r = unsafe {
             let mut sa: libc::sigaction = std::mem::zeroed();
             sa.sa_sigaction = on_signal as *const () as usize;
             libc::sigemptyset(&mut sa.sa_mask);
-            libc::sigaction(sig, &sa, std::ptr::null_mut());
+            libc::sigaction(sig, &sa, std::ptr::null_mut())
+        };
+        if r != 0 {
+            return Err(std::io::Error::last_os_error());
         }
+    }
+    Ok(())
+}
+
+fn load(c: &ConfigArg) -> Result<Spec, ConfigError> {
+    match &c.config {
+        None => Ok(Config::embedded_default()),
+        Some(path) => Config::from_file(path),
     }
 }
 
-struct Args {
-    config: Option<String>,
-    allow_non_rt: bool,
-    run_ticks: Option<u64>,
-    status_interval_s: f64,
-    name: Option<String>,
-}
-
-const USAGE: &str =
-    "usage: microgripd [--config FILE] [--allow-non-rt] [--run-ticks N] [--status-interval-s S]";
-
-fn parse_args() -> Result<Args, String> {
-    let mut a = Args {
-        config: None,
-        allow_non_rt: false,
-        run_ticks: None,
-        status_interval_s: 1.0,
-        name: None,
-    };
-    let mut it = std::env::args().skip(1);
-    while let Some(f) = it.next() {
-        match f.as_str() {
-            "--config" => a.config = Some(it.next().ok_or("--config needs a file")?),
-            "--allow-non-rt" => a.allow_non_rt = true,
-            "--name" => a.name = Some(it.next().ok_or("--name needs a gripper name")?),
-            "--run-ticks" => {
-                let v = it.next().ok_or("--run-ticks needs a number")?;
-                a.run_ticks = Some(
-                    v.parse()
-                        .map_err(|_| format!("--run-ticks: {v:?} is not a tick count"))?,
-                );
-            }
-            "--status-interval-s" => {
-                let v = it.next().ok_or("--status-interval-s needs a number")?;
-                a.status_interval_s = v
-                    .parse()
-                    .ok()
-                    .filter(|x: &f64| x.is_finite() && *x > 0.0)
-                    .ok_or(format!(
-                        "--status-interval-s: {v:?} is not a positive number"
-                    ))?;
-            }
-            "-h" | "--help" => return Err(String::new()),
-            other => return Err(format!("unknown argument {other:?}")),
-        }
-    }
-    Ok(a)
+fn config_failure(e: &ConfigError) -> ExitCode {
+    eprintln!("microgripd: configuration error: {e}");
+    ExitCode::from(EX_CONFIG)
 }
 
 fn main() -> ExitCode {
-    let args = match parse_args() {
-        Ok(a) => a,
-        Err(e) => {
-            if !e.is_empty() {
-                eprintln!("microgripd: {e}");
+    let cli = Cli::parse();
+    match cli.command {
+        None => run_daemon(cli.run),
+        Some(Cmd::Run(a)) => run_daemon(a),
+        Some(Cmd::Probe(a)) => probe(&a),
+        Some(Cmd::CheckConfig(a)) => match load(&a) {
+            Ok(s) => {
+                println!(
+                    "{}: valid; backend {}, {} Hz, start mode {}, gripper {:?}",
+                    s.origin,
+                    s.backend.name(),
+                    s.loop_.rate_hz,
+                    s.controller.start_mode,
+                    s.ipc.name
+                );
+                ExitCode::SUCCESS
             }
-            eprintln!("{USAGE}");
-            return ExitCode::from(2);
-        }
-    };
-    let cfg: ValidConfig = match &args.config {
-        None => Config::embedded_default(),
-        Some(path) => match Config::from_file(path) {
-            Ok(c) => c,
-            Err(e) => {
-                eprintln!("microgripd: configuration error: {e}");
-                return ExitCode::from(78); // EX_CONFIG
-            }
+            Err(e) => config_failure(&e),
         },
+    }
+}
+
+fn probe(a: &ConfigArg) -> ExitCode {
+    let spec = match load(a) {
+        Ok(s) => s,
+        Err(e) => return config_failure(&e),
     };
-    // --name overrides ipc.name, checked by the same validation as the file.
-    let cfg = match args.name {
-        None => cfg,
-        Some(n) => {
-            let mut c = cfg.config.clone();
-            c.ipc.name = n;
-            match c.validate(&format!("{} with --name", cfg.origin)) {
-                Ok(v) => v,
-                Err(e) => {
-                    eprintln!("microgripd: configuration error: {e}");
-                    return ExitCode::from(78);
+    match &spec.backend {
+        BackendSpec::Sim(_) => {
+            println!(
+                "{}: backend sim (the in-process simulated plant): there is no device to probe",
+                spec.origin
+            );
+            ExitCode::SUCCESS
+        }
+        BackendSpec::Comedi(c) => match backend::comedi::probe(c, &spec.gripper, &spec.safety) {
+            Err(e) => {
+                eprintln!("microgripd: probe: {e}");
+                ExitCode::FAILURE
+            }
+            Ok(p) => {
+                print!("{}", p.info.describe());
+                println!("config {} against {}:", spec.origin, c.device);
+                for check in &p.checks {
+                    match check {
+                        Ok(what) => println!("  ok    {what}"),
+                        Err(m) => println!("  FAIL  {m}"),
+                    }
+                }
+                if p.fits() {
+                    println!("the configuration fits the device");
+                    ExitCode::SUCCESS
+                } else {
+                    println!("the configuration does NOT fit the device");
+                    ExitCode::from(EX_CONFIG)
                 }
             }
+        },
+    }
+}
+
+fn run_daemon(args: RunArgs) -> ExitCode {
+    let spec = match load(&args.config) {
+        Ok(s) => s,
+        Err(e) => return config_failure(&e),
+    };
+    let spec = match &args.name {
+        None => spec,
+        Some(n) => {
+            let origin = format!("{} with --name", spec.origin);
+            match spec.with_name(n, &origin) {
+                Ok(s) => s,
+                Err(e) => return config_failure(&e),
+            }
         }
     };
-    let l = &cfg.config.loop_;
+    let l = &spec.loop_;
     eprintln!(
-        "microgripd: config {} ({} Hz, backend sim, start mode {})",
-        cfg.origin, l.rate_hz, cfg.start_mode
+        "microgripd: config {} ({} Hz, backend {}, start mode {})",
+        spec.origin,
+        l.rate_hz,
+        spec.backend.name(),
+        spec.controller.start_mode
     );
-    install_signal_handlers();
+    if let Err(e) = install_signal_handlers() {
+        eprintln!("microgripd: cannot install the SIGTERM/SIGINT handlers: {e}");
+        return ExitCode::FAILURE;
+    }
 
     // The reporter thread is created before the real-time set-up, so it stays SCHED_OTHER
     // and unpinned; the control loop never prints.
     let shared = Arc::new(SharedStats::default());
-    let reporter_stats = Arc::clone(&shared);
-    let interval = Duration::from_secs_f64(args.status_interval_s);
-    let rate = l.rate_hz as f64;
+    spawn_reporter(Arc::clone(&shared), args.status_interval_s, l.rate_hz);
+
+    let life: &'static Lifecycle = &LIFE;
+    // The link's sample ring holds 0.8 s of ticks: slack for an IPC thread that stalls.
+    let (mut rt_end, ipc_end) = link(16_384, Arc::clone(&shared));
+    // The services come first: a second daemon of the same name is refused before it touches
+    // the card. The IPC thread is SCHED_OTHER and unpinned too; it owns every iceoryx2 port.
+    let ipc_thread = match ipc::spawn(
+        IpcParams::from_spec(&spec),
+        ipc_end,
+        Arc::clone(&shared),
+        life,
+    ) {
+        Ok(h) => h,
+        Err(e) => {
+            eprintln!("microgripd: cannot start: {e}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let finish_ipc = |life: &Lifecycle, h: std::thread::JoinHandle<()>| {
+        life.mark_finished();
+        if h.join().is_err() {
+            eprintln!("microgripd: the IPC thread panicked");
+        }
+    };
+    eprintln!(
+        "microgripd: serving microgrip/{}/{{state,telemetry,command}}",
+        spec.ipc.name
+    );
+    let backend = match backend::open(&spec) {
+        Ok(b) => b,
+        Err(e) => {
+            eprintln!("microgripd: cannot open the backend: {e}");
+            finish_ipc(life, ipc_thread);
+            return if e.is_config_error() {
+                ExitCode::from(EX_CONFIG)
+            } else {
+                ExitCode::FAILURE
+            };
+        }
+    };
+    eprintln!("microgripd: backend {} open", backend.name());
+    let mut tick = match Tick::new(&spec, backend) {
+        Ok(t) => t,
+        Err(e) => {
+            eprintln!("microgripd: {e}");
+            finish_ipc(life, ipc_thread);
+            return ExitCode::FAILURE;
+        }
+    };
+    let report = rt::setup_current_thread(l.cpu, l.sched_fifo_priority);
+    shared.rt_flags.store(report.flags(), Ordering::Relaxed);
+    for p in &report.parts {
+        match &p.result {
+            Ok(()) => eprintln!("microgripd: real-time {}: active", p.name()),
+            Err(e) => eprintln!("microgripd: real-time {}: FAILED: {e}", p.name()),
+        }
+    }
+    if !report.is_realtime() {
+        let allowed = args.allow_non_rt || !l.require_realtime;
+        let missing = rt_flags::names(rt_flags::REQUIRED & !report.flags()).join(", ");
+        eprintln!(
+            "microgripd: WARNING: NOT REAL-TIME (missing: {missing}; {}). {}",
+            report.failures().join("; "),
+            if allowed {
+                "Continuing because the config or --allow-non-rt allows it; the state reports it."
+            } else {
+                "Refusing to run: loop.require_realtime is true (pass --allow-non-rt to override)."
+            }
+        );
+        if !allowed {
+            let _ = tick.backend_mut().close();
+            finish_ipc(life, ipc_thread);
+            return ExitCode::FAILURE;
+        }
+    }
+    let params = LoopParams::from_spec(l, args.run_ticks);
+    let summary = run(&mut tick, &params, &LIFE, &shared, &mut rt_end);
+    let parked = tick.park();
+    let closed = tick.backend_mut().close();
+    // The IPC thread publishes the last samples (the ramp), answers what is in flight, exits.
+    finish_ipc(life, ipc_thread);
+    let fault = summary
+        .fault
+        .map(|f| f.to_string())
+        .unwrap_or_else(|| "none".into());
+    eprintln!(
+        "microgripd: stopped after {} ticks, {} missed periods, lateness p50 {:.2} us p99 {:.2} us p99.9 {:.2} us max {:.1} us, compute p50 {:.2} us max {:.1} us, fault {fault}",
+        summary.ticks,
+        summary.missed_periods,
+        summary.lateness.quantile_ns(0.5) as f64 / 1e3,
+        summary.lateness.quantile_ns(0.99) as f64 / 1e3,
+        summary.lateness.quantile_ns(0.999) as f64 / 1e3,
+        summary.lateness.max_ns() as f64 / 1e3,
+        summary.compute.quantile_ns(0.5) as f64 / 1e3,
+        summary.compute.max_ns() as f64 / 1e3,
+    );
+    if let Err(e) = parked.and(closed) {
+        eprintln!("microgripd: could not park the outputs at 0 V: {e}");
+        return ExitCode::FAILURE;
+    }
+    if life.ipc_lost() {
+        eprintln!(
+            "microgripd: exiting with failure: the IPC thread was lost (outputs parked at 0 V)"
+        );
+        return ExitCode::FAILURE;
+    }
+    ExitCode::SUCCESS
+}
+
+fn spawn_reporter(stats: Arc<SharedStats>, interval_s: f64, rate_hz: u32) {
+    let interval = Duration::from_secs_f64(interval_s);
+    let rate = rate_hz as f64;
     std::thread::spawn(move || {
         loop {
             std::thread::sleep(interval);
-            let s = &reporter_stats;
-            let g = |a: &std::sync::atomic::AtomicU64| a.load(Ordering::Relaxed);
+            let g = SharedStats::get;
+            let s = &stats;
             eprintln!(
                 "microgripd: ticks {} ({:.1} s), missed periods {}, lateness p50 {:.1} us p99 {:.1} us p99.9 {:.1} us max {:.1} us, compute max {:.1} us",
                 g(&s.ticks),
@@ -153,93 +342,4 @@ fn main() -> ExitCode {
             );
         }
     });
-
-    // The link's sample ring holds 0.8 s of ticks: slack for an IPC thread that stalls.
-    let (mut rt_end, ipc_end) = link(16_384, Arc::clone(&shared));
-    // The IPC thread is SCHED_OTHER and unpinned too; it owns every iceoryx2 port.
-    let ipc_thread = match ipc::spawn(IpcParams::from_config(&cfg), ipc_end, Arc::clone(&shared)) {
-        Ok(h) => h,
-        Err(e) => {
-            eprintln!("microgripd: cannot start: {e}");
-            return ExitCode::FAILURE;
-        }
-    };
-    eprintln!(
-        "microgripd: serving microgrip/{}/{{state,telemetry,command}}",
-        cfg.config.ipc.name
-    );
-    let mut tick = match Tick::new(&cfg, SimBackend::new(cfg.plant)) {
-        Ok(t) => t,
-        Err(e) => {
-            eprintln!("microgripd: cannot build the controllers: {e}");
-            return ExitCode::FAILURE;
-        }
-    };
-    let report = rt::setup_current_thread(l.cpu, l.sched_fifo_priority);
-    shared
-        .rt_flags
-        .store(report.flags() as u64, Ordering::Relaxed);
-    shared
-        .realtime
-        .store(report.is_realtime(), Ordering::Relaxed);
-    for p in &report.parts {
-        match &p.result {
-            Ok(()) => eprintln!("microgripd: real-time {}: active", p.name),
-            Err(e) => eprintln!("microgripd: real-time {}: FAILED: {e}", p.name),
-        }
-    }
-    if !report.is_realtime() {
-        let allowed = args.allow_non_rt || !l.require_realtime;
-        eprintln!(
-            "microgripd: WARNING: NOT REAL-TIME ({}). {}",
-            report.failures().join("; "),
-            if allowed {
-                "Continuing because the config or --allow-non-rt allows it; the state reports it."
-            } else {
-                "Refusing to run: loop.require_realtime is true (pass --allow-non-rt to override)."
-            }
-        );
-        if !allowed {
-            shared.finished.store(true, Ordering::Release);
-            let _ = ipc_thread.join();
-            return ExitCode::FAILURE;
-        }
-    }
-    let params = LoopParams {
-        period_ns: (1e9 / rate).round() as i64,
-        spin_ns: (l.spin_margin_us * 1e3).round() as i64,
-        max_consecutive_overruns: l.max_consecutive_overruns,
-        max_ticks: args.run_ticks,
-        stats_every: l.rate_hz as u64,
-    };
-    let summary = run(&mut tick, &params, &STOP, &shared, &mut rt_end);
-    let parked = tick.park();
-    // The IPC thread publishes the last samples (the ramp), answers what is in flight, exits.
-    shared.finished.store(true, Ordering::Release);
-    if ipc_thread.join().is_err() {
-        eprintln!("microgripd: the IPC thread panicked");
-    }
-    eprintln!(
-        "microgripd: stopped after {} ticks, {} missed periods, lateness p50 {:.2} us p99 {:.2} us p99.9 {:.2} us max {:.1} us, compute p50 {:.2} us max {:.1} us, fault {}",
-        summary.ticks,
-        summary.missed_periods,
-        summary.lateness.quantile_ns(0.5) as f64 / 1e3,
-        summary.lateness.quantile_ns(0.99) as f64 / 1e3,
-        summary.lateness.quantile_ns(0.999) as f64 / 1e3,
-        summary.lateness.max_ns() as f64 / 1e3,
-        summary.compute.quantile_ns(0.5) as f64 / 1e3,
-        summary.compute.max_ns() as f64 / 1e3,
-        summary.fault
-    );
-    if let Err(e) = parked {
-        eprintln!("microgripd: could not park the outputs at 0 V: {e}");
-        return ExitCode::FAILURE;
-    }
-    if shared.ipc_failed.load(Ordering::Acquire) {
-        eprintln!(
-            "microgripd: exiting with failure: the IPC thread was lost (outputs parked at 0 V)"
-        );
-        return ExitCode::FAILURE;
-    }
-    ExitCode::SUCCESS
 }

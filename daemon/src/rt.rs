@@ -1,15 +1,47 @@
-//! Real-time set-up of the control thread, LinuxCNC-RTAPI style: mlockall, stack prefault,
-//! CPU affinity, SCHED_FIFO, timer slack, /dev/cpu_dma_latency. Each part reports whether it
-//! is active, so the state can say exactly which parts of real time hold.
+//! Real-time set-up of the control thread, LinuxCNC-RTAPI style: mlockall, stack and heap
+//! prefault (with malloc trimming off, so prefaulted heap is never given back), CPU affinity,
+//! SCHED_FIFO (through the `thread-priority` crate), timer slack, /dev/cpu_dma_latency. Each part
+//! reports whether it is active, so the state can say exactly which parts of real time hold.
 
+use microgrip_wire::rt_flags;
 use std::fs::File;
-use std::io::Write;
+use std::io::{self, Write};
+
+/// Why one part of the set-up failed, with the underlying cause.
+#[derive(Debug, thiserror::Error)]
+pub enum RtError {
+    #[error("{what}: {source}")]
+    Os {
+        what: String,
+        #[source]
+        source: io::Error,
+    },
+    #[error("{what}: {source}")]
+    Scheduler {
+        what: String,
+        #[source]
+        source: thread_priority::Error,
+    },
+    #[error("{0}")]
+    Invalid(String),
+}
 
 /// One part of the real-time set-up and its outcome.
-#[derive(Clone, Debug, PartialEq, Eq)]
+#[derive(Debug)]
 pub struct RtPart {
-    pub name: &'static str,
-    pub result: Result<(), String>,
+    /// The `rt_flags` bit of this part.
+    pub flag: u32,
+    pub result: Result<(), RtError>,
+}
+
+impl RtPart {
+    pub fn name(&self) -> &'static str {
+        rt_flags::NAMES
+            .iter()
+            .find(|(b, _)| *b == self.flag)
+            .map(|(_, n)| *n)
+            .unwrap_or("unknown")
+    }
 }
 
 /// The outcome of the whole set-up. `dma_latency` keeps the file open (closing it releases the
@@ -20,49 +52,29 @@ pub struct RtReport {
     pub dma_latency: Option<File>,
 }
 
-/// Bits of [`RtReport::flags`], as published in the state.
-pub mod flags {
-    pub const MLOCKALL: u32 = 1 << 0;
-    pub const PREFAULT: u32 = 1 << 1;
-    pub const AFFINITY: u32 = 1 << 2;
-    pub const SCHED_FIFO: u32 = 1 << 3;
-    pub const TIMER_SLACK: u32 = 1 << 4;
-    pub const DMA_LATENCY: u32 = 1 << 5;
-    /// All of the parts that real-time operation requires.
-    pub const REQUIRED: u32 = MLOCKALL | PREFAULT | AFFINITY | SCHED_FIFO;
-}
-
 impl RtReport {
     pub fn flags(&self) -> u32 {
         self.parts
             .iter()
             .filter(|p| p.result.is_ok())
-            .map(|p| match p.name {
-                "mlockall" => flags::MLOCKALL,
-                "prefault" => flags::PREFAULT,
-                "affinity" => flags::AFFINITY,
-                "sched_fifo" => flags::SCHED_FIFO,
-                "timer_slack" => flags::TIMER_SLACK,
-                "cpu_dma_latency" => flags::DMA_LATENCY,
-                _ => 0,
-            })
-            .fold(0, |a, b| a | b)
+            .fold(0, |a, p| a | p.flag)
     }
 
     pub fn is_realtime(&self) -> bool {
-        self.flags() & flags::REQUIRED == flags::REQUIRED
+        self.flags() & rt_flags::REQUIRED == rt_flags::REQUIRED
     }
 
     pub fn failures(&self) -> Vec<String> {
         self.parts
             .iter()
-            .filter_map(|p| p.result.as_ref().err().map(|e| format!("{}: {e}", p.name)))
+            .filter_map(|p| {
+                p.result
+                    .as_ref()
+                    .err()
+                    .map(|e| format!("{}: {e}", p.name()))
+            })
             .collect()
     }
-}
-
-fn errno_text() -> String {
-    std::io::Error::last_os_error().to_string()
 }
 
 /// Touches `bytes` of stack so the pages are resident before the loop (with mlockall they stay).
@@ -81,65 +93,134 @@ pub fn prefault_stack(bytes: usize) {
     std::hint::black_box(&buf);
 }
 
-/// The outcome of one set-up call that returns 0 on success and sets errno otherwise (read
-/// here, right after the call).
-fn part(name: &'static str, r: libc::c_int, what: impl FnOnce() -> String) -> RtPart {
+/// Turns off malloc's trimming and its use of mmap for large blocks, then allocates, touches
+/// and frees `bytes` of heap: the pages stay in malloc's arena, resident and (with mlockall)
+/// locked, so later allocations outside the loop do not fault.
+pub fn prefault_heap(bytes: usize) -> Result<(), RtError> {
+    // SAFETY: mallopt only changes malloc's tuning parameters; it returns 1 on success.
+    let ok = unsafe {
+        libc::mallopt(libc::M_TRIM_THRESHOLD, -1) == 1 && libc::mallopt(libc::M_MMAP_MAX, 0) == 1
+    };
+    if !ok {
+        return Err(RtError::Invalid(
+            "mallopt(M_TRIM_THRESHOLD / M_MMAP_MAX) refused".into(),
+        ));
+    }
+    let mut v: Vec<u8> = Vec::with_capacity(bytes);
+    let p = v.as_mut_ptr();
+    for i in (0..bytes).step_by(4096) {
+        // SAFETY: i < bytes = capacity: the pointer is inside the allocation; the volatile write
+        // makes the page resident.
+        unsafe { std::ptr::write_volatile(p.add(i), 1) };
+    }
+    drop(v);
+    Ok(())
+}
+
+/// The outcome of one libc set-up call that returns 0 on success and sets errno otherwise
+/// (read here, right after the call).
+fn os(flag: u32, r: libc::c_int, what: impl FnOnce() -> String) -> RtPart {
     let result = if r == 0 {
         Ok(())
     } else {
-        Err(format!("{}: {}", what(), errno_text()))
+        Err(RtError::Os {
+            what: what(),
+            source: io::Error::last_os_error(),
+        })
     };
-    RtPart { name, result }
+    RtPart { flag, result }
+}
+
+/// The number of CPUs this process may run on.
+pub fn available_cpus() -> usize {
+    std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1)
 }
 
 /// Applies every part for the calling thread.
 pub fn setup_current_thread(cpu: u32, priority: u8) -> RtReport {
     let mut parts = Vec::new();
-    // mlockall: no page faults once the loop runs (MCL_FUTURE also populates later mappings,
-    // which is the heap's prefault).
+    // mlockall: no page faults once the loop runs (MCL_FUTURE also locks later mappings).
+    // SAFETY: mlockall has no memory-safety preconditions.
     let r = unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) };
-    parts.push(part("mlockall", r, || "mlockall".into()));
+    parts.push(os(rt_flags::MLOCKALL, r, || "mlockall".into()));
     prefault_stack(64 * 1024);
     parts.push(RtPart {
-        name: "prefault",
+        flag: rt_flags::PREFAULT,
         result: Ok(()),
     });
-    if (cpu as usize) < libc::CPU_SETSIZE as usize {
+    parts.push(RtPart {
+        flag: rt_flags::HEAP_PREFAULT,
+        result: prefault_heap(8 << 20),
+    });
+    let affinity = if (cpu as usize) < libc::CPU_SETSIZE as usize {
+        // SAFETY: a zeroed cpu_set_t is a valid empty set; CPU_SET writes inside it (cpu is
+        // below CPU_SETSIZE); sched_setaffinity reads it through a valid pointer.
         let r = unsafe {
             let mut set: libc::cpu_set_t = std::mem::zeroed();
             libc::CPU_ZERO(&mut set);
             libc::CPU_SET(cpu as usize, &mut set);
             libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)
         };
-        parts.push(part("affinity", r, || format!("pin to CPU {cpu}")));
+        os(rt_flags::AFFINITY, r, || {
+            format!(
+                "pin to CPU {cpu} (this machine has {} CPUs)",
+                available_cpus()
+            )
+        })
     } else {
-        parts.push(RtPart {
-            name: "affinity",
-            result: Err(format!("CPU {cpu} is beyond CPU_SETSIZE")),
-        });
-    }
-    let param = libc::sched_param {
-        sched_priority: priority as i32,
+        RtPart {
+            flag: rt_flags::AFFINITY,
+            result: Err(RtError::Invalid(format!("CPU {cpu} is beyond CPU_SETSIZE"))),
+        }
     };
-    let r = unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) };
-    parts.push(part("sched_fifo", r, || {
-        format!("SCHED_FIFO priority {priority}")
-    }));
+    parts.push(affinity);
+    use thread_priority::*;
+    let fifo = ThreadPriorityValue::try_from(priority)
+        .map_err(|e| RtError::Invalid(format!("SCHED_FIFO priority {priority}: {e}")))
+        .and_then(|p| {
+            set_thread_priority_and_policy(
+                thread_native_id(),
+                ThreadPriority::Crossplatform(p),
+                ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo),
+            )
+            .map_err(|source| RtError::Scheduler {
+                what: format!("SCHED_FIFO priority {priority}"),
+                source,
+            })
+        });
+    parts.push(RtPart {
+        flag: rt_flags::SCHED_FIFO,
+        result: fifo,
+    });
     // Timer slack: 1 ns (SCHED_FIFO has none, but if FIFO failed the default 50 us would
     // stretch every 50 us sleep by half).
-    let r = unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong, 0, 0, 0) };
-    parts.push(part("timer_slack", r, || "PR_SET_TIMERSLACK".into()));
+    let r = set_timer_slack_ns(1);
+    parts.push(os(rt_flags::TIMER_SLACK, r, || "PR_SET_TIMERSLACK".into()));
     let dma = File::options()
         .write(true)
         .open("/dev/cpu_dma_latency")
         .and_then(|mut f| f.write_all(&0i32.to_ne_bytes()).map(|_| f));
     let (dma_latency, result) = match dma {
         Ok(f) => (Some(f), Ok(())),
-        Err(e) => (None, Err(format!("/dev/cpu_dma_latency: {e}"))),
+        Err(source) => (
+            None,
+            Err(RtError::Os {
+                what: "/dev/cpu_dma_latency".into(),
+                source,
+            }),
+        ),
     };
     parts.push(RtPart {
-        name: "cpu_dma_latency",
+        flag: rt_flags::DMA_LATENCY,
         result,
     });
     RtReport { parts, dma_latency }
+}
+
+/// PR_SET_TIMERSLACK for the calling thread; returns prctl's result (0 on success).
+pub fn set_timer_slack_ns(ns: u64) -> libc::c_int {
+    // SAFETY: PR_SET_TIMERSLACK takes an integer argument and touches no memory of ours.
+    unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, ns as libc::c_ulong, 0, 0, 0) }
 }

@@ -2,9 +2,11 @@
 //! tick samples out, through SPSC rings (no allocation, no lock, no syscall).
 
 use crate::backend::Backend;
-use crate::control_loop::{SharedStats, TickHooks};
+use crate::control_loop::TickHooks;
 use crate::spsc::{Consumer, Producer, channel};
-use crate::tick::{Tick, TickCommand, TickRefusal, TickSample};
+use crate::stats::SharedStats;
+use crate::tick::{Tick, TickCommand, TickRefusal};
+use microgrip_wire::TelemetrySample;
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
 
@@ -22,27 +24,20 @@ pub struct LinkAck {
     pub result: Result<u64, TickRefusal>,
 }
 
-/// One tick as recorded for state and telemetry.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct LinkSample {
-    pub sample: TickSample,
-    pub woke_ns: i64,
-}
-
 /// Commands applied per tick at most (more wait for the next tick).
 pub const COMMANDS_PER_TICK: usize = 4;
 
 pub struct RtEnd {
     commands: Consumer<LinkCommand>,
     acks: Producer<LinkAck>,
-    samples: Producer<LinkSample>,
+    samples: Producer<TelemetrySample>,
     shared: Arc<SharedStats>,
 }
 
 pub struct IpcEnd {
     pub commands: Producer<LinkCommand>,
     pub acks: Consumer<LinkAck>,
-    pub samples: Consumer<LinkSample>,
+    pub samples: Consumer<TelemetrySample>,
 }
 
 /// The link, sized for `sample_capacity` ticks of slack on the IPC side.
@@ -81,11 +76,8 @@ impl<B: Backend> TickHooks<B> for RtEnd {
     }
 
     #[inline]
-    fn after_step(&mut self, sample: &TickSample, woke_ns: i64) {
-        if !self.samples.push(LinkSample {
-            sample: *sample,
-            woke_ns,
-        }) {
+    fn after_step(&mut self, sample: &TelemetrySample) {
+        if !self.samples.push(*sample) {
             self.shared.samples_dropped.fetch_add(1, Ordering::Relaxed);
         }
     }

@@ -1,91 +1,38 @@
-//! A bounded single-producer single-consumer ring of `Copy` records: the only channel between
-//! the control thread and the IPC thread. Wait-free, allocation-free after construction,
-//! no syscalls (two atomics per operation).
+//! The bounded single-producer single-consumer rings between the control thread and the IPC
+//! thread: the maintained `rtrb` crate (wait-free, allocation-free after construction, no
+//! system call, head and tail on separate cache lines), behind the two operations the link uses.
 
-use std::cell::UnsafeCell;
-use std::mem::MaybeUninit;
-use std::sync::Arc;
-use std::sync::atomic::{AtomicUsize, Ordering};
+/// The producing end.
+pub struct Producer<T>(rtrb::Producer<T>);
+/// The consuming end.
+pub struct Consumer<T>(rtrb::Consumer<T>);
 
-struct Ring<T> {
-    buf: Box<[UnsafeCell<MaybeUninit<T>>]>,
-    /// Next slot to read (owned by the consumer).
-    head: AtomicUsize,
-    /// Next slot to write (owned by the producer).
-    tail: AtomicUsize,
-}
-
-// SAFETY: a slot is written only by the producer before it publishes `tail`, and read only by
-// the consumer after it observed that `tail` (Acquire/Release pair); `head` does the same for
-// slot reuse. Producer and consumer are unique (see `channel`).
-unsafe impl<T: Send> Sync for Ring<T> {}
-
-pub struct Producer<T> {
-    ring: Arc<Ring<T>>,
-}
-
-pub struct Consumer<T> {
-    ring: Arc<Ring<T>>,
-}
-
-/// A ring holding up to `capacity` records (rounded up to a power of two).
+/// A ring holding up to `capacity` records.
 pub fn channel<T: Copy + Send>(capacity: usize) -> (Producer<T>, Consumer<T>) {
-    let cap = capacity.max(2).next_power_of_two();
-    let buf = (0..cap)
-        .map(|_| UnsafeCell::new(MaybeUninit::uninit()))
-        .collect();
-    let ring = Arc::new(Ring {
-        buf,
-        head: AtomicUsize::new(0),
-        tail: AtomicUsize::new(0),
-    });
-    (
-        Producer {
-            ring: Arc::clone(&ring),
-        },
-        Consumer { ring },
-    )
+    let (p, c) = rtrb::RingBuffer::new(capacity.max(1));
+    (Producer(p), Consumer(c))
 }
 
-impl<T: Copy> Producer<T> {
+impl<T> Producer<T> {
     /// Appends `v`; false (and nothing written) when the ring is full.
     #[inline]
     pub fn push(&mut self, v: T) -> bool {
-        let r = &*self.ring;
-        let tail = r.tail.load(Ordering::Relaxed);
-        let head = r.head.load(Ordering::Acquire);
-        if tail.wrapping_sub(head) == r.buf.len() {
-            return false;
-        }
-        unsafe { (*r.buf[tail & (r.buf.len() - 1)].get()).write(v) };
-        r.tail.store(tail.wrapping_add(1), Ordering::Release);
-        true
+        self.0.push(v).is_ok()
     }
 }
 
-impl<T: Copy> Consumer<T> {
+impl<T> Consumer<T> {
     #[inline]
     pub fn pop(&mut self) -> Option<T> {
-        let r = &*self.ring;
-        let head = r.head.load(Ordering::Relaxed);
-        let tail = r.tail.load(Ordering::Acquire);
-        if head == tail {
-            return None;
-        }
-        let v = unsafe { (*r.buf[head & (r.buf.len() - 1)].get()).assume_init() };
-        r.head.store(head.wrapping_add(1), Ordering::Release);
-        Some(v)
+        self.0.pop().ok()
     }
 
     pub fn len(&self) -> usize {
-        let r = &*self.ring;
-        r.tail
-            .load(Ordering::Acquire)
-            .wrapping_sub(r.head.load(Ordering::Acquire))
+        self.0.slots()
     }
 
     pub fn is_empty(&self) -> bool {
-        self.len() == 0
+        self.0.is_empty()
     }
 }
 
@@ -95,7 +42,7 @@ mod tests {
 
     #[test]
     fn fifo_order_full_and_empty() {
-        let (mut p, mut c) = channel::<u32>(3); // rounds up to 4
+        let (mut p, mut c) = channel::<u32>(4);
         assert_eq!(c.pop(), None);
         for i in 0..4 {
             assert!(p.push(i));

@@ -1,68 +1,17 @@
-//! One control tick for both arms: read, safety check, reference shaping, controller step,
-//! limits, write. Allocation-free; the only syscalls are the backend's I/O.
+//! One control tick for both arms: exchange with the card (last tick's outputs out, this
+//! tick's inputs in), safety checks, reference shaping, controller step, limits. The tick writes
+//! the wire record ([`TelemetrySample`]) itself, once: state and telemetry are copies of it.
+//! Allocation-free; the only system call is the backend's I/O.
 
 // Both arms are indexed together across calibration, controllers and samples.
 #![allow(clippy::needless_range_loop)]
 
-use crate::backend::Backend;
-use microgrip_config::ValidConfig;
+use crate::backend::{Backend, IoOp};
+use microgrip_config::{GripperSpec, SafetySpec, Spec};
 use microgrip_control::arm::{ArmController, Mode};
+use microgrip_control::error::DesignError;
 use microgrip_control::runtime::RateLimiter;
-
-/// Fault codes (0 = none), as published in the state.
-pub mod fault {
-    pub const NONE: u32 = 0;
-    /// The sensor reading left its valid range, or reads failed, for too many ticks.
-    pub const SENSOR: u32 = 1;
-    /// A write to the outputs failed.
-    pub const OUTPUT: u32 = 2;
-    /// Too many consecutive missed periods.
-    pub const OVERRUN: u32 = 3;
-}
-
-/// Calibration and setpoint limits of one arm.
-#[derive(Clone, Copy, Debug)]
-pub struct ArmIo {
-    pub sensor_v_per_um: f64,
-    pub sensor_offset_v: f64,
-    pub amplifier_gain: f64,
-    pub min_deflection_um: f64,
-    pub max_deflection_um: f64,
-}
-
-/// What one tick did (copied into the state and the telemetry).
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct TickSample {
-    pub tick: u64,
-    /// `Mode` code.
-    pub mode: u8,
-    /// Measured opening: rest gap minus both measured deflections (um).
-    pub opening_um: f64,
-    pub setpoint_um: [f64; 2],
-    pub reference_um: [f64; 2],
-    pub measured_um: [f64; 2],
-    pub command_v: [f64; 2],
-    pub fault: u32,
-}
-
-pub struct Tick<B: Backend> {
-    backend: B,
-    ctrl: [ArmController; 2],
-    shaper: [RateLimiter; 2],
-    setpoint_um: [f64; 2],
-    io: [ArmIo; 2],
-    sensor_range_v: (f64, f64),
-    stale_limit: u32,
-    stale: u32,
-    stop_ramp_ticks: u64,
-    fault: u32,
-    tick: u64,
-    last_y_um: [f64; 2],
-    rest_gap_um: f64,
-    max_speed_um_s: f64,
-    tick_s: f64,
-    shutting_down: bool,
-}
+use microgrip_wire::{Arm, ArmSample, Fault, FaultCode, TelemetrySample, arm_flags};
 
 /// A command as the control thread applies it (validated for range by the IPC thread).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -84,40 +33,68 @@ pub enum TickRefusal {
     ShuttingDown,
 }
 
+/// The controllers could not be built.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot build the {arm} arm's controller: {source}")]
+pub struct TickBuildError {
+    pub arm: Arm,
+    #[source]
+    pub source: DesignError,
+}
+
+pub struct Tick<B: Backend> {
+    backend: B,
+    ctrl: [ArmController; 2],
+    shaper: [RateLimiter; 2],
+    setpoint_um: [f64; 2],
+    gripper: GripperSpec,
+    safety: SafetySpec,
+    /// Consecutive ticks without a valid sample, per arm.
+    stale: [u32; 2],
+    fault: Option<Fault>,
+    tick: u64,
+    last_y_um: [f64; 2],
+    last_adc_v: [f64; 2],
+    /// The outputs this tick computed, written at the next exchange.
+    pending_dac_v: [f64; 2],
+    max_speed_um_s: f64,
+    tick_s: f64,
+    shutting_down: bool,
+}
+
 impl<B: Backend> Tick<B> {
-    pub fn new(cfg: &ValidConfig, backend: B) -> Result<Self, String> {
-        let c = &cfg.config;
-        let io = |a: &microgrip_config::ArmConfig| ArmIo {
-            sensor_v_per_um: a.sensor_v_per_um,
-            sensor_offset_v: a.sensor_offset_v,
-            amplifier_gain: a.amplifier_gain,
-            min_deflection_um: a.min_deflection_um,
-            max_deflection_um: a.max_deflection_um,
+    pub fn new(spec: &Spec, backend: B) -> Result<Self, TickBuildError> {
+        let mk = |i: usize| {
+            ArmController::new(&spec.controller.arms[i]).map_err(|source| TickBuildError {
+                arm: Arm::from_index(i),
+                source,
+            })
         };
-        let mk = |i: usize| ArmController::new(&cfg.arms[i]).map_err(|e| format!("arm {i}: {e}"));
-        let shaper = RateLimiter::new(0.0, c.controller.max_speed_um_s, cfg.tick_s)
-            .map_err(|e| e.to_string())?;
-        let microgrip_config::BackendConfig::Sim(sim) = &c.backend;
+        let shaper = RateLimiter::new(0.0, spec.controller.max_speed_um_s, spec.tick_s()).map_err(
+            |source| TickBuildError {
+                arm: Arm::Left,
+                source,
+            },
+        )?;
         let mut t = Tick {
             backend,
             ctrl: [mk(0)?, mk(1)?],
             shaper: [shaper; 2],
             setpoint_um: [0.0; 2],
-            io: [io(&c.arms.left), io(&c.arms.right)],
-            sensor_range_v: (c.safety.sensor_min_v, c.safety.sensor_max_v),
-            stale_limit: c.safety.stale_sample_limit,
-            stale: 0,
-            stop_ramp_ticks: (c.safety.stop_ramp_ms * 1e-3 / cfg.tick_s).ceil() as u64,
-            fault: fault::NONE,
+            gripper: spec.gripper,
+            safety: spec.safety,
+            stale: [0; 2],
+            fault: None,
             tick: 0,
             last_y_um: [0.0; 2],
-            rest_gap_um: sim.rest_gap_um,
-            max_speed_um_s: c.controller.max_speed_um_s,
-            tick_s: cfg.tick_s,
+            last_adc_v: [0.0; 2],
+            pending_dac_v: [0.0; 2],
+            max_speed_um_s: spec.controller.max_speed_um_s,
+            tick_s: spec.tick_s(),
             shutting_down: false,
         };
         for c in &mut t.ctrl {
-            c.switch_mode(cfg.start_mode, 0.0, 0.0);
+            c.switch_mode(spec.controller.start_mode, 0.0, 0.0);
         }
         Ok(t)
     }
@@ -126,11 +103,15 @@ impl<B: Backend> Tick<B> {
         &self.backend
     }
 
+    pub fn backend_mut(&mut self) -> &mut B {
+        &mut self.backend
+    }
+
     pub fn mode(&self) -> Mode {
         self.ctrl[0].mode()
     }
 
-    pub fn fault(&self) -> u32 {
+    pub fn fault(&self) -> Option<Fault> {
         self.fault
     }
 
@@ -138,14 +119,13 @@ impl<B: Backend> Tick<B> {
         self.tick
     }
 
-    /// Sets both arms' deflection setpoints (already validated against the stroke limits).
-    pub fn set_setpoints(&mut self, um: [f64; 2]) {
-        self.setpoint_um = um;
+    pub fn gripper(&self) -> &GripperSpec {
+        &self.gripper
     }
 
     /// Switches both arms bumplessly; the reference restarts from the measurement so that the
     /// integrating controllers start from a steady state.
-    pub fn set_mode(&mut self, mode: Mode) {
+    fn set_mode(&mut self, mode: Mode) {
         for i in 0..2 {
             let y = self.last_y_um[i];
             if mode.has_integral_action() {
@@ -164,8 +144,8 @@ impl<B: Backend> Tick<B> {
                 Ok(())
             }
             TickCommand::ClearFault => {
-                self.fault = fault::NONE;
-                self.stale = 0;
+                self.fault = None;
+                self.stale = [0; 2];
                 Ok(())
             }
             _ if self.shutting_down => Err(TickRefusal::ShuttingDown),
@@ -173,7 +153,7 @@ impl<B: Backend> Tick<B> {
                 self.stop();
                 Ok(())
             }
-            _ if self.fault != fault::NONE => Err(TickRefusal::Faulted),
+            _ if self.fault.is_some() => Err(TickRefusal::Faulted),
             TickCommand::SetMode(m) => {
                 self.set_mode(m);
                 Ok(())
@@ -195,9 +175,9 @@ impl<B: Backend> Tick<B> {
 
     /// Records the first fault and drives the outputs safe (ramp to 0 V, then off). Later
     /// faults do not overwrite the first: it is the cause.
-    pub fn raise_fault(&mut self, code: u32) {
-        if self.fault == fault::NONE {
-            self.fault = code;
+    pub fn raise_fault(&mut self, f: Fault) {
+        if self.fault.is_none() {
+            self.fault = Some(f);
             self.stop();
         }
     }
@@ -208,14 +188,15 @@ impl<B: Backend> Tick<B> {
         self.stop();
     }
 
-    pub fn rest_gap_um(&self) -> f64 {
-        self.rest_gap_um
+    pub fn is_shutting_down(&self) -> bool {
+        self.shutting_down
     }
 
-    /// Ramps both outputs to 0 V over the configured stop ramp, then holds them off.
+    /// Ramps both outputs to 0 V over the configured stop ramp, then holds them off. A stop
+    /// while already stopping keeps the ramp that runs.
     pub fn stop(&mut self) {
         for c in &mut self.ctrl {
-            c.stop(self.stop_ramp_ticks);
+            c.stop(self.safety.stop_ramp_ticks);
         }
     }
 
@@ -226,58 +207,88 @@ impl<B: Backend> Tick<B> {
             .all(|c| c.mode() == Mode::Off && c.last_command_v() == 0.0)
     }
 
-    pub fn park(&mut self) -> Result<(), String> {
-        self.backend.park().map_err(|e| e.to_string())
+    /// The backend's outputs to 0 V now (after the loop, or when giving up).
+    pub fn park(&mut self) -> Result<(), crate::backend::IoError> {
+        self.pending_dac_v = [0.0; 2];
+        self.backend.park()
     }
 
-    pub fn stop_ramp_ticks(&self) -> u64 {
-        self.stop_ramp_ticks
-    }
-
+    /// One tick. `woke_ns` is the tick's wake-up time (CLOCK_MONOTONIC), recorded in the sample.
     #[inline]
-    pub fn step(&mut self) -> TickSample {
-        let mut s = TickSample {
-            tick: self.tick,
-            mode: self.ctrl[0].mode() as u8,
-            setpoint_um: self.setpoint_um,
-            ..TickSample::default()
-        };
-        let read = self.backend.read();
-        let mut sample_ok = read.is_ok();
-        let volts = read.unwrap_or([f64::NAN; 2]);
-        for v in volts {
-            if !(v >= self.sensor_range_v.0 && v <= self.sensor_range_v.1) {
-                sample_ok = false;
+    pub fn step(&mut self, woke_ns: i64) -> TelemetrySample {
+        let mut held = [false; 2];
+        match self.backend.exchange(self.pending_dac_v) {
+            Ok(volts) => {
+                for i in 0..2 {
+                    let v = volts[i];
+                    if v >= self.safety.sensor_min_v && v <= self.safety.sensor_max_v {
+                        self.last_adc_v[i] = v;
+                        self.last_y_um[i] = self.gripper.arms[i].deflection_um(v);
+                    } else {
+                        held[i] = true;
+                    }
+                }
+            }
+            Err(e) if e.op == IoOp::Read && e.is_transient() => held = [true; 2],
+            Err(e) => {
+                let code = match e.op {
+                    IoOp::Read => FaultCode::IoRead,
+                    IoOp::Write => FaultCode::IoWrite,
+                };
+                self.raise_fault(Fault::new(code, e.arm).with_detail(e.errno));
+                held = [true; 2];
             }
         }
-        if sample_ok {
-            self.stale = 0;
-            for i in 0..2 {
-                self.last_y_um[i] =
-                    (volts[i] - self.io[i].sensor_offset_v) / self.io[i].sensor_v_per_um;
-            }
-        } else {
-            // Hold the last good measurement; after too many, drive the outputs safe.
-            self.stale += 1;
-            if self.stale >= self.stale_limit {
-                self.raise_fault(fault::SENSOR);
+        // Hold the last good measurement; after too many, drive the outputs safe.
+        for i in 0..2 {
+            if held[i] {
+                self.stale[i] += 1;
+                if self.stale[i] >= self.safety.stale_sample_limit {
+                    self.raise_fault(Fault::new(FaultCode::StaleSample, Some(Arm::from_index(i))));
+                }
+            } else {
+                self.stale[i] = 0;
             }
         }
-        let mut dac = [0.0; 2];
+        let mut arms = [ArmSample::default(); 2];
         for i in 0..2 {
             let r = self.shaper[i].step(self.setpoint_um[i]);
             let y = self.last_y_um[i];
             let cmd = self.ctrl[i].step(r, y);
-            s.reference_um[i] = r;
-            s.measured_um[i] = y;
-            s.command_v[i] = cmd.command_v;
-            dac[i] = cmd.command_v / self.io[i].amplifier_gain;
+            let dac = self.gripper.arms[i].dac_v(cmd.command_v);
+            self.pending_dac_v[i] = dac;
+            let mut flags = 0;
+            if cmd.limited > 0.0 {
+                flags |= arm_flags::LIMITED_HIGH;
+            } else if cmd.limited < 0.0 {
+                flags |= arm_flags::LIMITED_LOW;
+            }
+            if held[i] {
+                flags |= arm_flags::SAMPLE_HELD;
+            }
+            arms[i] = ArmSample {
+                setpoint_um: self.setpoint_um[i],
+                reference_um: r,
+                measured_um: y,
+                command_v: cmd.command_v,
+                feedforward_v: 0.0,
+                adc_v: self.last_adc_v[i],
+                dac_v: dac,
+                flags,
+                _pad0: 0,
+            };
         }
-        if self.backend.write(dac).is_err() {
-            self.raise_fault(fault::OUTPUT);
-        }
-        s.fault = self.fault;
-        s.opening_um = self.rest_gap_um - s.measured_um[0] - s.measured_um[1];
+        let mut s = TelemetrySample {
+            tick: self.tick,
+            time_ns: woke_ns as u64,
+            mode: self.ctrl[0].mode() as u8,
+            opening_um: self.gripper.opening_um(self.last_y_um),
+            opening_setpoint_um: self.gripper.opening_um(self.setpoint_um),
+            left: arms[0],
+            right: arms[1],
+            ..TelemetrySample::default()
+        };
+        s.set_fault(self.fault);
         self.tick += 1;
         s
     }

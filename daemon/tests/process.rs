@@ -27,6 +27,7 @@ fn sigterm_ramps_down_and_exits_zero() {
         "daemon exited on its own"
     );
     let sent = Instant::now();
+    // SAFETY: kill takes plain integers; the pid is our own child.
     unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
     let status = loop {
         if let Some(s) = child.try_wait().unwrap() {
@@ -51,14 +52,14 @@ fn sigterm_ramps_down_and_exits_zero() {
         sent.elapsed() >= Duration::from_millis(200),
         "exited before the stop ramp could run"
     );
-    for part in ["mlockall", "affinity", "sched_fifo"] {
+    for part in ["mlockall", "affinity", "sched-fifo", "heap-prefault"] {
         assert!(
             err.contains(&format!("real-time {part}:")),
             "{part} not reported:\n{err}"
         );
     }
     assert!(err.contains("stopped after"), "{err}");
-    assert!(err.contains("fault 0"), "{err}");
+    assert!(err.contains("fault none"), "{err}");
 }
 
 #[test]
@@ -97,12 +98,12 @@ fn malformed_config_fails_with_the_field() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(78), "{err}");
     assert!(
-        err.contains("arms.left.slew_v_per_s") && err.contains("bad.ron"),
+        err.contains("gripper.left.slew_v_per_s") && err.contains("bad.ron"),
         "{err}"
     );
     let out = daemon().arg("--frobnicate").output().unwrap();
     assert_eq!(out.status.code(), Some(2));
-    let out = daemon()
+    let out = Command::new(env!("CARGO_BIN_EXE_microgripd"))
         .args(["--name", "no spaces allowed"])
         .output()
         .unwrap();

@@ -4,7 +4,7 @@
 use crate::coleman::{Coleman, ColemanParams, ColemanReading};
 use crate::lti::DiscreteLti;
 use crate::noise::SplitMix64;
-use microgrip_control::models::{PlantVariant, d_ss, filter_ss};
+use microgrip_control::models::{Dynamics, PlantVariant, filter_ss};
 use microgrip_control::paper;
 
 /// Rounds to the nearest integer (ties to even) for |x| < 2^51 with two additions: without
@@ -15,7 +15,9 @@ pub fn round_half_even(x: f64) -> f64 {
     (x + MAGIC) - MAGIC
 }
 
-/// A symmetric converter of `bits` over `+-range_v` (bipolar, mid-tread).
+/// A symmetric converter of `bits` over `+-range_v` (bipolar, mid-tread). `bits == 0` is an
+/// ideal converter that only clips to the range: the plant behind an emulated card, whose
+/// converters are the card's own.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Converter {
     pub bits: u32,
@@ -30,6 +32,9 @@ impl Converter {
     /// The voltage the converter represents for `v`: clipped to the range, rounded to a code.
     #[inline(always)]
     pub fn quantize(&self, v: f64) -> f64 {
+        if self.bits == 0 {
+            return v.clamp(-self.range_v, self.range_v);
+        }
         let lsb = self.lsb_v();
         let max_code = ((1u64 << (self.bits - 1)) - 1) as f64;
         let code = round_half_even(v / lsb).clamp(-max_code - 1.0, max_code);
@@ -44,8 +49,9 @@ pub struct SensorParams {
     pub resolution_um: f64,
     /// RMS of the additive noise (0 disables it).
     pub noise_rms_um: f64,
-    /// Analog output scaling (V per um).
+    /// Analog output scaling (V per um) and offset (V): output = offset + v_per_um * y.
     pub v_per_um: f64,
+    pub offset_v: f64,
     pub seed: u64,
 }
 
@@ -53,8 +59,12 @@ pub struct SensorParams {
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ArmPlantParams {
     pub tick_s: f64,
-    pub variant: PlantVariant,
+    /// D(s) of the simulated truth.
+    pub dynamics: Dynamics,
     pub coleman: ColemanParams,
+    /// Multiplies the hysteresis output: a plant whose static gain is off the nominal one
+    /// (1 = the model as identified).
+    pub gain_scale: f64,
     /// Amplifier ratio (x50) and its output saturation (piezo volts).
     pub amplifier_gain: f64,
     pub amplifier_max_v: f64,
@@ -74,8 +84,9 @@ impl ArmPlantParams {
     pub fn paper_default() -> Self {
         ArmPlantParams {
             tick_s: 1.0 / paper::SAMPLE_RATE_HZ,
-            variant: PlantVariant::Modal,
+            dynamics: Dynamics::paper(PlantVariant::Modal),
             coleman: ColemanParams::paper(ColemanReading::AmplifierInputVolts),
+            gain_scale: 1.0,
             amplifier_gain: paper::AMPLIFIER_GAIN,
             amplifier_max_v: paper::PIEZO_VOLTAGE_MAX_V,
             dac: Converter {
@@ -90,6 +101,7 @@ impl ArmPlantParams {
                 resolution_um: paper::SENSOR_RESOLUTION_UM,
                 noise_rms_um: 0.0,
                 v_per_um: 0.5,
+                offset_v: 0.0,
                 seed: 1,
             },
             compliance_um_per_n: paper::compliance_um_per_n(),
@@ -125,7 +137,7 @@ impl ArmPlant {
     pub fn new(p: ArmPlantParams) -> Self {
         // D then F, one 8-state system, exact ZOH at the tick: the hysteresis output is
         // piecewise constant between DAC updates, so the discretization is exact.
-        let d = d_ss(p.variant);
+        let d = p.dynamics.ss();
         let sys = d.series(&filter_ss());
         let sysd = sys.c2d_zoh(p.tick_s);
         let mut c_true = vec![0.0; 8];
@@ -170,7 +182,7 @@ impl ArmPlant {
         }
         let y = round_half_even(y / s.resolution_um) * s.resolution_um;
         ArmReading {
-            adc_v: self.p.adc.quantize(y * s.v_per_um),
+            adc_v: self.p.adc.quantize(s.offset_v + y * s.v_per_um),
             measured_um: y,
             true_um: self.lti.true_output(),
         }
@@ -183,7 +195,7 @@ impl ArmPlant {
         let u = (self.p.dac.quantize(dac_v) * self.p.amplifier_gain)
             .clamp(-self.p.amplifier_max_v, self.p.amplifier_max_v);
         self.piezo_v = u;
-        let h = self.coleman.step(u);
+        let h = self.coleman.step(u) * self.p.gain_scale;
         // Creep drifts in with a 180 s time constant; D(s) is 1 at those frequencies, so
         // adding it at D's input equals adding it at the tip.
         self.creep_um =

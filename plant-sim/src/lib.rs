@@ -7,7 +7,10 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod arm;
+pub mod card;
 pub mod coleman;
+pub mod comedi_abi;
+pub mod config;
 pub mod gripper;
 pub mod lti;
 pub mod noise;

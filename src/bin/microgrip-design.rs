@@ -1,78 +1,113 @@
 //! `microgrip-design`: the control engineer's tool. `report` prints the paper's analyses
 //! computed from this code, `plot` writes the figures as SVG, `identify` runs the paper's
-//! identification against the simulated plant.
+//! identification on the backend a config names (the simulated plant by default, the emulated
+//! card, a real card) and writes the fitted design model as a RON fragment.
 
+use clap::{Args, Parser, Subcommand};
 use microgrip::design::{DesignSetup, LoopReport, Report, report};
+use microgrip::identify::{Driver, identify_hysteresis, identify_modes, ron_fragment};
+use microgrip_config::{Config, Spec};
+use microgrip_control::analysis::oscillatory_modes;
 use microgrip_control::models::PlantVariant;
 use microgrip_plant_sim::coleman::ColemanReading;
+use microgripd::backend::{self, Backend};
 use std::process::ExitCode;
 
-const USAGE: &str =
-    "usage: microgrip-design <report [--json] | plot --out DIR | identify> [options]
-options:
-  --plant NAME       D(s) variant: modal (default), n-corrected, eq5-printed (the misprint)
-  --coleman NAME     eq (6) reading: default (alpha per amplifier-input volt), as-printed
-  --rst-tc-ms X      RST control horizon (default 3.47)
-  --rst-tf-ms X      RST filtering horizon (default 1e6: filter poles = plant poles)
-  --config FILE      take plant and controller parameters from a microgripd RON config";
-
-struct Args {
-    command: String,
-    json: bool,
-    out: Option<String>,
-    setup: DesignSetup,
+#[derive(Parser)]
+#[command(
+    name = "microgrip-design",
+    version,
+    about = "Design report, figures and identification of the piezo microgripper"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Cmd,
 }
 
-fn parse(mut it: impl Iterator<Item = String>) -> Result<Args, String> {
-    let command = it.next().ok_or("missing command")?;
-    if !["report", "plot", "identify"].contains(&command.as_str()) {
-        return Err(format!("unknown command {command:?}"));
+#[derive(Subcommand)]
+enum Cmd {
+    /// The paper's analyses computed from this code (margins, damping, step responses).
+    Report {
+        /// One JSON object, units in the keys.
+        #[arg(long)]
+        json: bool,
+        #[command(flatten)]
+        setup: SetupArgs,
+    },
+    /// Write the figures (SVG).
+    Plot {
+        #[arg(long, value_name = "DIR")]
+        out: std::path::PathBuf,
+        #[command(flatten)]
+        setup: SetupArgs,
+    },
+    /// Identify the plant on the configured backend (section IV).
+    Identify {
+        /// The configuration whose backend and gripper to use (default: the embedded sim).
+        #[arg(long, value_name = "FILE")]
+        config: Option<String>,
+        /// The arm to identify.
+        #[arg(long, value_parser = ["left", "right"], default_value = "left")]
+        arm: String,
+        /// Write the fitted parameters as a RON fragment for `controller: (..)`.
+        #[arg(long, value_name = "FILE")]
+        out: Option<std::path::PathBuf>,
+        /// Coarse frequencies of the swept sine (log-spaced, 600 to 10^4 rad/s).
+        #[arg(long, default_value_t = 120, value_parser = clap::value_parser!(u32).range(20..=2000))]
+        points: u32,
+        /// No progress output.
+        #[arg(long)]
+        quiet: bool,
+    },
+}
+
+#[derive(Args)]
+struct SetupArgs {
+    /// D(s) variant: modal (default), n-corrected, eq5-printed (the misprint).
+    #[arg(long, value_parser = |s: &str| s.parse::<PlantVariant>())]
+    plant: Option<PlantVariant>,
+    /// Eq (6) reading: default (alpha per amplifier-input volt), as-printed.
+    #[arg(long, value_parser = |s: &str| s.parse::<ColemanReading>())]
+    coleman: Option<ColemanReading>,
+    /// RST control horizon (ms; default 3.47).
+    #[arg(long, value_parser = positive)]
+    rst_tc_ms: Option<f64>,
+    /// RST filtering horizon (ms; default 1e6: filter poles = plant poles).
+    #[arg(long, value_parser = positive)]
+    rst_tf_ms: Option<f64>,
+    /// Take the design model and controllers from a microgripd config.
+    #[arg(long, value_name = "FILE")]
+    config: Option<String>,
+}
+
+fn positive(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
+        _ => Err(format!("{s:?} is not a positive number")),
     }
-    let mut a = Args {
-        command,
-        json: false,
-        out: None,
-        setup: DesignSetup::default(),
-    };
-    let mut config: Option<String> = None;
-    let (mut plant, mut coleman, mut tc, mut tf) = (None, None, None, None);
-    while let Some(flag) = it.next() {
-        let mut value = |name: &str| it.next().ok_or(format!("{name} needs a value"));
-        let num = |name: &str, v: String| {
-            v.parse::<f64>()
-                .ok()
-                .filter(|x| x.is_finite() && *x > 0.0)
-                .ok_or(format!("{name}: {v:?} is not a positive number"))
+}
+
+impl SetupArgs {
+    fn setup(&self) -> Result<DesignSetup, String> {
+        let mut s = match &self.config {
+            Some(path) => microgrip::config_setup::from_config_file(path)?,
+            None => DesignSetup::default(),
         };
-        match flag.as_str() {
-            "--json" => a.json = true,
-            "--out" => a.out = Some(value("--out")?),
-            "--plant" => plant = Some(value("--plant")?.parse::<PlantVariant>()?),
-            "--coleman" => coleman = Some(value("--coleman")?.parse::<ColemanReading>()?),
-            "--rst-tc-ms" => tc = Some(num("--rst-tc-ms", value("--rst-tc-ms")?)? * 1e-3),
-            "--rst-tf-ms" => tf = Some(num("--rst-tf-ms", value("--rst-tf-ms")?)? * 1e-3),
-            "--config" => config = Some(value("--config")?),
-            "-h" | "--help" => return Err(String::new()),
-            other => return Err(format!("unknown option {other:?}")),
+        // Explicit flags override the config file.
+        if let Some(v) = self.plant {
+            s = s.with_variant(v);
         }
+        if let Some(v) = self.coleman {
+            s.coleman = v;
+        }
+        if let Some(v) = self.rst_tc_ms {
+            s.rst_tc_s = v * 1e-3;
+        }
+        if let Some(v) = self.rst_tf_ms {
+            s.rst_tf_s = v * 1e-3;
+        }
+        Ok(s)
     }
-    if let Some(path) = config {
-        a.setup = microgrip::config_setup::from_config_file(&path)?;
-    }
-    // Explicit flags override the config file.
-    if let Some(v) = plant {
-        a.setup.variant = v;
-    }
-    if let Some(v) = coleman {
-        a.setup.coleman = v;
-    }
-    if let Some(v) = tc {
-        a.setup.rst_tc_s = v;
-    }
-    if let Some(v) = tf {
-        a.setup.rst_tf_s = v;
-    }
-    Ok(a)
 }
 
 fn opt(v: Option<f64>, digits: usize) -> String {
@@ -191,34 +226,94 @@ fn print_table(r: &Report) {
     );
 }
 
-fn main() -> ExitCode {
-    let args = match parse(std::env::args().skip(1)) {
-        Ok(a) => a,
-        Err(e) => {
-            if !e.is_empty() {
-                eprintln!("microgrip-design: {e}");
-            }
-            eprintln!("{USAGE}");
-            return ExitCode::from(2);
-        }
+fn identify(
+    config: &Option<String>,
+    arm: &str,
+    out: &Option<std::path::PathBuf>,
+    points: u32,
+    quiet: bool,
+) -> Result<(), String> {
+    let spec: Spec = match config {
+        Some(p) => Config::from_file(p).map_err(|e| e.to_string())?,
+        None => Config::embedded_default(),
     };
-    let result = match args.command.as_str() {
-        "report" => report(&args.setup).map_err(|e| e.to_string()).map(|r| {
-            if args.json {
-                println!(
-                    "{}",
-                    serde_json::to_string_pretty(&r).expect("report serializes")
-                );
-            } else {
-                print_table(&r);
-            }
+    let arm_i = if arm == "left" { 0 } else { 1 };
+    let mut b = backend::open(&spec).map_err(|e| e.to_string())?;
+    let header = format!(
+        "// microgrip-design identify on {} (backend {}), {arm} arm.\n",
+        spec.origin,
+        b.name()
+    );
+    eprint!("{}", header.trim_start_matches("// "));
+    let mut d = Driver::new(&mut b, &spec, arm_i);
+    let amp = d
+        .max_amplitude_v()
+        .min(microgrip_control::paper::PIEZO_VOLTAGE_MAX_V);
+    let q = identify_hysteresis(&mut d, amp, 0.5, quiet)?;
+    println!(
+        "hysteresis, 0.5 Hz +-{amp} V, stationary after {} periods: alpha_M {:.4}  alpha_m {:.4}  alpha0 {:.4} [paper 0.0640]  alphaE {:.4} [paper 0.0122] um/V",
+        q.periods, q.alpha_max_um_v, q.alpha_min_um_v, q.alpha0_um_v, q.alpha_e_um_v
+    );
+    let m = identify_modes(&mut d, 2.0, points as usize, quiet)?;
+    let configured = oscillatory_modes(&spec.controller.dynamics.tf().poles());
+    println!(
+        "swept sine, +-2 V, F(s) compensated: small-signal static gain {:.4} um/V, antiresonance {} rad/s",
+        m.static_gain_um_v,
+        m.antiresonance_rad_s
+            .map_or("-".into(), |w| format!("{w:.1}"))
+    );
+    println!(
+        "  {:<8} {:>14} {:>14} {:>10} {:>10}",
+        "mode", "wn fitted", "wn configured", "zeta fit", "zeta cfg"
+    );
+    for (i, fit) in m.modes.iter().enumerate() {
+        let c = configured.get(i);
+        println!(
+            "  {:<8} {:>10.1} rad/s {:>8.1} rad/s {:>9.2} % {:>9.2} %",
+            i + 1,
+            fit.wn_rad_s,
+            c.map(|c| c.wn_rad_s).unwrap_or(f64::NAN),
+            fit.zeta * 100.0,
+            c.map(|c| c.zeta * 100.0).unwrap_or(f64::NAN)
+        );
+    }
+    let fragment = ron_fragment(&header, &q, &m)?;
+    match out {
+        Some(path) => {
+            std::fs::write(path, &fragment).map_err(|e| format!("{}: {e}", path.display()))?;
+            println!("wrote the fitted design model to {}", path.display());
+        }
+        None => print!("\n{fragment}"),
+    }
+    b.close().map_err(|e| e.to_string())?;
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match &cli.command {
+        Cmd::Report { json, setup } => setup.setup().and_then(|s| {
+            report(&s).map_err(|e| e.to_string()).map(|r| {
+                if *json {
+                    println!(
+                        "{}",
+                        serde_json::to_string_pretty(&r).expect("report serializes")
+                    );
+                } else {
+                    print_table(&r);
+                }
+            })
         }),
-        "plot" => match &args.out {
-            Some(dir) => microgrip::plots::write_all(&args.setup, std::path::Path::new(dir)),
-            None => Err("plot needs --out DIR".into()),
-        },
-        "identify" => microgrip::identify::run(&args.setup),
-        _ => unreachable!("checked in parse"),
+        Cmd::Plot { out, setup } => setup
+            .setup()
+            .and_then(|s| microgrip::plots::write_all(&s, out)),
+        Cmd::Identify {
+            config,
+            arm,
+            out,
+            points,
+            quiet,
+        } => identify(config, arm, out, *points, *quiet),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

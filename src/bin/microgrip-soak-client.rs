@@ -128,7 +128,7 @@ fn main() {
                 rejected_ok += 1
             }
             (Err(ClientError::Timeout), _) => timeouts += 1,
-            (Err(ClientError::DaemonGone), _) | (Err(ClientError::DaemonNotRunning(_)), _) => {
+            (Err(ClientError::DaemonGone(_)), _) | (Err(ClientError::DaemonNotRunning(_)), _) => {
                 errors += 1;
                 break;
             }

@@ -1,23 +1,118 @@
-//! `gripctl`: the microgripd client on the command line.
+//! `gripctl`: the microgripd client on the command line. `gripctl --help` lists the
+//! subcommands; `--gripper NAME` works anywhere; every value is checked before anything is
+//! sent; `gripctl completions bash` prints shell completions.
 //!
-//! ```text
-//! gripctl [--gripper NAME] status [--json]
-//! gripctl [--gripper NAME] open UM [--speed UM_S] [--wait TOL_UM]
-//! gripctl [--gripper NAME] deflect LEFT_UM RIGHT_UM [--speed UM_S]
-//! gripctl [--gripper NAME] mode off|open-loop|ppf|hac-lac|rst
-//! gripctl [--gripper NAME] stop | clear-fault
-//! gripctl [--gripper NAME] watch [--interval-ms MS] [--count N]
-//! gripctl [--gripper NAME] record --seconds S --out FILE.csv
-//! ```
-//! Exit codes: 0 ok, 1 failure, 2 usage, 3 rejected, 4 daemon not running or gone, 5 timeout.
+//! Exit codes: 0 ok, 1 failure, 2 usage, 3 rejected, 4 daemon not running or gone, 5 timeout,
+//! 6 wire version mismatch.
 
-use microgrip_client::{ClientError, Gripper, Mode, State};
+use clap::{CommandFactory, Parser, Subcommand};
+use microgrip_client::wire::{Lifecycle, mode_name, rt_flags};
+use microgrip_client::{ArmSample, ClientError, Gripper, Mode, State};
 use serde::Serialize;
 use std::io::Write;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
-const USAGE: &str = "usage: gripctl [--gripper NAME] <status [--json] | open UM [--speed UM_S] [--wait TOL_UM] | deflect LEFT_UM RIGHT_UM [--speed UM_S] | mode NAME | stop | clear-fault | watch [--interval-ms MS] [--count N] | record --seconds S --out FILE.csv>";
+#[derive(Parser)]
+#[command(
+    name = "gripctl",
+    version,
+    about = "Command and watch a microgripd gripper"
+)]
+struct Cli {
+    /// The gripper's name (the daemon's `ipc.name`).
+    #[arg(long, global = true, default_value = "default", value_name = "NAME", value_parser = gripper_name)]
+    gripper: String,
+    #[command(subcommand)]
+    command: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Print the latest state.
+    Status {
+        /// One JSON object, units in the keys.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Move both arms symmetrically to a grip opening.
+    Open {
+        /// The opening between the jaws (um).
+        #[arg(value_parser = finite, allow_negative_numbers = true)]
+        opening_um: f64,
+        /// Reference speed per arm (um/s; default: the configured maximum).
+        #[arg(long, value_parser = positive, allow_negative_numbers = true)]
+        speed: Option<f64>,
+        /// Then wait until the opening is within this tolerance (um) for 10 ms.
+        #[arg(long, value_parser = positive, value_name = "TOL_UM", allow_negative_numbers = true)]
+        wait: Option<f64>,
+        /// How long --wait may take (s).
+        #[arg(long, value_parser = positive, default_value_t = 5.0, allow_negative_numbers = true)]
+        timeout: f64,
+    },
+    /// Set each arm's inward deflection.
+    Deflect {
+        #[arg(value_parser = finite, allow_negative_numbers = true)]
+        left_um: f64,
+        #[arg(value_parser = finite, allow_negative_numbers = true)]
+        right_um: f64,
+        /// Reference speed per arm (um/s; default: the configured maximum).
+        #[arg(long, value_parser = positive, allow_negative_numbers = true)]
+        speed: Option<f64>,
+    },
+    /// Switch the control mode (bumpless).
+    Mode {
+        #[arg(value_parser = parse_mode)]
+        mode: Mode,
+    },
+    /// Ramp both outputs to 0 V, then mode off.
+    Stop,
+    /// Clear a fault (the daemon stays off at 0 V).
+    ClearFault,
+    /// Print the state repeatedly.
+    Watch {
+        /// Time between lines (ms).
+        #[arg(long, value_parser = positive, default_value_t = 200.0, allow_negative_numbers = true)]
+        interval_ms: f64,
+        /// Stop after this many lines.
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+        count: Option<u64>,
+    },
+    /// Record full-rate telemetry to a CSV file (fails if a batch was lost).
+    Record {
+        #[arg(long, value_parser = positive, allow_negative_numbers = true)]
+        seconds: f64,
+        #[arg(long, value_name = "FILE.csv")]
+        out: std::path::PathBuf,
+    },
+    /// Print shell completions.
+    Completions {
+        #[arg(value_enum)]
+        shell: clap_complete::Shell,
+    },
+}
+
+fn gripper_name(s: &str) -> Result<String, String> {
+    microgrip_client::wire::services::check_gripper_name(s).map(|()| s.to_string())
+}
+
+fn finite(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() => Ok(v),
+        _ => Err(format!("{s:?} is not a finite number")),
+    }
+}
+
+fn positive(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 && v <= 1e9 => Ok(v),
+        _ => Err(format!("{s:?} is not a positive number")),
+    }
+}
+
+fn parse_mode(s: &str) -> Result<Mode, String> {
+    s.parse::<Mode>()
+}
 
 #[derive(Serialize)]
 struct ArmJson {
@@ -25,18 +120,25 @@ struct ArmJson {
     reference_um: f64,
     measured_um: f64,
     command_v: f64,
+    feedforward_v: f64,
+    adc_v: f64,
+    dac_v: f64,
+    flags: Vec<&'static str>,
 }
 
 #[derive(Serialize)]
 struct StatusJson {
     tick: u64,
     time_s: f64,
+    age_us: f64,
     rate_hz: u32,
     daemon_pid: u32,
-    mode: &'static str,
-    fault: u32,
+    wire_version: u32,
+    lifecycle: &'static str,
+    mode: String,
+    fault: Option<String>,
     realtime: bool,
-    rt_flags: u32,
+    rt_flags: Vec<String>,
     cpu: u32,
     opening_um: f64,
     opening_setpoint_um: f64,
@@ -55,33 +157,48 @@ struct StatusJson {
     samples_dropped: u64,
 }
 
-fn mode_name(code: u8) -> &'static str {
-    Mode::from_code(code).map(Mode::name).unwrap_or("unknown")
-}
-
-fn json(s: &State) -> StatusJson {
-    let arm = |a: &microgrip_client::wire::ArmSample| ArmJson {
+fn arm_json(a: &ArmSample) -> ArmJson {
+    ArmJson {
         setpoint_um: a.setpoint_um,
         reference_um: a.reference_um,
         measured_um: a.measured_um,
         command_v: a.command_v,
-    };
+        feedforward_v: a.feedforward_v,
+        adc_v: a.adc_v,
+        dac_v: a.dac_v,
+        flags: microgrip_client::wire::arm_flags::NAMES
+            .iter()
+            .filter(|(b, _)| a.flags & b != 0)
+            .map(|(_, n)| *n)
+            .collect(),
+    }
+}
+
+fn lifecycle(s: &State) -> &'static str {
+    Lifecycle::from_code(s.lifecycle).map_or("unknown", Lifecycle::name)
+}
+
+fn json(s: &State) -> StatusJson {
     let us = |ns: u64| ns as f64 / 1e3;
+    let t = &s.sample;
     StatusJson {
-        tick: s.tick,
-        time_s: s.time_ns as f64 / 1e9,
+        tick: t.tick,
+        time_s: t.time_ns as f64 / 1e9,
+        age_us: us(s.published_ns.saturating_sub(t.time_ns)),
         rate_hz: s.rate_hz,
         daemon_pid: s.daemon_pid,
-        mode: mode_name(s.mode),
-        fault: s.fault,
-        realtime: s.realtime,
-        rt_flags: s.rt_flags,
+        wire_version: s.wire_version,
+        lifecycle: lifecycle(s),
+        mode: mode_name(t.mode),
+        fault: t.fault().map(|f| f.to_string()),
+        realtime: s.realtime != 0,
+        rt_flags: rt_flags::names(s.rt_flags),
         cpu: s.cpu,
-        opening_um: s.opening_um,
-        opening_setpoint_um: s.opening_setpoint_um,
+        opening_um: t.opening_um,
+        opening_setpoint_um: t.opening_setpoint_um,
         rest_gap_um: s.rest_gap_um,
-        left: arm(&s.left),
-        right: arm(&s.right),
+        left: arm_json(&t.left),
+        right: arm_json(&t.right),
         missed_periods: s.missed_periods,
         lateness_p50_us: us(s.lateness_p50_ns),
         lateness_p99_us: us(s.lateness_p99_ns),
@@ -96,25 +213,30 @@ fn json(s: &State) -> StatusJson {
 }
 
 fn line(s: &State) -> String {
+    let t = &s.sample;
     format!(
-        "tick {:>9}  mode {:<9} fault {}  rt {}  opening {:>8.3} um (set {:>7.3})  L {:>6.3} um {:>7.2} V  R {:>6.3} um {:>7.2} V  missed {}  late p99 {:.1} us",
-        s.tick,
-        mode_name(s.mode),
-        s.fault,
-        if s.realtime { "yes" } else { "NO" },
-        s.opening_um,
-        s.opening_setpoint_um,
-        s.left.measured_um,
-        s.left.command_v,
-        s.right.measured_um,
-        s.right.command_v,
+        "tick {:>9}  {}  mode {:<9} fault {}  rt {}  opening {:>8.3} um (set {:>7.3})  L {:>6.3} um {:>7.2} V  R {:>6.3} um {:>7.2} V  missed {}  late p99 {:.1} us",
+        t.tick,
+        lifecycle(s),
+        mode_name(t.mode),
+        t.fault().map_or("none".to_string(), |f| f.to_string()),
+        if s.realtime != 0 {
+            "yes".to_string()
+        } else {
+            format!("NO ({})", rt_flags::names(s.rt_flags).join(","))
+        },
+        t.opening_um,
+        t.opening_setpoint_um,
+        t.left.measured_um,
+        t.left.command_v,
+        t.right.measured_um,
+        t.right.command_v,
         s.missed_periods,
         s.lateness_p99_ns as f64 / 1e3
     )
 }
 
 enum Failure {
-    Usage(String),
     Client(ClientError),
     Other(String),
 }
@@ -125,29 +247,12 @@ impl From<ClientError> for Failure {
     }
 }
 
-fn num(name: &str, v: Option<&String>) -> Result<f64, Failure> {
-    let v = v.ok_or_else(|| Failure::Usage(format!("{name} needs a value")))?;
-    v.parse::<f64>()
-        .map_err(|_| Failure::Usage(format!("{name}: {v:?} is not a number")))
-}
-
-fn flag<'a>(args: &'a [String], name: &str) -> Option<&'a String> {
-    args.iter()
-        .position(|a| a == name)
-        .and_then(|i| args.get(i + 1))
-}
-
-fn record(g: &mut Gripper, seconds: f64, out: &str) -> Result<(), Failure> {
-    g.state()?;
+fn record(g: &mut Gripper, seconds: f64, out: &std::path::Path) -> Result<(), Failure> {
     let sub = g.telemetry()?;
-    let mut f = std::io::BufWriter::new(
-        std::fs::File::create(out).map_err(|e| Failure::Other(format!("{out}: {e}")))?,
-    );
-    let w = |f: &mut std::io::BufWriter<std::fs::File>, s: String| {
-        f.write_all(s.as_bytes())
-            .map_err(|e| Failure::Other(format!("{out}: {e}")))
-    };
-    w(&mut f, "tick,time_s,mode,fault,opening_um,left_setpoint_um,left_reference_um,left_measured_um,left_command_v,right_setpoint_um,right_reference_um,right_measured_um,right_command_v\n".into())?;
+    let shown = out.display().to_string();
+    let io = |e: std::io::Error| Failure::Other(format!("{shown}: {e}"));
+    let mut f = std::io::BufWriter::new(std::fs::File::create(out).map_err(io)?);
+    f.write_all(b"tick,time_s,mode,fault,opening_um,left_setpoint_um,left_reference_um,left_measured_um,left_command_v,right_setpoint_um,right_reference_um,right_measured_um,right_command_v\n").map_err(io)?;
     let start = Instant::now();
     let (mut batches, mut samples, mut gaps, mut last_seq): (u64, u64, u64, Option<u64>) =
         (0, 0, 0, None);
@@ -162,28 +267,27 @@ fn record(g: &mut Gripper, seconds: f64, out: &str) -> Result<(), Failure> {
             }
             last_seq = Some(b.seq);
             batches += 1;
-            for s in &b.samples[..b.count as usize] {
+            for s in b.samples() {
                 samples += 1;
                 let (l, r) = (&s.left, &s.right);
-                w(
-                    &mut f,
-                    format!(
-                        "{},{:.6},{},{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6}\n",
-                        s.tick,
-                        s.time_ns as f64 / 1e9,
-                        mode_name(s.mode),
-                        s.fault,
-                        s.opening_um,
-                        l.setpoint_um,
-                        l.reference_um,
-                        l.measured_um,
-                        l.command_v,
-                        r.setpoint_um,
-                        r.reference_um,
-                        r.measured_um,
-                        r.command_v
-                    ),
-                )?;
+                writeln!(
+                    f,
+                    "{},{:.6},{},{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6}",
+                    s.tick,
+                    s.time_ns as f64 / 1e9,
+                    mode_name(s.mode),
+                    s.fault().map_or("none".to_string(), |f| f.to_string()),
+                    s.opening_um,
+                    l.setpoint_um,
+                    l.reference_um,
+                    l.measured_um,
+                    l.command_v,
+                    r.setpoint_um,
+                    r.reference_um,
+                    r.measured_um,
+                    r.command_v
+                )
+                .map_err(io)?;
             }
         }
         if !got {
@@ -192,10 +296,9 @@ fn record(g: &mut Gripper, seconds: f64, out: &str) -> Result<(), Failure> {
             g.state()?; // detects a daemon that went away
         }
     }
-    f.flush()
-        .map_err(|e| Failure::Other(format!("{out}: {e}")))?;
+    f.flush().map_err(io)?;
     eprintln!(
-        "gripctl: recorded {samples} samples in {batches} batches to {out}, {gaps} batches lost"
+        "gripctl: recorded {samples} samples in {batches} batches to {shown}, {gaps} batches lost"
     );
     if gaps > 0 {
         return Err(Failure::Other(format!(
@@ -205,98 +308,58 @@ fn record(g: &mut Gripper, seconds: f64, out: &str) -> Result<(), Failure> {
     Ok(())
 }
 
-fn run(args: &[String]) -> Result<(), Failure> {
-    let (gripper, rest) = match args.first().map(String::as_str) {
-        Some("--gripper") => (
-            args.get(1)
-                .cloned()
-                .ok_or(Failure::Usage("--gripper needs a name".into()))?,
-            &args[2.min(args.len())..],
-        ),
-        _ => ("default".to_string(), args),
-    };
-    let cmd = rest
-        .first()
-        .ok_or(Failure::Usage("missing command".into()))?
-        .as_str();
-    let a = &rest[1..];
-    if ![
-        "status",
-        "open",
-        "deflect",
-        "mode",
-        "stop",
-        "clear-fault",
-        "watch",
-        "record",
-    ]
-    .contains(&cmd)
-    {
-        return Err(Failure::Usage(format!("unknown command {cmd:?}")));
+fn accepted(ack: microgrip_client::Ack) {
+    println!("accepted, effective at tick {}", ack.effective_tick);
+}
+
+fn run(cli: Cli) -> Result<(), Failure> {
+    if let Cmd::Completions { shell } = cli.command {
+        clap_complete::generate(
+            shell,
+            &mut Cli::command(),
+            "gripctl",
+            &mut std::io::stdout(),
+        );
+        return Ok(());
     }
-    // Parse everything before connecting, so usage errors do not depend on the daemon.
-    let speed = match flag(a, "--speed") {
-        Some(v) => num("--speed", Some(v))?,
-        None => 0.0,
-    };
-    let mode = if cmd == "mode" {
-        let n = a
-            .first()
-            .ok_or(Failure::Usage("mode needs a name".into()))?;
-        Some(Mode::from_name(n).ok_or_else(|| {
-            Failure::Usage(format!(
-                "unknown mode {n:?} (off, open-loop, ppf, hac-lac, rst)"
-            ))
-        })?)
-    } else {
-        None
-    };
-    let mut g = Gripper::connect(&gripper)?;
-    match cmd {
-        "status" => {
+    let mut g = Gripper::connect(&cli.gripper)?;
+    match cli.command {
+        Cmd::Status { json: as_json } => {
             let s = g.state()?;
-            if a.iter().any(|x| x == "--json") {
-                println!("{}", serde_json::to_string(&json(&s)).expect("serializes"));
+            if as_json {
+                println!(
+                    "{}",
+                    serde_json::to_string(&json(&s)).map_err(|e| Failure::Other(e.to_string()))?
+                );
             } else {
                 println!("{}", line(&s));
             }
         }
-        "open" => {
-            let um = num("open", a.first())?;
-            let ack = g.move_opening_um(um, speed)?;
-            println!("accepted, effective at tick {}", ack.effective_tick);
-            if let Some(tol) = flag(a, "--wait") {
-                let tol = num("--wait", Some(tol))?;
-                let s = g.wait_settled(tol, Duration::from_secs(5))?;
-                println!("settled: opening {:.3} um at tick {}", s.opening_um, s.tick);
+        Cmd::Open {
+            opening_um,
+            speed,
+            wait,
+            timeout,
+        } => {
+            accepted(g.move_opening_um(opening_um, speed.unwrap_or(0.0))?);
+            if let Some(tol) = wait {
+                let s = g.wait_settled(tol, Duration::from_secs_f64(timeout))?;
+                println!(
+                    "settled: opening {:.3} um at tick {}",
+                    s.sample.opening_um, s.sample.tick
+                );
             }
         }
-        "deflect" => {
-            let (l, r) = (num("left", a.first())?, num("right", a.get(1))?);
-            let ack = g.set_deflections_um(l, r, speed)?;
-            println!("accepted, effective at tick {}", ack.effective_tick);
-        }
-        "mode" => {
-            let ack = g.set_mode(mode.expect("parsed above"))?;
-            println!("accepted, effective at tick {}", ack.effective_tick);
-        }
-        "stop" => println!("accepted, effective at tick {}", g.stop()?.effective_tick),
-        "clear-fault" => println!(
-            "accepted, effective at tick {}",
-            g.clear_fault()?.effective_tick
-        ),
-        "watch" => {
-            let interval = Duration::from_secs_f64(
-                flag(a, "--interval-ms")
-                    .map(|v| num("--interval-ms", Some(v)))
-                    .transpose()?
-                    .unwrap_or(200.0)
-                    / 1e3,
-            );
-            let count = flag(a, "--count")
-                .map(|v| num("--count", Some(v)))
-                .transpose()?
-                .map(|c| c as u64);
+        Cmd::Deflect {
+            left_um,
+            right_um,
+            speed,
+        } => accepted(g.set_deflections_um(left_um, right_um, speed.unwrap_or(0.0))?),
+        Cmd::Mode { mode } => accepted(g.set_mode(mode)?),
+        Cmd::Stop => accepted(g.stop()?),
+        Cmd::ClearFault => accepted(g.clear_fault()?),
+        Cmd::Watch { interval_ms, count } => {
+            let interval = Duration::from_secs_f64(interval_ms / 1e3);
             let mut n = 0;
             loop {
                 println!("{}", line(&g.next_state(Duration::from_secs(2))?));
@@ -307,31 +370,24 @@ fn run(args: &[String]) -> Result<(), Failure> {
                 std::thread::sleep(interval);
             }
         }
-        "record" => {
-            let seconds = num("--seconds", flag(a, "--seconds"))?;
-            let out =
-                flag(a, "--out").ok_or(Failure::Usage("record needs --out FILE.csv".into()))?;
-            record(&mut g, seconds, out)?;
-        }
-        _ => unreachable!("checked above"),
+        Cmd::Record { seconds, out } => record(&mut g, seconds, &out)?,
+        Cmd::Completions { .. } => unreachable!("handled above"),
     }
     Ok(())
 }
 
 fn main() -> ExitCode {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    match run(&args) {
+    let cli = Cli::parse();
+    match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
-        Err(Failure::Usage(e)) => {
-            eprintln!("gripctl: {e}\n{USAGE}");
-            ExitCode::from(2)
-        }
         Err(Failure::Client(e)) => {
             eprintln!("gripctl: {e}");
             ExitCode::from(match e {
                 ClientError::Rejected { .. } => 3,
-                ClientError::DaemonNotRunning(_) | ClientError::DaemonGone => 4,
+                ClientError::DaemonNotRunning(_) | ClientError::DaemonGone(_) => 4,
                 ClientError::Timeout => 5,
+                ClientError::VersionMismatch { .. } => 6,
+                ClientError::BadName(_) => 2,
                 ClientError::Ipc(_) => 1,
             })
         }

@@ -3,40 +3,20 @@
 //! counting allocator counts only the control thread's allocations. Two runs of different
 //! lengths must allocate the same amount (set-up only): nothing grows with the tick count.
 
+#[path = "common/counting_alloc.rs"]
+mod counting_alloc;
+
+use counting_alloc::{Counting, count, counting};
 use microgrip_config::Config;
 use microgrip_control::arm::Mode;
-use microgripd::backend::sim::SimBackend;
-use microgripd::control_loop::{LoopParams, SharedStats, run};
+use microgripd::backend;
+use microgripd::control_loop::{LoopParams, run};
+use microgripd::lifecycle::Lifecycle;
 use microgripd::rt_link::{LinkCommand, link};
+use microgripd::stats::SharedStats;
 use microgripd::tick::{Tick, TickCommand};
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::cell::Cell;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
-
-struct Counting;
-static ALLOCS: AtomicUsize = AtomicUsize::new(0);
-thread_local! {
-    static COUNTED: Cell<bool> = const { Cell::new(false) };
-}
-
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        if COUNTED.with(|c| c.get()) {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
-        }
-        unsafe { System.alloc(l) }
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { System.dealloc(p, l) }
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
-        if COUNTED.with(|c| c.get()) {
-            ALLOCS.fetch_add(1, Ordering::Relaxed);
-        }
-        unsafe { System.realloc(p, l, n) }
-    }
-}
+use std::sync::atomic::{AtomicBool, Ordering};
 
 #[global_allocator]
 static GLOBAL: Counting = Counting;
@@ -44,10 +24,10 @@ static GLOBAL: Counting = Counting;
 /// Runs `ticks` ticks with commands flowing; returns (control-thread allocations, commands
 /// acknowledged, samples received).
 fn allocations_over(ticks: u64) -> (usize, u64, u64) {
-    let cfg = Config::embedded_default();
+    let spec = Config::embedded_default();
     let shared = Arc::new(SharedStats::default());
     let (mut rt_end, mut ipc_end) = link(16_384, Arc::clone(&shared));
-    let mut tick = Tick::new(&cfg, SimBackend::new(cfg.plant)).unwrap();
+    let mut tick = Tick::new(&spec, backend::open(&spec).unwrap()).unwrap();
     let done = Arc::new(AtomicBool::new(false));
     let done2 = Arc::clone(&done);
     let ipc = std::thread::spawn(move || {
@@ -79,18 +59,15 @@ fn allocations_over(ticks: u64) -> (usize, u64, u64) {
         (acks, samples)
     });
     let params = LoopParams {
-        period_ns: 50_000,
-        spin_ns: 10_000,
         max_consecutive_overruns: 0,
-        max_ticks: Some(ticks),
-        stats_every: 20_000,
+        ..LoopParams::from_spec(&spec.loop_, Some(ticks))
     };
-    let stop = AtomicBool::new(false);
-    let before = ALLOCS.load(Ordering::Relaxed);
-    COUNTED.with(|c| c.set(true));
-    let summary = run(&mut tick, &params, &stop, &shared, &mut rt_end);
-    COUNTED.with(|c| c.set(false));
-    let allocs = ALLOCS.load(Ordering::Relaxed) - before;
+    let life = Lifecycle::new();
+    let before = count();
+    counting(true);
+    let summary = run(&mut tick, &params, &life, &shared, &mut rt_end);
+    counting(false);
+    let allocs = count() - before;
     done.store(true, Ordering::Release);
     let (acks, samples) = ipc.join().unwrap();
     assert!(summary.ticks >= ticks);

@@ -1,0 +1,182 @@
+//! The client's side of the iceoryx2 services under `microgrip/<gripper>/` (the daemon's side
+//! is in microgripd's `ipc::server`; the contract both use is `microgrip-wire`).
+
+use crate::error::{ConnectError, IpcError};
+use core::time::Duration;
+use iceoryx2::pending_response::PendingResponse;
+use iceoryx2::port::client::Client;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::service::builder::event::EventOpenError;
+use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
+use iceoryx2::service::builder::request_response::RequestResponseOpenError;
+use microgrip_wire::services::{Service, service_path};
+use microgrip_wire::{Command, Reply, State, TelemetryBatch, WIRE_VERSION, WIRE_VERSION_KEY};
+
+/// Telemetry messages this client may hold (the daemon's buffer).
+pub const TELEMETRY_BUFFER: usize = 256;
+
+pub(crate) fn ipc<E: std::error::Error + Send + Sync + 'static>(
+    what: &'static str,
+) -> impl FnOnce(E) -> IpcError {
+    move |e| IpcError {
+        what,
+        source: Box::new(e),
+    }
+}
+
+fn name(gripper: &str, s: Service) -> Result<ServiceName, IpcError> {
+    ServiceName::new(&service_path(gripper, s)).map_err(ipc("service name"))
+}
+
+type CmdClient = Client<ipc::Service, Command, (), Reply, ()>;
+pub type PendingReply = PendingResponse<ipc::Service, Command, (), Reply, ()>;
+
+/// The client's ports.
+pub struct ClientPorts {
+    node: Node<ipc::Service>,
+    gripper: String,
+    state: Subscriber<ipc::Service, State, ()>,
+    listener: Listener<ipc::Service>,
+    command: CmdClient,
+}
+
+/// The wire version a service advertises (None: it advertises none, an older daemon).
+fn advertised_version(attrs: &iceoryx2::service::attribute::AttributeSet) -> Option<u32> {
+    attrs
+        .iter()
+        .find(|a| a.key() == WIRE_VERSION_KEY)
+        .and_then(|a| a.value().to_string().parse().ok())
+}
+
+fn node_for_client() -> Result<Node<ipc::Service>, IpcError> {
+    // Quiet by default (the "no config file" warning); IOX2_LOG_LEVEL overrides.
+    set_log_level_from_env_or(LogLevel::Error);
+    static N: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
+    let n = N.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let node_name: NodeName = format!("microgrip-client-{}-{n}", std::process::id())
+        .as_str()
+        .try_into()
+        .map_err(ipc("node name"))?;
+    NodeBuilder::new()
+        .name(&node_name)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(ipc("create node"))
+}
+
+impl ClientPorts {
+    pub fn connect(gripper: &str) -> Result<Self, ConnectError> {
+        microgrip_wire::services::check_gripper_name(gripper).map_err(ConnectError::BadName)?;
+        let node = node_for_client()?;
+        let not_running = || ConnectError::DaemonNotRunning(gripper.to_string());
+        // The event service has no payload type: it opens whatever the daemon's version, so
+        // the version check can name both versions instead of failing on a type mismatch.
+        let event = node
+            .service_builder(&name(gripper, Service::State)?)
+            .event()
+            .open()
+            .map_err(|e| match e {
+                EventOpenError::DoesNotExist => not_running(),
+                other => ipc("open state event")(other).into(),
+            })?;
+        let daemon = advertised_version(event.attributes());
+        if daemon != Some(WIRE_VERSION) {
+            return Err(ConnectError::VersionMismatch {
+                daemon,
+                client: WIRE_VERSION,
+            });
+        }
+        let listener = event
+            .listener_builder()
+            .create()
+            .map_err(ipc("state listener"))?;
+        let state_svc = node
+            .service_builder(&name(gripper, Service::State)?)
+            .publish_subscribe::<State>()
+            .open()
+            .map_err(|e| match e {
+                PublishSubscribeOpenError::DoesNotExist => not_running(),
+                other => ipc("open state")(other).into(),
+            })?;
+        let state = state_svc
+            .subscriber_builder()
+            .create()
+            .map_err(ipc("state subscriber"))?;
+        let cmd_svc = node
+            .service_builder(&name(gripper, Service::Command)?)
+            .request_response::<Command, Reply>()
+            .open()
+            .map_err(|e| match e {
+                RequestResponseOpenError::DoesNotExist => not_running(),
+                other => ipc("open command")(other).into(),
+            })?;
+        let command = cmd_svc
+            .client_builder()
+            .create()
+            .map_err(ipc("command client"))?;
+        Ok(ClientPorts {
+            node,
+            gripper: gripper.to_string(),
+            state,
+            listener,
+            command,
+        })
+    }
+
+    /// The newest state received so far, draining the buffer.
+    pub fn latest_state(&self) -> Result<Option<State>, IpcError> {
+        let mut last = None;
+        while let Some(s) = self.state.receive().map_err(ipc("receive state"))? {
+            last = Some(*s);
+        }
+        Ok(last)
+    }
+
+    /// Blocks (no spinning) until the daemon signals new state or `timeout` passes.
+    pub fn wait_for_state_event(&self, timeout: Duration) -> Result<(), IpcError> {
+        self.listener
+            .timed_wait(|_| {}, timeout)
+            .map_err(ipc("wait for state"))?;
+        Ok(())
+    }
+
+    pub fn send(&self, c: Command) -> Result<PendingReply, IpcError> {
+        self.command.send_copy(c).map_err(ipc("send command"))
+    }
+
+    pub fn receive_reply(pending: &PendingReply) -> Result<Option<Reply>, IpcError> {
+        Ok(pending.receive().map_err(ipc("receive reply"))?.map(|r| *r))
+    }
+
+    pub fn telemetry(&self) -> Result<TelemetrySubscriber, IpcError> {
+        let svc = self
+            .node
+            .service_builder(&name(&self.gripper, Service::Telemetry)?)
+            .publish_subscribe::<TelemetryBatch>()
+            .open()
+            .map_err(ipc("open telemetry"))?;
+        let sub = svc
+            .subscriber_builder()
+            .buffer_size(TELEMETRY_BUFFER)
+            .create()
+            .map_err(ipc("telemetry subscriber"))?;
+        Ok(TelemetrySubscriber { sub })
+    }
+}
+
+/// Full-rate telemetry, in batches.
+pub struct TelemetrySubscriber {
+    sub: Subscriber<ipc::Service, TelemetryBatch, ()>,
+}
+
+impl TelemetrySubscriber {
+    pub fn receive(&self) -> Result<Option<TelemetryBatch>, IpcError> {
+        Ok(self
+            .sub
+            .receive()
+            .map_err(ipc("receive telemetry"))?
+            .map(|s| *s))
+    }
+}

@@ -1,0 +1,239 @@
+//! The IPC thread (SCHED_OTHER, unpinned): owns every iceoryx2 port. It drains the control
+//! thread's samples into telemetry batches and the latest-value state, validates commands
+//! (the stateless checks), hands them to the control thread, and answers each with the tick at
+//! which it took effect.
+//!
+//! Why a separate thread: iceoryx2's loan allocates (48 B per loan, see docs/iceoryx2.md) and
+//! its ports are `!Send`; the control thread must not allocate or make system calls beyond its
+//! I/O and timer. The state is therefore refreshed at the IPC thread's pace, while telemetry
+//! carries every tick.
+
+pub mod server;
+pub mod validate;
+
+use crate::clock::now_ns;
+use crate::lifecycle::Lifecycle;
+use crate::rt_link::{IpcEnd, LinkCommand};
+use crate::stats::SharedStats;
+use crate::tick::TickRefusal;
+use microgrip_config::Spec;
+use microgrip_wire::{
+    Lifecycle as WireLifecycle, Reason, Reply, State, TELEMETRY_BATCH, TelemetryBatch,
+    TelemetrySample, WIRE_VERSION, rt_flags,
+};
+use server::{DaemonPorts, PortsError};
+use std::sync::Arc;
+use std::sync::mpsc;
+use std::thread::JoinHandle;
+use std::time::Duration;
+use validate::{CommandLimits, validate};
+
+/// What the IPC thread needs to know of the configuration (all from the one spec).
+#[derive(Clone, Debug)]
+pub struct IpcParams {
+    pub gripper_name: String,
+    pub poll: Duration,
+    pub limits: CommandLimits,
+    pub rate_hz: u32,
+    pub cpu: u32,
+}
+
+impl IpcParams {
+    pub fn from_spec(s: &Spec) -> Self {
+        IpcParams {
+            gripper_name: s.ipc.name.clone(),
+            poll: Duration::from_micros(250),
+            limits: CommandLimits {
+                gripper: s.gripper,
+                max_speed_um_s: s.controller.max_speed_um_s,
+            },
+            rate_hz: s.loop_.rate_hz,
+            cpu: s.loop_.cpu,
+        }
+    }
+}
+
+struct Counters {
+    accepted: u64,
+    rejected: u64,
+}
+
+fn state(
+    s: &TelemetrySample,
+    p: &IpcParams,
+    shared: &SharedStats,
+    life: &Lifecycle,
+    c: &Counters,
+) -> State {
+    let g = SharedStats::get;
+    let flags = shared.rt_flags.load(std::sync::atomic::Ordering::Relaxed);
+    State {
+        sample: *s,
+        wire_version: WIRE_VERSION,
+        rate_hz: p.rate_hz,
+        daemon_pid: std::process::id(),
+        cpu: p.cpu,
+        rt_flags: flags,
+        realtime: (flags & rt_flags::REQUIRED == rt_flags::REQUIRED) as u8,
+        lifecycle: if life.is_stopping() {
+            WireLifecycle::Stopping
+        } else {
+            WireLifecycle::Running
+        } as u8,
+        _pad0: 0,
+        published_ns: now_ns() as u64,
+        missed_periods: g(&shared.missed_periods),
+        lateness_p50_ns: g(&shared.lateness_p50_ns),
+        lateness_p99_ns: g(&shared.lateness_p99_ns),
+        lateness_p999_ns: g(&shared.lateness_p999_ns),
+        lateness_max_ns: g(&shared.lateness_max_ns),
+        compute_last_ns: g(&shared.compute_last_ns),
+        compute_max_ns: g(&shared.compute_max_ns),
+        commands_accepted: c.accepted,
+        commands_rejected: c.rejected,
+        samples_dropped: g(&shared.samples_dropped),
+        rest_gap_um: p.limits.gripper.rest_gap_um,
+    }
+}
+
+fn outcome(r: Result<u64, TickRefusal>) -> Result<u64, Reason> {
+    r.map_err(|e| match e {
+        TickRefusal::Faulted => Reason::Faulted,
+        TickRefusal::ShuttingDown => Reason::ShuttingDown,
+    })
+}
+
+fn run(
+    ports: &mut DaemonPorts,
+    p: &IpcParams,
+    mut end: IpcEnd,
+    shared: &SharedStats,
+    life: &Lifecycle,
+) {
+    let mut batch = TelemetryBatch::default();
+    let mut counters = Counters {
+        accepted: 0,
+        rejected: 0,
+    };
+    let report = |what: &str, e: &dyn std::fmt::Display| eprintln!("microgripd: ipc: {what}: {e}");
+    loop {
+        let finished = life.is_finished();
+        let mut latest = None;
+        while let Some(s) = end.samples.pop() {
+            batch.samples[batch.count as usize] = s;
+            batch.count += 1;
+            if batch.count as usize == TELEMETRY_BATCH {
+                if let Err(e) = ports.publish_telemetry(&batch) {
+                    report("telemetry", &e);
+                }
+                batch.seq += 1;
+                batch.count = 0;
+            }
+            latest = Some(s);
+        }
+        while let Some(a) = end.acks.pop() {
+            let r = outcome(a.result);
+            if r.is_ok() {
+                counters.accepted += 1;
+            } else {
+                counters.rejected += 1;
+            }
+            ports.respond(a.token, |c| match r {
+                Ok(tick) => Reply::accepted(c.id, tick),
+                Err(reason) => Reply::rejected(c.id, reason),
+            });
+        }
+        if let Some(s) = latest
+            && let Err(e) = ports.publish_state(&state(&s, p, shared, life, &counters))
+        {
+            report("state", &e);
+        }
+        loop {
+            match ports.receive_command() {
+                Ok(None) => break,
+                Ok(Some((token, cmd))) => {
+                    let verdict = if finished {
+                        Err(Reason::ShuttingDown)
+                    } else {
+                        validate(&cmd, &p.limits)
+                    };
+                    let refused = match verdict {
+                        Ok(command) if end.commands.push(LinkCommand { token, command }) => None,
+                        Ok(_) => Some(Reason::Busy),
+                        Err(reason) => Some(reason),
+                    };
+                    if let Some(reason) = refused {
+                        counters.rejected += 1;
+                        ports.respond(token, |c| Reply::rejected(c.id, reason));
+                    }
+                }
+                Err(e) => {
+                    report("commands", &e);
+                    break;
+                }
+            }
+        }
+        if finished && end.samples.is_empty() {
+            if batch.count > 0 {
+                let _ = ports.publish_telemetry(&batch);
+            }
+            // Requests the control loop will never answer now.
+            ports.respond_all(|c| Reply::rejected(c.id, Reason::ShuttingDown));
+            return;
+        }
+        std::thread::sleep(p.poll);
+    }
+}
+
+/// Creates the daemon's ports on a new thread and runs it. Returns once the ports exist, or
+/// the reason they could not be created (e.g. another daemon serves the same name).
+pub fn spawn(
+    p: IpcParams,
+    end: IpcEnd,
+    shared: Arc<SharedStats>,
+    life: &'static Lifecycle,
+) -> Result<JoinHandle<()>, PortsError> {
+    let (ready_tx, ready_rx) = mpsc::channel();
+    let handle = std::thread::Builder::new()
+        .name("microgripd-ipc".into())
+        .spawn(move || {
+            // The IPC thread sleeps on short deadlines: no 50 us timer slack.
+            crate::rt::set_timer_slack_ns(1);
+            let mut ports = match DaemonPorts::create(&p.gripper_name) {
+                Ok(ports) => {
+                    let _ = ready_tx.send(Ok(()));
+                    ports
+                }
+                Err(e) => {
+                    let _ = ready_tx.send(Err(e));
+                    return;
+                }
+            };
+            // Whatever ends this thread while the loop still runs (a panic included) is a
+            // failure the control loop must see.
+            let result = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                run(&mut ports, &p, end, &shared, life)
+            }));
+            if result.is_err() || !life.is_finished() {
+                eprintln!("microgripd: the IPC thread ended unexpectedly; ramping down");
+                life.mark_ipc_lost();
+            }
+        })
+        .map_err(|e| {
+            PortsError::Ipc(server::IpcError {
+                what: "spawn the IPC thread",
+                source: Box::new(e),
+            })
+        })?;
+    match ready_rx.recv() {
+        Ok(Ok(())) => Ok(handle),
+        Ok(Err(e)) => {
+            let _ = handle.join();
+            Err(e)
+        }
+        Err(_) => Err(PortsError::Ipc(server::IpcError {
+            what: "the IPC thread ended during start-up",
+            source: "no ports".into(),
+        })),
+    }
+}

@@ -1,0 +1,223 @@
+//! The daemon's iceoryx2 ports: publishes state (latest value, plus an event that wakes blocked
+//! readers) and telemetry, serves commands. Exactly one server per gripper name: a second
+//! daemon fails with [`PortsError::AlreadyRunning`]. Every service carries the wire version as
+//! an attribute. Requests waiting for the control thread are held in one table, by token.
+
+use iceoryx2::active_request::ActiveRequest;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::server::Server;
+use iceoryx2::prelude::*;
+use iceoryx2::service::attribute::{AttributeKey, AttributeValue};
+use microgrip_wire::services::{Service, service_path};
+use microgrip_wire::{Command, Reply, State, TelemetryBatch, WIRE_VERSION, WIRE_VERSION_KEY};
+use std::collections::HashMap;
+
+/// Telemetry messages a subscriber may hold (256 x 3.2 ms = 0.8 s of slack).
+pub const TELEMETRY_BUFFER: usize = 256;
+pub const MAX_CLIENTS: usize = 32;
+pub const MAX_SUBSCRIBERS: usize = 32;
+pub const MAX_NODES: usize = 64;
+
+/// An iceoryx2 failure, with what was being done and the library's own error.
+#[derive(Debug, thiserror::Error)]
+#[error("{what}: {source:?}")]
+pub struct IpcError {
+    pub what: &'static str,
+    #[source]
+    pub source: Box<dyn std::error::Error + Send + Sync>,
+}
+
+fn ipc<E: std::error::Error + Send + Sync + 'static>(
+    what: &'static str,
+) -> impl FnOnce(E) -> IpcError {
+    move |e| IpcError {
+        what,
+        source: Box::new(e),
+    }
+}
+
+/// Why the daemon's ports could not be created.
+#[derive(Debug, thiserror::Error)]
+pub enum PortsError {
+    /// Another live daemon serves this gripper name.
+    #[error("another microgripd already serves gripper {0:?}")]
+    AlreadyRunning(String),
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+}
+
+type CommandServer = Server<ipc::Service, Command, (), Reply, ()>;
+type HeldRequest = ActiveRequest<ipc::Service, Command, (), Reply, ()>;
+
+pub struct DaemonPorts {
+    _node: Node<ipc::Service>,
+    state: Publisher<ipc::Service, State, ()>,
+    state_notifier: Notifier<ipc::Service>,
+    telemetry: Publisher<ipc::Service, TelemetryBatch, ()>,
+    server: CommandServer,
+    /// The one table of requests handed to the control thread, by token.
+    held: HashMap<u64, HeldRequest>,
+    next_token: u64,
+}
+
+fn name(gripper: &str, s: Service) -> Result<ServiceName, IpcError> {
+    ServiceName::new(&service_path(gripper, s)).map_err(ipc("service name"))
+}
+
+fn version() -> Result<AttributeVerifier, IpcError> {
+    let key: AttributeKey = WIRE_VERSION_KEY.try_into().map_err(ipc("attribute key"))?;
+    let value: AttributeValue = WIRE_VERSION
+        .to_string()
+        .as_str()
+        .try_into()
+        .map_err(ipc("attribute value"))?;
+    AttributeVerifier::new()
+        .require(&key, &value)
+        .map_err(ipc("attribute"))
+}
+
+impl DaemonPorts {
+    pub fn create(gripper: &str) -> Result<Self, PortsError> {
+        // Quiet by default (the "no config file" warning); IOX2_LOG_LEVEL overrides.
+        set_log_level_from_env_or(LogLevel::Error);
+        let node_name: NodeName = format!("microgripd-{gripper}")
+            .as_str()
+            .try_into()
+            .map_err(ipc("node name"))?;
+        let node = NodeBuilder::new()
+            .name(&node_name)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .map_err(ipc("create node"))?;
+        // Node creation already removed the resources of dead nodes (e.g. a SIGKILLed daemon).
+        let _ = node.try_cleanup_dead_nodes();
+        let v = version()?;
+        let state_svc = node
+            .service_builder(&name(gripper, Service::State)?)
+            .publish_subscribe::<State>()
+            .history_size(1)
+            .subscriber_max_buffer_size(1)
+            .enable_safe_overflow(true)
+            .max_publishers(1)
+            .max_subscribers(MAX_SUBSCRIBERS)
+            .max_nodes(MAX_NODES)
+            .open_or_create_with_attributes(&v)
+            .map_err(ipc("state service"))?;
+        let state = state_svc
+            .publisher_builder()
+            .create()
+            .map_err(|e| match e {
+                iceoryx2::port::publisher::PublisherCreateError::ExceedsMaxSupportedPublishers => {
+                    PortsError::AlreadyRunning(gripper.to_string())
+                }
+                other => ipc("state publisher")(other).into(),
+            })?;
+        let event = node
+            .service_builder(&name(gripper, Service::State)?)
+            .event()
+            .max_listeners(MAX_SUBSCRIBERS)
+            .max_nodes(MAX_NODES)
+            .open_or_create_with_attributes(&v)
+            .map_err(ipc("state event service"))?;
+        let state_notifier = event
+            .notifier_builder()
+            .create()
+            .map_err(ipc("state notifier"))?;
+        let tel_svc = node
+            .service_builder(&name(gripper, Service::Telemetry)?)
+            .publish_subscribe::<TelemetryBatch>()
+            .history_size(0)
+            .subscriber_max_buffer_size(TELEMETRY_BUFFER)
+            .enable_safe_overflow(true)
+            .max_publishers(1)
+            .max_subscribers(MAX_SUBSCRIBERS)
+            .max_nodes(MAX_NODES)
+            .open_or_create_with_attributes(&v)
+            .map_err(ipc("telemetry service"))?;
+        let telemetry = tel_svc
+            .publisher_builder()
+            .create()
+            .map_err(ipc("telemetry publisher"))?;
+        let cmd_svc = node
+            .service_builder(&name(gripper, Service::Command)?)
+            .request_response::<Command, Reply>()
+            .max_servers(1)
+            .max_clients(MAX_CLIENTS)
+            .max_active_requests_per_client(4)
+            .max_nodes(MAX_NODES)
+            .open_or_create_with_attributes(&v)
+            .map_err(ipc("command service"))?;
+        let server = cmd_svc.server_builder().create().map_err(|e| match e {
+            iceoryx2::service::port_factory::server::ServerCreateError::ExceedsMaxSupportedServers => {
+                PortsError::AlreadyRunning(gripper.to_string())
+            }
+            other => ipc("command server")(other).into(),
+        })?;
+        Ok(DaemonPorts {
+            _node: node,
+            state,
+            state_notifier,
+            telemetry,
+            server,
+            held: HashMap::with_capacity(64),
+            next_token: 1,
+        })
+    }
+
+    pub fn publish_state(&self, s: &State) -> Result<(), IpcError> {
+        self.state.send_copy(*s).map_err(ipc("publish state"))?;
+        // Wakes blocked clients; coalesces when nobody drained the previous notification.
+        self.state_notifier.notify().map_err(ipc("notify state"))?;
+        Ok(())
+    }
+
+    pub fn publish_telemetry(&self, b: &TelemetryBatch) -> Result<(), IpcError> {
+        let sample = self
+            .telemetry
+            .loan_uninit()
+            .map_err(ipc("loan telemetry"))?;
+        sample
+            .write_payload(*b)
+            .send()
+            .map_err(ipc("send telemetry"))?;
+        Ok(())
+    }
+
+    /// Takes the next request, if any, and holds it: answer it with [`DaemonPorts::respond`]
+    /// and the returned token.
+    pub fn receive_command(&mut self) -> Result<Option<(u64, Command)>, IpcError> {
+        match self.server.receive().map_err(ipc("receive command"))? {
+            None => Ok(None),
+            Some(req) => {
+                let cmd = *req;
+                let token = self.next_token;
+                self.next_token += 1;
+                self.held.insert(token, req);
+                Ok(Some((token, cmd)))
+            }
+        }
+    }
+
+    /// Answers a held request with `f(command)`; an unknown token (already answered) is ignored.
+    pub fn respond(&mut self, token: u64, f: impl FnOnce(&Command) -> Reply) {
+        if let Some(req) = self.held.remove(&token) {
+            let reply = f(&req);
+            // A client that vanished mid-request is not an error of the daemon's.
+            let _ = req.send_copy(reply);
+        }
+    }
+
+    /// Answers every held request with `f` (the loop will never answer them now).
+    pub fn respond_all(&mut self, f: impl Fn(&Command) -> Reply) {
+        for (_, req) in self.held.drain() {
+            let reply = f(&req);
+            let _ = req.send_copy(reply);
+        }
+    }
+
+    /// Requests waiting for the control loop's acknowledgement.
+    pub fn pending_replies(&self) -> usize {
+        self.held.len()
+    }
+}

@@ -1,0 +1,151 @@
+//! The stateless checks of a command (finite, within the stroke, known kind and mode, speed in
+//! range). Anything that depends on the loop's state (a fault, a shutdown) is the control
+//! thread's to refuse.
+
+use crate::tick::TickCommand;
+use microgrip_config::GripperSpec;
+use microgrip_control::arm::Mode;
+use microgrip_wire::{Command, CommandKind, Reason, Shaping};
+
+/// What validation needs to know of the configuration.
+#[derive(Clone, Copy, Debug)]
+pub struct CommandLimits {
+    pub gripper: GripperSpec,
+    pub max_speed_um_s: f64,
+}
+
+pub fn validate(c: &Command, p: &CommandLimits) -> Result<TickCommand, Reason> {
+    let speed = |s: f64| {
+        if !s.is_finite() {
+            Err(Reason::NotFinite)
+        } else if s < 0.0 || s > p.max_speed_um_s {
+            Err(Reason::BadSpeed)
+        } else {
+            Ok(s)
+        }
+    };
+    let in_stroke = |um: [f64; 2]| {
+        if um.iter().any(|v| !v.is_finite()) {
+            return Err(Reason::NotFinite);
+        }
+        for (v, a) in um.iter().zip(&p.gripper.arms) {
+            if *v < a.min_deflection_um || *v > a.max_deflection_um {
+                return Err(Reason::OutOfRange);
+            }
+        }
+        Ok(um)
+    };
+    let shaping = |code: u8| match Shaping::from_code(code) {
+        // The two-degree-of-freedom path is not available in this build.
+        Some(Shaping::Default) | Some(Shaping::Off) => Ok(()),
+        _ => Err(Reason::BadShaping),
+    };
+    match CommandKind::from_code(c.kind) {
+        Some(CommandKind::SetOpening) => {
+            if !c.opening_um.is_finite() {
+                return Err(Reason::NotFinite);
+            }
+            let um = in_stroke(p.gripper.deflections_for(c.opening_um))?;
+            let speed_um_s = speed(c.speed_um_s)?;
+            shaping(c.shaping)?;
+            Ok(TickCommand::SetDeflections { um, speed_um_s })
+        }
+        Some(CommandKind::SetDeflections) => {
+            let um = in_stroke([c.left_um, c.right_um])?;
+            let speed_um_s = speed(c.speed_um_s)?;
+            shaping(c.shaping)?;
+            Ok(TickCommand::SetDeflections { um, speed_um_s })
+        }
+        Some(CommandKind::SetMode) => Mode::from_code(c.mode)
+            .map(TickCommand::SetMode)
+            .ok_or(Reason::UnknownMode),
+        Some(CommandKind::Stop) => Ok(TickCommand::Stop),
+        Some(CommandKind::ClearFault) => Ok(TickCommand::ClearFault),
+        None => Err(Reason::UnknownCommand),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn limits() -> CommandLimits {
+        let s = microgrip_config::Config::embedded_default();
+        CommandLimits {
+            gripper: s.gripper,
+            max_speed_um_s: s.controller.max_speed_um_s,
+        }
+    }
+
+    fn cmd(kind: CommandKind) -> Command {
+        Command {
+            id: 7,
+            kind: kind.code(),
+            ..Command::default()
+        }
+    }
+
+    #[test]
+    fn opening_maps_to_symmetric_deflections() {
+        let c = Command {
+            opening_um: 95.0,
+            ..cmd(CommandKind::SetOpening)
+        };
+        assert_eq!(
+            validate(&c, &limits()),
+            Ok(TickCommand::SetDeflections {
+                um: [2.5, 2.5],
+                speed_um_s: 0.0
+            })
+        );
+    }
+
+    #[test]
+    fn bad_commands_get_their_reason() {
+        let p = limits();
+        let open = |opening_um: f64, speed_um_s: f64| Command {
+            opening_um,
+            speed_um_s,
+            ..cmd(CommandKind::SetOpening)
+        };
+        let defl = |left_um: f64, right_um: f64| Command {
+            left_um,
+            right_um,
+            ..cmd(CommandKind::SetDeflections)
+        };
+        let cases = [
+            (open(f64::NAN, 0.0), Reason::NotFinite),
+            (open(f64::INFINITY, 0.0), Reason::NotFinite),
+            (open(50.0, 0.0), Reason::OutOfRange),
+            (defl(7.0, 0.0), Reason::OutOfRange),
+            (defl(1.0, -f64::INFINITY), Reason::NotFinite),
+            (open(99.0, -1.0), Reason::BadSpeed),
+            (open(99.0, 1e9), Reason::BadSpeed),
+            (open(99.0, f64::NAN), Reason::NotFinite),
+            (
+                Command {
+                    mode: 17,
+                    ..cmd(CommandKind::SetMode)
+                },
+                Reason::UnknownMode,
+            ),
+            (
+                Command {
+                    kind: 99,
+                    ..Command::default()
+                },
+                Reason::UnknownCommand,
+            ),
+            (
+                Command {
+                    shaping: 9,
+                    ..open(99.0, 0.0)
+                },
+                Reason::BadShaping,
+            ),
+        ];
+        for (c, want) in cases {
+            assert_eq!(validate(&c, &p), Err(want), "{c:?}");
+        }
+    }
+}

@@ -1,0 +1,39 @@
+//! Counters the control loop publishes for the other threads (lock-free: plain atomic stores).
+
+use crate::histogram::LatencyHistogram;
+use core::sync::atomic::{AtomicU32, AtomicU64, Ordering};
+
+#[derive(Default)]
+pub struct SharedStats {
+    pub ticks: AtomicU64,
+    pub missed_periods: AtomicU64,
+    pub lateness_p50_ns: AtomicU64,
+    pub lateness_p99_ns: AtomicU64,
+    pub lateness_p999_ns: AtomicU64,
+    pub lateness_max_ns: AtomicU64,
+    pub compute_max_ns: AtomicU64,
+    pub compute_last_ns: AtomicU64,
+    /// `rt_flags` of the real-time set-up, set once by the main thread.
+    pub rt_flags: AtomicU32,
+    /// Samples the control thread could not hand to the IPC thread (ring full).
+    pub samples_dropped: AtomicU64,
+    /// Acknowledgements lost the same way (the client then times out).
+    pub acks_dropped: AtomicU64,
+}
+
+impl SharedStats {
+    /// Publishes the lateness quantiles (a pass over the histogram's buckets).
+    pub fn publish_lateness(&self, h: &LatencyHistogram) {
+        self.lateness_p50_ns
+            .store(h.quantile_ns(0.5), Ordering::Relaxed);
+        self.lateness_p99_ns
+            .store(h.quantile_ns(0.99), Ordering::Relaxed);
+        self.lateness_p999_ns
+            .store(h.quantile_ns(0.999), Ordering::Relaxed);
+        self.lateness_max_ns.store(h.max_ns(), Ordering::Relaxed);
+    }
+
+    pub fn get(a: &AtomicU64) -> u64 {
+        a.load(Ordering::Relaxed)
+    }
+}

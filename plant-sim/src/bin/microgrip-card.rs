@@ -1,0 +1,232 @@
+//! `microgrip-card`: the emulated DAQ card. Both arms of the simulated plant run here, in
+//! their own process and on the card's own free-running clock, the way a card's converters run
+//! independently of the host loop: an analog-output write takes effect from the moment it was
+//! written (within a quarter of the conversion period), and an analog-input read returns the
+//! latest conversion. The interposer library (`libmicrogrip_comedi_preload.so`) lets libcomedi
+//! reach it as the device configured here.
+//!
+//! ```text
+//! microgrip-card --config config/card.ron [--device PATH] [--seconds S]
+//! ```
+//! SIGTERM / SIGINT: exit 0 (the registers file stays, so a restarted card serves hosts that
+//! still have the device open).
+
+use microgrip_plant_sim::card::shm::{CardMapping, LAYOUT_VERSION, MAGIC, now_ns};
+use microgrip_plant_sim::card::{AI_CHANNELS, AO_CHANNELS, SUBSTEPS};
+use microgrip_plant_sim::config::{CardConfig, CardSpec};
+use microgrip_plant_sim::gripper::GripperPlant;
+use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+static STOP: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_signal(_: libc::c_int) {
+    STOP.store(true, Ordering::Relaxed);
+}
+
+fn usage() -> ExitCode {
+    eprintln!("usage: microgrip-card --config FILE [--device PATH] [--seconds S]");
+    ExitCode::from(2)
+}
+
+fn load(path: &str, device: Option<String>) -> Result<CardSpec, String> {
+    let text = std::fs::read_to_string(path).map_err(|e| format!("{path}: cannot read: {e}"))?;
+    let mut cfg: CardConfig = ron::from_str(&text).map_err(|e| format!("{path}: {e}"))?;
+    if let Some(d) = device {
+        cfg.device = d;
+    }
+    cfg.validate().map_err(|e| format!("{path}: {e}"))
+}
+
+/// Output writes not yet applied, per channel (time, volts), oldest first.
+struct Pending {
+    t: [u64; 32],
+    v: [f64; 32],
+    len: usize,
+}
+
+impl Pending {
+    fn push(&mut self, t: u64, v: f64) {
+        if self.len == self.t.len() {
+            // Full: the oldest is superseded anyway.
+            self.t.copy_within(1.., 0);
+            self.v.copy_within(1.., 0);
+            self.len -= 1;
+        }
+        self.t[self.len] = t;
+        self.v[self.len] = v;
+        self.len += 1;
+    }
+
+    /// Applies every write made up to `t` to `value`.
+    fn apply_until(&mut self, t: u64, value: &mut f64) {
+        let mut k = 0;
+        while k < self.len && self.t[k] <= t {
+            *value = self.v[k];
+            k += 1;
+        }
+        self.t.copy_within(k..self.len, 0);
+        self.v.copy_within(k..self.len, 0);
+        self.len -= k;
+    }
+}
+
+fn main() -> ExitCode {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let (mut config, mut device, mut seconds) = (None, None, None::<f64>);
+    let mut it = args.into_iter();
+    while let Some(a) = it.next() {
+        match a.as_str() {
+            "--config" => config = it.next(),
+            "--device" => device = it.next(),
+            "--seconds" => match it.next().and_then(|v| v.parse().ok()) {
+                Some(s) if s > 0.0 => seconds = Some(s),
+                _ => return usage(),
+            },
+            _ => return usage(),
+        }
+    }
+    let Some(config) = config else {
+        return usage();
+    };
+    let spec = match load(&config, device) {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("microgrip-card: configuration error: {e}");
+            return ExitCode::from(78);
+        }
+    };
+    for sig in [libc::SIGTERM, libc::SIGINT] {
+        // SAFETY: a zeroed sigaction with an async-signal-safe handler (one atomic store).
+        let r = unsafe {
+            let mut sa: libc::sigaction = std::mem::zeroed();
+            sa.sa_sigaction = on_signal as *const () as usize;
+            libc::sigemptyset(&mut sa.sa_mask);
+            libc::sigaction(sig, &sa, std::ptr::null_mut())
+        };
+        if r != 0 {
+            eprintln!(
+                "microgrip-card: sigaction: {}",
+                std::io::Error::last_os_error()
+            );
+            return ExitCode::FAILURE;
+        }
+    }
+    let map = match CardMapping::create(&spec.device) {
+        Ok(m) => m,
+        Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {
+            eprintln!(
+                "microgrip-card: another microgrip-card already emulates {}",
+                spec.device
+            );
+            return ExitCode::FAILURE;
+        }
+        Err(e) => {
+            eprintln!(
+                "microgrip-card: {}: {e}",
+                microgrip_plant_sim::card::shm::shm_path(&spec.device)
+            );
+            return ExitCode::FAILURE;
+        }
+    };
+    // SAFETY: PR_SET_TIMERSLACK takes an integer; a 50 us slack would stretch every period.
+    unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong, 0, 0, 0) };
+    let shm = map.shm();
+    let period_ns = (1e9 / spec.rate_hz as f64).round() as u64;
+    let step_ns = period_ns / SUBSTEPS as u64;
+    let mut plant = GripperPlant::new(spec.plant);
+    let mut ai = [0.0f64; AI_CHANNELS as usize];
+    let mut ao = [0.0f64; AO_CHANNELS as usize];
+    let mut consumed = [0u64; AO_CHANNELS as usize];
+    let mut pending: Vec<Pending> = (0..AO_CHANNELS)
+        .map(|_| Pending {
+            t: [0; 32],
+            v: [0.0; 32],
+            len: 0,
+        })
+        .collect();
+    // Writes from before this start are history: the outputs start at 0 V.
+    for ch in 0..AO_CHANNELS {
+        consumed[ch as usize] = shm.ao[ch as usize].head.load(Ordering::Acquire);
+    }
+    let mut t_plant = now_ns();
+    let r = plant.read();
+    ai[spec.ai_channels[0] as usize] = r[0].adc_v;
+    ai[spec.ai_channels[1] as usize] = r[1].adc_v;
+    shm.publish_ai(t_plant, &ai);
+    shm.rate_hz.store(spec.rate_hz, Ordering::Relaxed);
+    shm.layout.store(LAYOUT_VERSION, Ordering::Relaxed);
+    shm.pid.store(std::process::id(), Ordering::Relaxed);
+    let generation = shm.generation.fetch_add(1, Ordering::Relaxed) + 1;
+    shm.magic.store(MAGIC, Ordering::Release);
+    eprintln!(
+        "microgrip-card: emulating {} ({} {}) at {} Hz, generation {generation}; AI {:?}, AO {:?}",
+        spec.device,
+        microgrip_plant_sim::card::board::DRIVER_NAME,
+        microgrip_plant_sim::card::board::BOARD_NAME,
+        spec.rate_hz,
+        spec.ai_channels,
+        spec.ao_channels
+    );
+    let end = seconds.map(|s| t_plant + (s * 1e9) as u64);
+    // After a stall (SIGSTOP, host steal) the plant catches up at most this much; longer
+    // gaps are skipped, as time the plant did not see.
+    let max_catchup_steps = (0.02 / (step_ns as f64 * 1e-9)) as u64;
+    let mut deadline = t_plant + period_ns;
+    while !STOP.load(Ordering::Relaxed) && end.is_none_or(|e| t_plant < e) {
+        let ts = libc::timespec {
+            tv_sec: (deadline / 1_000_000_000) as libc::time_t,
+            tv_nsec: (deadline % 1_000_000_000) as libc::c_long,
+        };
+        // SAFETY: a valid absolute deadline; EINTR only ends the sleep early.
+        unsafe {
+            libc::clock_nanosleep(
+                libc::CLOCK_MONOTONIC,
+                libc::TIMER_ABSTIME,
+                &ts,
+                std::ptr::null_mut(),
+            )
+        };
+        let now = now_ns();
+        for &ch in &spec.ao_channels {
+            let c = ch as usize;
+            let p = &mut pending[c];
+            shm.ao_writes_since(ch, consumed[c], |n, t, v| {
+                consumed[c] = n;
+                p.push(t, v);
+            });
+        }
+        let mut steps = now.saturating_sub(t_plant) / step_ns;
+        if steps > max_catchup_steps {
+            t_plant += (steps - max_catchup_steps) * step_ns;
+            steps = max_catchup_steps;
+        }
+        for _ in 0..steps {
+            // A write made before the middle of this step drives it.
+            for &ch in &spec.ao_channels {
+                let c = ch as usize;
+                pending[c].apply_until(t_plant + step_ns / 2, &mut ao[c]);
+            }
+            plant.write([
+                ao[spec.ao_channels[0] as usize],
+                ao[spec.ao_channels[1] as usize],
+            ]);
+            t_plant += step_ns;
+        }
+        if steps > 0 {
+            let r = plant.read();
+            ai[spec.ai_channels[0] as usize] = r[0].adc_v;
+            ai[spec.ai_channels[1] as usize] = r[1].adc_v;
+            shm.publish_ai(t_plant, &ai);
+        }
+        deadline += period_ns;
+        if deadline <= now {
+            deadline = now + period_ns - (now - deadline) % period_ns;
+        }
+    }
+    eprintln!(
+        "microgrip-card: stopping after {} conversions",
+        shm.conversions.load(Ordering::Relaxed)
+    );
+    ExitCode::SUCCESS
+}

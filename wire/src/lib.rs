@@ -1,0 +1,24 @@
+//! The wire contract between microgripd and every client, in any language.
+//!
+//! - [`vocab`]: the one vocabulary of the system (modes, fault codes, rejection reasons,
+//!   real-time flags, command kinds). The daemon, the controllers, the wire records and the
+//!   clients all use these definitions; nothing else defines a code.
+//! - [`records`]: the `#[repr(C)]` records that travel through iceoryx2 shared memory. Every
+//!   field is a fixed-width integer or an `f64`, padding is explicit, and size, alignment and
+//!   every field offset are checked at compile time against the numbers written in the source.
+//! - [`layout`]: the same layouts as data, from which `docs/wire.md` is generated (and a test
+//!   compares the file with the code), so that another language can check its mirror.
+//! - [`services`]: service names under `microgrip/<gripper>/` and the wire version that the
+//!   daemon publishes as a service attribute.
+//!
+//! With the default `ipc` feature the records derive iceoryx2's `ZeroCopySend` with stable type
+//! names; without it the crate has no dependency at all.
+
+pub mod layout;
+pub mod records;
+pub mod services;
+pub mod vocab;
+
+pub use records::*;
+pub use services::{WIRE_VERSION, WIRE_VERSION_KEY};
+pub use vocab::*;

@@ -1,0 +1,270 @@
+//! The records. Each is declared through [`wire_record!`], which writes the struct, checks at
+//! compile time that its size, alignment and every field offset are the numbers written here
+//! and that it has no implicit padding, and records the layout for [`crate::layout`].
+
+use crate::layout::{FieldLayout, WireRecord};
+#[cfg(feature = "ipc")]
+use iceoryx2::prelude::*;
+
+/// Samples per telemetry message (3.2 ms at 20 kHz).
+pub const TELEMETRY_BATCH: usize = 64;
+
+macro_rules! wire_record {
+    (
+        $(#[doc = $doc:literal])*
+        #[type_name = $tname:literal, size = $size:literal, align = $align:literal]
+        #[derive($($derive:ident),*)]
+        pub struct $name:ident {
+            $( $(#[doc = $fdoc:literal])* pub $field:ident : $ty:ty = $off:literal, )*
+        }
+    ) => {
+        $(#[doc = $doc])*
+        #[derive(Debug, Clone, Copy, PartialEq, $($derive),*)]
+        #[cfg_attr(feature = "ipc", derive(ZeroCopySend), type_name($tname))]
+        #[repr(C)]
+        pub struct $name {
+            $( $(#[doc = $fdoc])* pub $field: $ty, )*
+        }
+
+        const _: () = {
+            assert!(core::mem::size_of::<$name>() == $size, "size");
+            assert!(core::mem::align_of::<$name>() == $align, "alignment");
+            $( assert!(core::mem::offset_of!($name, $field) == $off, "offset"); )*
+            // No implicit padding: the fields fill the record exactly.
+            assert!(0 $(+ core::mem::size_of::<$ty>())* == $size, "implicit padding");
+        };
+
+        impl WireRecord for $name {
+            const TYPE_NAME: &'static str = $tname;
+            const SIZE: usize = $size;
+            const ALIGN: usize = $align;
+            const FIELDS: &'static [FieldLayout] = &[
+                $( FieldLayout {
+                    name: stringify!($field),
+                    offset: $off,
+                    size: core::mem::size_of::<$ty>(),
+                    ty: stringify!($ty),
+                }, )*
+            ];
+        }
+    };
+}
+
+wire_record! {
+    /// One arm in one tick: the named signals ("pins") of its loop.
+    #[type_name = "microgrip::ArmSample", size = 64, align = 8]
+    #[derive(Default)]
+    pub struct ArmSample {
+        /// Commanded inward deflection (um).
+        pub setpoint_um: f64 = 0,
+        /// The reference the feedback loop tracks this tick (um): rate-limited, or the planned
+        /// trajectory when shaping is on.
+        pub reference_um: f64 = 8,
+        /// Measured deflection, through the sensor and F(s) (um).
+        pub measured_um: f64 = 16,
+        /// Piezo voltage commanded (V, after voltage and slew limits).
+        pub command_v: f64 = 24,
+        /// The feedforward part of the command (V; 0 when shaping is off).
+        pub feedforward_v: f64 = 32,
+        /// The input voltage at the card's terminals (V).
+        pub adc_v: f64 = 40,
+        /// The output voltage at the card's terminals (V).
+        pub dac_v: f64 = 48,
+        /// `arm_flags` bits.
+        pub flags: u32 = 56,
+        pub _pad0: u32 = 60,
+    }
+}
+
+wire_record! {
+    /// One control tick of both arms, as the control thread wrote it.
+    #[type_name = "microgrip::TelemetrySample", size = 176, align = 8]
+    #[derive(Default)]
+    pub struct TelemetrySample {
+        /// Tick number (consecutive ticks that ran; a skipped period has no tick).
+        pub tick: u64 = 0,
+        /// CLOCK_MONOTONIC of the tick's wake-up (ns); skipped periods show as a jump here.
+        pub time_ns: u64 = 8,
+        /// `Mode` code.
+        pub mode: u8 = 16,
+        /// 1 when the two-degree-of-freedom path shapes the reference, else 0.
+        pub shaping: u8 = 17,
+        /// Arm of the fault: 0 none or both, 1 left, 2 right.
+        pub fault_arm: u8 = 18,
+        pub _pad0: u8 = 19,
+        /// `FaultCode` code, 0 when there is no fault.
+        pub fault_code: u16 = 20,
+        pub _pad1: u16 = 22,
+        /// errno of an I/O fault, else 0.
+        pub fault_detail: i32 = 24,
+        pub _pad2: u32 = 28,
+        /// Measured grip opening: rest gap minus both measured deflections (um).
+        pub opening_um: f64 = 32,
+        /// The opening the setpoints ask for (um).
+        pub opening_setpoint_um: f64 = 40,
+        pub left: ArmSample = 48,
+        pub right: ArmSample = 112,
+    }
+}
+
+wire_record! {
+    /// Consecutive ticks, numbered: a subscriber that sees `seq` jump lost messages.
+    #[type_name = "microgrip::TelemetryBatch", size = 11280, align = 8]
+    #[derive()]
+    pub struct TelemetryBatch {
+        pub seq: u64 = 0,
+        /// Valid entries of `samples` (at most 64).
+        pub count: u32 = 8,
+        pub _pad0: u32 = 12,
+        pub samples: [TelemetrySample; TELEMETRY_BATCH] = 16,
+    }
+}
+
+impl Default for TelemetryBatch {
+    fn default() -> Self {
+        TelemetryBatch {
+            seq: 0,
+            count: 0,
+            _pad0: 0,
+            samples: [TelemetrySample::default(); TELEMETRY_BATCH],
+        }
+    }
+}
+
+impl TelemetryBatch {
+    /// The valid samples.
+    pub fn samples(&self) -> &[TelemetrySample] {
+        &self.samples[..(self.count as usize).min(TELEMETRY_BATCH)]
+    }
+}
+
+wire_record! {
+    /// The latest state, published as a latest-value service.
+    #[type_name = "microgrip::State", size = 296, align = 8]
+    #[derive(Default)]
+    pub struct State {
+        /// The newest tick the control thread handed over.
+        pub sample: TelemetrySample = 0,
+        /// The daemon's `WIRE_VERSION`.
+        pub wire_version: u32 = 176,
+        pub rate_hz: u32 = 180,
+        pub daemon_pid: u32 = 184,
+        /// CPU of the control thread.
+        pub cpu: u32 = 188,
+        /// `rt_flags` bits of the active real-time parts.
+        pub rt_flags: u32 = 192,
+        /// 1 when every required real-time part is active.
+        pub realtime: u8 = 196,
+        /// `Lifecycle` code.
+        pub lifecycle: u8 = 197,
+        pub _pad0: u16 = 198,
+        /// CLOCK_MONOTONIC when the IPC thread published this state (ns). A reader's age of the
+        /// state is its own CLOCK_MONOTONIC minus `sample.time_ns`; it also serves as the
+        /// daemon's heartbeat (a state older than the documented bound means the daemon is gone).
+        pub published_ns: u64 = 200,
+        /// Missed periods (each skipped deadline counts one).
+        pub missed_periods: u64 = 208,
+        pub lateness_p50_ns: u64 = 216,
+        pub lateness_p99_ns: u64 = 224,
+        pub lateness_p999_ns: u64 = 232,
+        pub lateness_max_ns: u64 = 240,
+        pub compute_last_ns: u64 = 248,
+        pub compute_max_ns: u64 = 256,
+        pub commands_accepted: u64 = 264,
+        pub commands_rejected: u64 = 272,
+        /// Tick samples the control thread could not hand to the IPC thread (its ring was full).
+        pub samples_dropped: u64 = 280,
+        /// The gripper's rest gap (um).
+        pub rest_gap_um: f64 = 288,
+    }
+}
+
+wire_record! {
+    /// A request to the daemon.
+    #[type_name = "microgrip::Command", size = 48, align = 8]
+    #[derive(Default)]
+    pub struct Command {
+        /// Chosen by the client, echoed in the reply.
+        pub id: u64 = 0,
+        /// `CommandKind` code.
+        pub kind: u8 = 8,
+        /// `Mode` code for SetMode.
+        pub mode: u8 = 9,
+        /// `Shaping` code for motion commands (0 = the mode's default).
+        pub shaping: u8 = 10,
+        pub _pad0: u8 = 11,
+        pub _pad1: u32 = 12,
+        pub opening_um: f64 = 16,
+        pub left_um: f64 = 24,
+        pub right_um: f64 = 32,
+        /// Reference speed (um/s) for this move; 0 means the configured maximum.
+        pub speed_um_s: f64 = 40,
+    }
+}
+
+wire_record! {
+    /// The daemon's answer.
+    #[type_name = "microgrip::Reply", size = 24, align = 8]
+    #[derive(Default)]
+    pub struct Reply {
+        pub id: u64 = 0,
+        /// The tick at which the command took effect (0 if rejected).
+        pub effective_tick: u64 = 8,
+        /// 1 accepted, 0 rejected.
+        pub accepted: u8 = 16,
+        /// `Reason` code (0 when accepted).
+        pub reason: u8 = 17,
+        pub _pad0: u16 = 18,
+        pub _pad1: u32 = 20,
+    }
+}
+
+impl TelemetrySample {
+    pub fn mode(&self) -> Option<crate::Mode> {
+        crate::Mode::from_code(self.mode)
+    }
+
+    pub fn fault(&self) -> Option<crate::Fault> {
+        crate::Fault::decode(self.fault_code, self.fault_arm, self.fault_detail)
+    }
+
+    pub fn set_fault(&mut self, f: Option<crate::Fault>) {
+        (self.fault_code, self.fault_arm, self.fault_detail) = crate::Fault::encode(f);
+    }
+
+    pub fn arm(&self, a: crate::Arm) -> &ArmSample {
+        match a {
+            crate::Arm::Left => &self.left,
+            crate::Arm::Right => &self.right,
+        }
+    }
+}
+
+impl Reply {
+    pub fn accepted(id: u64, effective_tick: u64) -> Reply {
+        Reply {
+            id,
+            effective_tick,
+            accepted: 1,
+            ..Reply::default()
+        }
+    }
+
+    pub fn rejected(id: u64, reason: crate::Reason) -> Reply {
+        Reply {
+            id,
+            reason: reason.code(),
+            ..Reply::default()
+        }
+    }
+
+    /// `Ok(effective tick)` or `Err(reason)`.
+    pub fn outcome(&self) -> Result<u64, crate::Reason> {
+        if self.accepted != 0 {
+            Ok(self.effective_tick)
+        } else {
+            // A rejection with code 0 is malformed; it reads as an unknown reason.
+            Err(crate::Reason::from_code(self.reason).unwrap_or(crate::Reason::Unknown(0)))
+        }
+    }
+}
