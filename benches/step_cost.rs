@@ -11,7 +11,6 @@ use microgrip_config::Config;
 use microgrip_control::arm::{ArmCommand, ArmController, Mode};
 use microgrip_plant_sim::arm::{ArmPlant, ArmReading};
 use microgrip_plant_sim::gripper::GripperPlant;
-use microgrip_wire::TelemetrySample;
 use microgripd::backend::comedi::ComediBackend;
 use microgripd::backend::{self, AnyBackend, Backend};
 use microgripd::control_loop::TickHooks;
@@ -23,11 +22,12 @@ use std::hint::black_box;
 /// The whole tick of the daemon's control thread (one measured function): command poll,
 /// read, both arms, write, sample hand-off.
 #[inline(never)]
-fn daemon_tick(tick: &mut Tick<AnyBackend>, rt: &mut RtEnd) -> TelemetrySample {
+fn daemon_tick(tick: &mut Tick<AnyBackend>, rt: &mut RtEnd) -> f64 {
     rt.before_step(tick);
     let s = tick.step(0);
     TickHooks::<AnyBackend>::after_step(rt, &s);
-    s
+    // One value out, as the daemon's loop keeps nothing of the record but the hand-off.
+    s.left.command_v
 }
 
 /// The Comedi backend's exchange of one tick (both outputs and inputs, one instruction list).
@@ -114,10 +114,9 @@ fn main() {
                 speed_um_s: 0.0,
             })
             .unwrap();
-            let f =
-                black_box(daemon_tick as fn(&mut Tick<AnyBackend>, &mut RtEnd) -> TelemetrySample);
+            let f = black_box(daemon_tick as fn(&mut Tick<AnyBackend>, &mut RtEnd) -> f64);
             for k in 0..n {
-                acc += f(&mut tick, &mut rt).left.command_v;
+                acc += f(&mut tick, &mut rt);
                 // Drained outside the measured function, as the IPC thread would.
                 if k % 1000 == 999 {
                     while ipc.samples.pop().is_some() {}

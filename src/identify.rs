@@ -27,7 +27,10 @@ pub struct Driver<'a, B: Backend> {
     spec: ArmSpec,
     tick_s: f64,
     period_ns: i64,
+    spin_ns: i64,
     deadline: Option<i64>,
+    /// The wall-clock origin of a paced drive (ns), for the excitation's true time.
+    origin_ns: i64,
     last_v: f64,
     pending_dac: [f64; 2],
     /// Ticks driven so far (the progress bar's unit).
@@ -43,7 +46,9 @@ impl<'a, B: Backend> Driver<'a, B> {
             spec: spec.gripper.arms[arm],
             tick_s: spec.tick_s(),
             period_ns: spec.loop_.period_ns,
+            spin_ns: spec.loop_.spin_ns,
             deadline: paced.then(|| now_ns() + spec.loop_.period_ns),
+            origin_ns: now_ns(),
             last_v: 0.0,
             pending_dac: [0.0; 2],
             ticks: 0,
@@ -63,8 +68,13 @@ impl<'a, B: Backend> Driver<'a, B> {
     /// returns the measured deflection (um).
     pub fn step(&mut self, u_v: f64) -> Result<f64, String> {
         if let Some(d) = self.deadline {
-            wait_until(d, 0);
-            self.deadline = Some(d + self.period_ns);
+            let woke = wait_until(d, self.spin_ns);
+            // A missed period is skipped (the card's clock does not wait), never made up.
+            let mut next = d + self.period_ns;
+            if woke >= next {
+                next += ((woke - next) / self.period_ns + 1) * self.period_ns;
+            }
+            self.deadline = Some(next);
         }
         let volts = self
             .backend
@@ -78,21 +88,34 @@ impl<'a, B: Backend> Driver<'a, B> {
         Ok(self.spec.deflection_um(volts[self.arm]))
     }
 
-    /// Drives `u(t)` for `ticks` ticks; `sink(t, u, y)` sees each tick.
+    /// The excitation's time of the next tick (s): on a real clock the wall time since the
+    /// driver started (so the sine is true even when a wake-up is late), on the simulation
+    /// the tick count.
+    fn time_s(&self) -> f64 {
+        match self.deadline {
+            Some(d) => (d - self.origin_ns) as f64 * 1e-9,
+            None => self.ticks as f64 * self.tick_s,
+        }
+    }
+
+    /// Drives `u(t)` for about `duration_s` (whole ticks); `sink(t, u, y)` sees each tick, `t`
+    /// counted from the start of this drive.
     pub fn drive(
         &mut self,
-        ticks: usize,
-        t0: f64,
+        duration_s: f64,
         u: impl Fn(f64) -> f64,
         mut sink: impl FnMut(f64, f64, f64),
     ) -> Result<(), String> {
-        for k in 0..ticks {
-            let t = t0 + k as f64 * self.tick_s;
+        let t0 = self.time_s();
+        loop {
+            let t = self.time_s() - t0;
+            if t >= duration_s - 0.5 * self.tick_s {
+                return Ok(());
+            }
             let uk = u(t);
             let y = self.step(uk)?;
             sink(t, uk, y);
         }
-        Ok(())
     }
 
     /// Back to 0 V at the slew limit.
@@ -156,7 +179,7 @@ impl Progress {
 }
 
 /// The 0.5 Hz loop at `amplitude_v`, repeated until it closes on itself (the quadrilateral's
-/// width changes by less than 1 nm over three periods), then fitted.
+/// width changes by less than 3 nm, 0.2 % of it, for three periods in a row), then fitted.
 pub fn identify_hysteresis<B: Backend>(
     d: &mut Driver<B>,
     amplitude_v: f64,
@@ -165,6 +188,7 @@ pub fn identify_hysteresis<B: Backend>(
 ) -> Result<Quadrilateral, String> {
     const MAX_PERIODS: usize = 400;
     let per_period = (1.0 / (frequency_hz * d.tick_s())).round() as usize;
+    let period_s = 1.0 / frequency_hz;
     let w = 2.0 * PI * frequency_hz;
     let mut last = f64::INFINITY;
     let mut calm = 0;
@@ -175,8 +199,7 @@ pub fn identify_hysteresis<B: Backend>(
             Vec::with_capacity(per_period),
         );
         d.drive(
-            per_period,
-            0.0,
+            period_s,
             |t| amplitude_v * (w * t).sin(),
             |_, u, y| {
                 us.push(u);
@@ -185,7 +208,7 @@ pub fn identify_hysteresis<B: Backend>(
         )?;
         let q = fit_quadrilateral(&us, &ys, amplitude_v, frequency_hz, period);
         let marker = q.alpha_e_um_v * amplitude_v;
-        calm = if (marker - last).abs() < 1e-3 {
+        calm = if (marker - last).abs() < 3e-3 {
             calm + 1
         } else {
             0
@@ -202,43 +225,70 @@ pub fn identify_hysteresis<B: Backend>(
     ))
 }
 
-/// One point of the swept sine: the fundamental of the response by correlation.
+/// One point of the swept sine: the fundamental of the response, by a least-squares fit of
+/// `a sin + b cos + c` to the samples at their true times (exact for uniform sampling, and
+/// unbiased when a real clock makes the samples uneven).
 fn response_at<B: Backend>(d: &mut Driver<B>, w: f64, amp_v: f64) -> Result<Complex, String> {
-    let h = d.tick_s();
-    // Settle five time constants of the slowest mode (zeta ~ 2 %), then integrate whole periods.
-    let settle = (0.16 / h) as usize;
-    let period_ticks = 2.0 * PI / w / h;
-    let periods = ((0.05 / h) / period_ticks).ceil().max(4.0);
-    let measure = (periods * period_ticks).round() as usize;
-    d.drive(settle, 0.0, |t| amp_v * (w * t).sin(), |_, _, _| {})?;
-    let t0 = settle as f64 * h;
-    let mut ys = Vec::with_capacity(measure);
+    // Settle five time constants of the slowest mode (zeta ~ 2 %), then integrate whole
+    // periods (at least 50 ms of them).
+    let settle_s = 0.16;
+    let period_s = 2.0 * PI / w;
+    let measure_s = (0.05 / period_s).ceil().max(4.0) * period_s;
+    let mut ys = Vec::with_capacity((measure_s / d.tick_s()) as usize + 2);
     d.drive(
-        measure,
-        t0,
+        settle_s + measure_s,
         |t| amp_v * (w * t).sin(),
-        |t, _, y| ys.push((t, y)),
+        |t, _, y| {
+            if t >= settle_s {
+                ys.push((t, y))
+            }
+        },
     )?;
-    let n = ys.len() as f64;
-    let mean = ys.iter().map(|(_, y)| y).sum::<f64>() / n;
-    let (mut re, mut im) = (0.0, 0.0);
+    let mut m = nalgebra::Matrix3::<f64>::zeros();
+    let mut v = nalgebra::Vector3::<f64>::zeros();
     for (t, y) in &ys {
-        re += (y - mean) * (w * t).sin();
-        im += (y - mean) * (w * t).cos();
+        let r = nalgebra::Vector3::new((w * t).sin(), (w * t).cos(), 1.0);
+        m += r * r.transpose();
+        v += r * *y;
     }
-    // Only the magnitude is used (peaks, bandwidths, the antiresonance), so the tick's delay
-    // is not removed.
-    Ok(Complex::new(2.0 * re / n, 2.0 * im / n) / amp_v)
+    let x = m
+        .lu()
+        .solve(&v)
+        .ok_or_else(|| format!("too few samples at {w:.0} rad/s"))?;
+    // Only the magnitude is used (peaks, bandwidths, the antiresonance), so the I/O delay is
+    // not removed from the phase.
+    Ok(Complex::new(x[0], x[1]) / amp_v)
 }
 
 /// Largest damping ratio the -3 dB method accepts as a structural mode.
 pub const MAX_MODE_ZETA: f64 = 0.2;
+/// Modes of the reduced model (eq 4: the two dominant ones).
+pub const STRUCTURAL_MODES: usize = 2;
+
+/// How far a peak stands out: its height over the higher of the two lowest points between it
+/// and a higher peak (or the end) on either side. A resonance stands well out of its
+/// antiresonance; a bump of noise on a resonance's flank barely does.
+fn prominence(mag: &[f64], i: usize) -> f64 {
+    let side = |range: &mut dyn Iterator<Item = usize>| {
+        let mut low = mag[i];
+        for j in range {
+            if mag[j] > mag[i] {
+                break;
+            }
+            low = low.min(mag[j]);
+        }
+        low
+    };
+    let (l, r) = (side(&mut (0..i).rev()), side(&mut (i + 1..mag.len())));
+    mag[i] / l.max(r).max(f64::MIN_POSITIVE)
+}
 
 /// Peaks of |D| and their -3 dB bandwidths: zeta = (w2 - w1) / (2 w_peak). A local maximum
-/// inside the -3 dB band of a higher peak is that peak's noise, not another mode.
+/// inside the -3 dB band of a higher peak is that peak's noise, not another mode; of the rest,
+/// the most prominent are the structural modes.
 pub fn modes_from_response(ws: &[f64], mag: &[f64]) -> Vec<PoleMode> {
-    // (peak magnitude, band low, band high, mode)
-    let mut found: Vec<(f64, f64, f64, PoleMode)> = Vec::new();
+    // (prominence, band low, band high, mode, peak magnitude)
+    let mut found: Vec<(f64, f64, f64, PoleMode, f64)> = Vec::new();
     for i in 1..ws.len() - 1 {
         if mag[i] > mag[i - 1] && mag[i] >= mag[i + 1] {
             let half = mag[i] / 2f64.sqrt();
@@ -263,21 +313,26 @@ pub fn modes_from_response(ws: &[f64], mag: &[f64]) -> Vec<PoleMode> {
                         wn_rad_s: ws[i] / (1.0 - 2.0 * zeta * zeta).sqrt(),
                         zeta,
                     };
-                    found.push((mag[i], w1, w2, mode));
+                    found.push((prominence(mag, i), w1, w2, mode, mag[i]));
                 }
             }
         }
     }
-    let kept: Vec<PoleMode> = found
+    let mut kept: Vec<(f64, PoleMode)> = found
         .iter()
-        .filter(|(m, _, _, p)| {
+        .filter(|(_, _, _, p, m)| {
             !found
                 .iter()
-                .any(|(m2, lo, hi, _)| m2 > m && p.wn_rad_s > *lo && p.wn_rad_s < *hi)
+                .any(|(_, lo, hi, _, m2)| m2 > m && p.wn_rad_s > *lo && p.wn_rad_s < *hi)
         })
-        .map(|f| f.3)
+        .map(|f| (f.0, f.3))
         .collect();
-    kept
+    // The reduced model has the dominant modes (eq 4): the most prominent peaks, in frequency
+    // order; the rest are noise (where F(s) attenuates the response, or on a flank).
+    kept.sort_by(|a, b| b.0.total_cmp(&a.0));
+    kept.truncate(STRUCTURAL_MODES);
+    kept.sort_by(|a, b| a.1.wn_rad_s.total_cmp(&b.1.wn_rad_s));
+    kept.into_iter().map(|k| k.1).collect()
 }
 
 /// The modal gain k2 of eq (4) from the antiresonance `wa` between the modes `w1 < w2` (the
@@ -352,10 +407,27 @@ pub fn fit_modes(
         1e-12,
         4000,
     );
-    unpack(&best)
+    // The two terms are interchangeable in |D|: name them in frequency order.
+    let (a, b, k2) = unpack(&best);
+    if a.wn_rad_s <= b.wn_rad_s {
+        (a, b, k2)
+    } else {
+        (b, a, 1.0 - k2)
+    }
 }
 
 impl ModalIdentification {
+    /// The antiresonance of the fitted model (rad/s): where its D(s) has its zeros.
+    pub fn fitted_antiresonance_rad_s(&self) -> Option<f64> {
+        self.dynamics()?
+            .tf()
+            .zeros()
+            .iter()
+            .filter(|z| z.im > 0.0)
+            .map(|z| z.norm())
+            .next()
+    }
+
     /// The identified D(s) (two modes and their fitted gains), if both modes were found.
     pub fn dynamics(&self) -> Option<Dynamics> {
         let (m1, m2, k2) = self.fitted.as_ref()?;
@@ -392,7 +464,8 @@ pub fn identify_modes<B: Backend>(
     let mut ws: Vec<f64> = (0..coarse_points)
         .map(|i| 600.0 * (10_000.0f64 / 600.0).powf(i as f64 / (coarse_points - 1) as f64))
         .collect();
-    let fine_per_feature = 60;
+    // Refine each feature with half as many points as the coarse grid has (60 at most).
+    let fine_per_feature = (coarse_points / 2).clamp(10, 60);
     // Two peaks and one dip refined: the bar's total is known up front.
     let total = coarse_points + 3 * (fine_per_feature + 1);
     let mut progress = Progress::new("identify: swept sine", total, quiet);

@@ -15,54 +15,20 @@ fn settle_at(g: &mut Gripper, mode: Mode, opening_um: f64) {
     g.wait_settled(0.02, Duration::from_secs(5)).unwrap();
 }
 
-/// t5 (ms) of the measured opening after `from_tick`, from telemetry: the last exit from the
-/// +-5 % band around the final value (mean of the last 10 ms).
-fn t5_ms(samples: &[TelemetrySample], from_tick: u64, initial: f64, rate_hz: f64) -> f64 {
-    let after: Vec<&TelemetrySample> = samples.iter().filter(|s| s.tick >= from_tick).collect();
-    let tail = (0.010 * rate_hz) as usize;
-    let final_v = after[after.len() - tail..]
-        .iter()
-        .map(|s| s.opening_um)
-        .sum::<f64>()
-        / tail as f64;
-    let band = 0.05 * (final_v - initial).abs();
-    let last_out = after
-        .iter()
-        .rposition(|s| (s.opening_um - final_v).abs() > band)
-        .expect("the step moved");
-    (after[last_out + 1].tick - from_tick) as f64 / rate_hz * 1e3
-}
-
 fn step_t5(mode: Mode) -> (f64, f64) {
     let d = Daemon::start("step");
     let mut g = d.client();
-    settle_at(&mut g, mode, 100.0);
-    let sub = g.telemetry().unwrap();
-    std::thread::sleep(Duration::from_millis(20));
-    let ack = g.set_opening_um(100.0 - STEP_UM).unwrap();
-    let end = ack.effective_tick + 2000; // 100 ms
-    let samples = collect(&sub, Duration::from_secs(5), |s| {
-        s.last().is_some_and(|l| l.tick >= end)
-    });
-    assert!(samples.last().unwrap().tick >= end, "telemetry stopped");
-    // The command took effect exactly at the tick the reply names.
-    let at = samples
-        .iter()
-        .find(|s| s.tick == ack.effective_tick)
-        .expect("effective tick in telemetry");
-    let before = samples
-        .iter()
-        .find(|s| s.tick == ack.effective_tick - 1)
-        .expect("tick before");
-    assert_eq!(before.left.setpoint_um, 0.0);
-    assert_eq!(at.left.setpoint_um, STEP_UM / 2.0);
-    let t5 = t5_ms(&samples, ack.effective_tick, 100.0, 20_000.0);
+    let t5 = common::opening_step_t5_ms(&mut g, mode);
+    (t5, design_t5_ms(mode))
+}
+
+/// The design report's t5 of the discrete loop (ms).
+fn design_t5_ms(mode: Mode) -> f64 {
     let r = report(&DesignSetup::default()).unwrap();
-    let design = match mode {
+    match mode {
         Mode::HacLac => r.discrete.hac_lac.closed_loop.t5_ms.unwrap(),
         _ => r.discrete.rst.closed_loop.t5_ms.unwrap(),
-    };
-    (t5, design)
+    }
 }
 
 #[test]

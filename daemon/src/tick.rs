@@ -11,7 +11,7 @@ use microgrip_config::{GripperSpec, SafetySpec, Spec};
 use microgrip_control::arm::{ArmController, Mode};
 use microgrip_control::error::DesignError;
 use microgrip_control::runtime::RateLimiter;
-use microgrip_wire::{Arm, ArmSample, Fault, FaultCode, TelemetrySample, arm_flags};
+use microgrip_wire::{Arm, Fault, FaultCode, TelemetrySample, arm_flags};
 
 /// A command as the control thread applies it (validated for range by the IPC thread).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -250,44 +250,37 @@ impl<B: Backend> Tick<B> {
                 self.stale[i] = 0;
             }
         }
-        let mut arms = [ArmSample::default(); 2];
+        let mut s = TelemetrySample {
+            tick: self.tick,
+            time_ns: woke_ns as u64,
+            opening_um: self.gripper.opening_um(self.last_y_um),
+            opening_setpoint_um: self.gripper.opening_um(self.setpoint_um),
+            ..TelemetrySample::default()
+        };
         for i in 0..2 {
             let r = self.shaper[i].step(self.setpoint_um[i]);
             let y = self.last_y_um[i];
             let cmd = self.ctrl[i].step(r, y);
             let dac = self.gripper.arms[i].dac_v(cmd.command_v);
             self.pending_dac_v[i] = dac;
-            let mut flags = 0;
-            if cmd.limited > 0.0 {
-                flags |= arm_flags::LIMITED_HIGH;
+            let flags = if cmd.limited > 0.0 {
+                arm_flags::LIMITED_HIGH
             } else if cmd.limited < 0.0 {
-                flags |= arm_flags::LIMITED_LOW;
-            }
-            if held[i] {
-                flags |= arm_flags::SAMPLE_HELD;
-            }
-            arms[i] = ArmSample {
-                setpoint_um: self.setpoint_um[i],
-                reference_um: r,
-                measured_um: y,
-                command_v: cmd.command_v,
-                feedforward_v: 0.0,
-                adc_v: self.last_adc_v[i],
-                dac_v: dac,
-                flags,
-                _pad0: 0,
-            };
+                arm_flags::LIMITED_LOW
+            } else {
+                0
+            } | if held[i] { arm_flags::SAMPLE_HELD } else { 0 };
+            // The record's arms, written in place (no copy of the 176-byte record).
+            let a = if i == 0 { &mut s.left } else { &mut s.right };
+            a.setpoint_um = self.setpoint_um[i];
+            a.reference_um = r;
+            a.measured_um = y;
+            a.command_v = cmd.command_v;
+            a.adc_v = self.last_adc_v[i];
+            a.dac_v = dac;
+            a.flags = flags;
         }
-        let mut s = TelemetrySample {
-            tick: self.tick,
-            time_ns: woke_ns as u64,
-            mode: self.ctrl[0].mode() as u8,
-            opening_um: self.gripper.opening_um(self.last_y_um),
-            opening_setpoint_um: self.gripper.opening_um(self.setpoint_um),
-            left: arms[0],
-            right: arms[1],
-            ..TelemetrySample::default()
-        };
+        s.mode = self.ctrl[0].mode() as u8;
         s.set_fault(self.fault);
         self.tick += 1;
         s

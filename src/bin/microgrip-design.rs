@@ -245,6 +245,23 @@ fn identify(
         b.name()
     );
     eprint!("{}", header.trim_start_matches("// "));
+    if b.clock() == microgripd::backend::BackendClock::Real {
+        // A card's converters do not wait: drive it like the daemon does, or the excitation
+        // jitters with every late wake-up.
+        let rt =
+            microgripd::rt::setup_current_thread(spec.loop_.cpu, spec.loop_.sched_fifo_priority);
+        if rt.is_realtime() {
+            eprintln!(
+                "identify: real-time set-up active (CPU {}, SCHED_FIFO {})",
+                spec.loop_.cpu, spec.loop_.sched_fifo_priority
+            );
+        } else {
+            eprintln!(
+                "identify: WARNING: NOT REAL-TIME ({}); late wake-ups add noise to the measurement",
+                rt.failures().join("; ")
+            );
+        }
+    }
     let mut d = Driver::new(&mut b, &spec, arm_i);
     let amp = d
         .max_amplitude_v()
@@ -262,19 +279,27 @@ fn identify(
         m.antiresonance_rad_s
             .map_or("-".into(), |w| format!("{w:.1}"))
     );
+    let joint = m
+        .fitted
+        .as_ref()
+        .map(|(a, b, k2)| [(*a, 1.0 - k2), (*b, *k2)]);
     println!(
-        "  {:<8} {:>14} {:>14} {:>10} {:>10}",
-        "mode", "wn fitted", "wn configured", "zeta fit", "zeta cfg"
+        "  {:<6} {:>13} {:>9} {:>13} {:>9} {:>7} {:>13} {:>9}",
+        "mode", "wn -3 dB", "zeta", "wn joint fit", "zeta", "gain", "wn config", "zeta"
     );
     for (i, fit) in m.modes.iter().enumerate() {
         let c = configured.get(i);
+        let j = joint.and_then(|j| j.get(i).copied());
         println!(
-            "  {:<8} {:>10.1} rad/s {:>8.1} rad/s {:>9.2} % {:>9.2} %",
+            "  {:<6} {:>7.1} rad/s {:>7.2} % {:>7.1} rad/s {:>7.2} % {:>7.4} {:>7.1} rad/s {:>7.2} %",
             i + 1,
             fit.wn_rad_s,
-            c.map(|c| c.wn_rad_s).unwrap_or(f64::NAN),
             fit.zeta * 100.0,
-            c.map(|c| c.zeta * 100.0).unwrap_or(f64::NAN)
+            j.map_or(f64::NAN, |j| j.0.wn_rad_s),
+            j.map_or(f64::NAN, |j| j.0.zeta * 100.0),
+            j.map_or(f64::NAN, |j| j.1),
+            c.map_or(f64::NAN, |c| c.wn_rad_s),
+            c.map_or(f64::NAN, |c| c.zeta * 100.0)
         );
     }
     let fragment = ron_fragment(&header, &q, &m)?;

@@ -2,7 +2,7 @@
 #![allow(dead_code)]
 
 use microgrip_client::{Gripper, TelemetrySample, TelemetrySubscriber};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
@@ -34,25 +34,37 @@ pub struct Daemon {
     pub name: String,
 }
 
+/// A microgripd command line for `name`, on `config` (None: the embedded sim).
+pub fn daemon_command(name: &str, config: Option<&Path>) -> Command {
+    let mut c = Command::new(bin("microgripd"));
+    c.args([
+        "--name",
+        name,
+        "--allow-non-rt",
+        "--status-interval-s",
+        "60",
+    ]);
+    if let Some(p) = config {
+        c.arg("--config").arg(p);
+    }
+    c.stdout(Stdio::null()).stderr(Stdio::piped());
+    c
+}
+
 impl Daemon {
     pub fn start(tag: &str) -> Daemon {
         Daemon::start_named(&unique_name(tag))
     }
 
     pub fn start_named(name: &str) -> Daemon {
-        let child = Command::new(bin("microgripd"))
-            .args([
-                "--name",
-                name,
-                "--allow-non-rt",
-                "--status-interval-s",
-                "60",
-            ])
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("spawn microgripd");
-        let d = Daemon {
+        Daemon::spawn(name, daemon_command(name, None))
+    }
+
+    /// Starts `cmd` (a [`daemon_command`], perhaps with more environment) and waits until it
+    /// serves `name`.
+    pub fn spawn(name: &str, mut cmd: Command) -> Daemon {
+        let child = cmd.spawn().expect("spawn microgripd");
+        let mut d = Daemon {
             child,
             name: name.to_string(),
         };
@@ -60,14 +72,21 @@ impl Daemon {
         d
     }
 
-    fn wait_ready(&self) {
+    fn wait_ready(&mut self) {
         let start = Instant::now();
         loop {
             if Gripper::connect(&self.name).is_ok() {
                 return;
             }
+            if let Some(status) = self.child.try_wait().unwrap() {
+                let (_, err) = self.wait_exit(Duration::from_secs(1));
+                panic!(
+                    "microgripd {} exited with {status} before serving:\n{err}",
+                    self.name
+                );
+            }
             assert!(
-                start.elapsed() < Duration::from_secs(10),
+                start.elapsed() < Duration::from_secs(20),
                 "microgripd {} did not come up",
                 self.name
             );
@@ -151,4 +170,176 @@ pub fn collect(
         }
     }
     out
+}
+
+/// The interposer library (a cdylib no test target builds): built once per test process with
+/// the same cargo, so it is always the current source's.
+pub fn preload_library() -> PathBuf {
+    static BUILT: std::sync::OnceLock<PathBuf> = std::sync::OnceLock::new();
+    BUILT
+        .get_or_init(|| {
+            let out = Command::new(env!("CARGO"))
+                .args([
+                    "build",
+                    "--release",
+                    "-p",
+                    "microgrip-comedi-preload",
+                    "-p",
+                    "microgrip-plant-sim",
+                    "--lib",
+                    "--bin",
+                    "microgrip-card",
+                ])
+                .current_dir(env!("CARGO_MANIFEST_DIR"))
+                .output()
+                .expect("run cargo");
+            assert!(
+                out.status.success(),
+                "cargo build of the interposer: {}",
+                String::from_utf8_lossy(&out.stderr)
+            );
+            let p = bin("libmicrogrip_comedi_preload.so");
+            assert!(p.exists(), "{}", p.display());
+            p
+        })
+        .clone()
+}
+
+/// Sets the environment that makes libcomedi reach the emulated card at `device`.
+pub fn with_card_env(c: &mut Command, device: &str) {
+    c.env("LD_PRELOAD", preload_library())
+        .env("MICROGRIP_CARD_DEVICE", device);
+}
+
+/// A running microgrip-card for a device of its own; SIGKILLed on drop.
+pub struct Card {
+    pub child: Child,
+    pub device: String,
+}
+
+impl Card {
+    /// A new emulated device path (tests run in parallel).
+    pub fn device(tag: &str) -> String {
+        format!("/dev/comedi-{}", unique_name(tag))
+    }
+
+    pub fn start(device: &str) -> Card {
+        preload_library();
+        let child = Command::new(bin("microgrip-card"))
+            .args([
+                "--config",
+                concat!(env!("CARGO_MANIFEST_DIR"), "/config/card.ron"),
+                "--device",
+                device,
+            ])
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("spawn microgrip-card");
+        let start = Instant::now();
+        let shm = microgrip_plant_sim::card::shm::shm_path(device);
+        // Ready once its registers carry a fresh conversion.
+        loop {
+            if let Ok(m) = microgrip_plant_sim::card::shm::CardMapping::open(device) {
+                let s = m.shm();
+                let (_, t) = s.read_ai(0);
+                if s.magic.load(std::sync::atomic::Ordering::Acquire)
+                    == microgrip_plant_sim::card::shm::MAGIC
+                    && s.pid.load(std::sync::atomic::Ordering::Relaxed) == child.id()
+                    && microgrip_plant_sim::card::shm::now_ns().saturating_sub(t) < 10_000_000
+                {
+                    break;
+                }
+            }
+            assert!(
+                start.elapsed() < Duration::from_secs(10),
+                "microgrip-card did not come up ({shm})"
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        Card {
+            child,
+            device: device.to_string(),
+        }
+    }
+
+    pub fn signal(&self, sig: i32) {
+        // SAFETY: kill takes plain integers; the pid is our own child.
+        unsafe { libc::kill(self.child.id() as i32, sig) };
+    }
+
+    pub fn kill(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+impl Drop for Card {
+    fn drop(&mut self) {
+        self.kill();
+    }
+}
+
+/// Removes a device's registers file (at the end of a test).
+pub fn remove_card_file(device: &str) {
+    let _ = std::fs::remove_file(microgrip_plant_sim::card::shm::shm_path(device));
+}
+
+/// `config/hil.ron` for `device`, with `edits` (from, to) applied, written to a temp file.
+pub fn hil_config(device: &str, edits: &[(&str, &str)]) -> PathBuf {
+    let mut text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/config/hil.ron"))
+        .unwrap()
+        .replace("\"/dev/comedi0\"", &format!("{device:?}"));
+    for (from, to) in edits {
+        assert!(text.contains(from), "fixture: {from:?} not in hil.ron");
+        text = text.replacen(from, to, 1);
+    }
+    let path = std::env::temp_dir().join(format!("{}.ron", device.trim_start_matches("/dev/")));
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+/// t5 (ms) of the measured opening after `from_tick`, from telemetry: the last exit from the
+/// +-5 % band around the final value (mean of the last 10 ms).
+pub fn t5_ms(samples: &[TelemetrySample], from_tick: u64, initial: f64, rate_hz: f64) -> f64 {
+    let after: Vec<&TelemetrySample> = samples.iter().filter(|s| s.tick >= from_tick).collect();
+    let tail = (0.010 * rate_hz) as usize;
+    let final_v = after[after.len() - tail..]
+        .iter()
+        .map(|s| s.opening_um)
+        .sum::<f64>()
+        / tail as f64;
+    let band = 0.05 * (final_v - initial).abs();
+    let last_out = after
+        .iter()
+        .rposition(|s| (s.opening_um - final_v).abs() > band)
+        .expect("the step moved");
+    (after[last_out + 1].tick - from_tick) as f64 / rate_hz * 1e3
+}
+
+/// A 5 um opening step (100 -> 95 um) in `mode` on a running daemon: the t5 from telemetry,
+/// after checking the command took effect exactly at the tick its reply names.
+pub fn opening_step_t5_ms(g: &mut Gripper, mode: microgrip_client::Mode) -> f64 {
+    g.set_mode(mode).unwrap();
+    g.set_opening_um(100.0).unwrap();
+    g.wait_settled(0.02, Duration::from_secs(5)).unwrap();
+    let sub = g.telemetry().unwrap();
+    std::thread::sleep(Duration::from_millis(20));
+    let ack = g.set_opening_um(95.0).unwrap();
+    let end = ack.effective_tick + 2000; // 100 ms
+    let samples = collect(&sub, Duration::from_secs(5), |s| {
+        s.last().is_some_and(|l| l.tick >= end)
+    });
+    assert!(samples.last().unwrap().tick >= end, "telemetry stopped");
+    let at = samples
+        .iter()
+        .find(|s| s.tick == ack.effective_tick)
+        .expect("effective tick in telemetry");
+    let before = samples
+        .iter()
+        .find(|s| s.tick == ack.effective_tick - 1)
+        .expect("tick before");
+    assert_eq!(before.left.setpoint_um, 0.0);
+    assert_eq!(at.left.setpoint_um, 2.5);
+    t5_ms(&samples, ack.effective_tick, 100.0, 20_000.0)
 }

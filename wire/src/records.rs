@@ -224,10 +224,12 @@ impl TelemetrySample {
         crate::Mode::from_code(self.mode)
     }
 
+    #[inline]
     pub fn fault(&self) -> Option<crate::Fault> {
         crate::Fault::decode(self.fault_code, self.fault_arm, self.fault_detail)
     }
 
+    #[inline]
     pub fn set_fault(&mut self, f: Option<crate::Fault>) {
         (self.fault_code, self.fault_arm, self.fault_detail) = crate::Fault::encode(f);
     }

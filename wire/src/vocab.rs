@@ -169,6 +169,7 @@ impl FaultCode {
         FaultCode::Saturated,
     ];
 
+    #[inline]
     pub const fn code(self) -> u16 {
         match self {
             FaultCode::StaleSample => 1,
@@ -240,6 +241,7 @@ impl Fault {
     }
 
     /// The wire fields `(code, arm, detail)`.
+    #[inline]
     pub fn encode(f: Option<Fault>) -> (u16, u8, i32) {
         match f {
             None => (0, 0, 0),
