@@ -15,7 +15,7 @@ use microgrip_config::{ArmSpec, Spec};
 use microgrip_control::Complex;
 use microgrip_control::analysis::Mode as PoleMode;
 use microgrip_control::models::{Dynamics, ModalTerm, filter_tf};
-use microgripd::backend::{Backend, BackendClock};
+use microgripd::backend::{Backend, BackendClock, IoOp};
 use microgripd::clock::{now_ns, wait_until};
 use std::f64::consts::PI;
 use std::io::Write;
@@ -32,9 +32,14 @@ pub struct Driver<'a, B: Backend> {
     /// The wall-clock origin of a paced drive (ns), for the excitation's true time.
     origin_ns: i64,
     last_v: f64,
+    last_y: f64,
     pending_dac: [f64; 2],
     /// Ticks driven so far (the progress bar's unit).
     pub ticks: u64,
+    /// Ticks whose input had no new conversion (a converter or host stall): the last
+    /// measurement was held, as the daemon does.
+    pub held: u64,
+    held_in_a_row: u64,
 }
 
 impl<'a, B: Backend> Driver<'a, B> {
@@ -50,8 +55,11 @@ impl<'a, B: Backend> Driver<'a, B> {
             deadline: paced.then(|| now_ns() + spec.loop_.period_ns),
             origin_ns: now_ns(),
             last_v: 0.0,
+            last_y: 0.0,
             pending_dac: [0.0; 2],
             ticks: 0,
+            held: 0,
+            held_in_a_row: 0,
         }
     }
 
@@ -76,16 +84,30 @@ impl<'a, B: Backend> Driver<'a, B> {
             }
             self.deadline = Some(next);
         }
-        let volts = self
-            .backend
-            .exchange(self.pending_dac)
-            .map_err(|e| e.to_string())?;
+        let y = match self.backend.exchange(self.pending_dac) {
+            Ok(volts) => {
+                self.held_in_a_row = 0;
+                self.spec.deflection_um(volts[self.arm])
+            }
+            // No new conversion: hold the last one, for at most a second in a row.
+            Err(e)
+                if e.op == IoOp::Read
+                    && e.is_transient()
+                    && self.held_in_a_row * self.period_ns as u64 <= 1_000_000_000 =>
+            {
+                self.held += 1;
+                self.held_in_a_row += 1;
+                self.last_y
+            }
+            Err(e) => return Err(e.to_string()),
+        };
+        self.last_y = y;
         let (u, _) = self.spec.limits.apply(u_v, self.last_v);
         self.last_v = u;
         self.pending_dac = [0.0; 2];
         self.pending_dac[self.arm] = self.spec.dac_v(u);
         self.ticks += 1;
-        Ok(self.spec.deflection_um(volts[self.arm]))
+        Ok(y)
     }
 
     /// The excitation's time of the next tick (s): on a real clock the wall time since the

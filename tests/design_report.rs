@@ -1,4 +1,4 @@
-//! The design report reproduces `shared/notes/paper-conventions.md` (continuous, alpha0,
+//! The design report reproduces `docs/paper-conventions.md` (continuous, alpha0,
 //! default plant), and the discretized loop agrees with the continuous one.
 
 use microgrip::design::{DesignSetup, Report, report};

@@ -1,6 +1,6 @@
 //! Bezout identity `A S + B R = D` through a scaled Sylvester matrix, and the RST design by
 //! robust pole placement with control and filtering horizons (paper section VI, as re-derived
-//! in `shared/notes/paper-conventions.md`).
+//! in `docs/paper-conventions.md`).
 
 use crate::Complex;
 use crate::error::DesignError;

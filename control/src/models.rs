@@ -10,7 +10,7 @@ use core::fmt;
 use core::str::FromStr;
 use serde::{Deserialize, Serialize};
 
-/// Which D(s) to use (see `paper-conventions.md`).
+/// Which D(s) to use (see `docs/paper-conventions.md`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum PlantVariant {
     /// Eq (4) modal form with Table I and k2 from N_c (the default).

@@ -1,6 +1,6 @@
 //! Every number taken from the paper (Grossard et al., "Modeling and robust control strategy
 //! for a control-optimized piezoelectric microgripper"), in one place, each citing where it
-//! comes from. Corrections follow `shared/notes/paper-conventions.md` and are marked.
+//! comes from. Corrections follow `docs/paper-conventions.md` and are marked.
 
 /// Sampling frequency of the rig, f_e (section III.A).
 pub const SAMPLE_RATE_HZ: f64 = 20_000.0;
@@ -57,7 +57,7 @@ pub const HAC_LAG_S: f64 = 0.00024;
 pub const RST_TC_S: f64 = 3.47e-3;
 
 /// Corrected eq (5) numerator N_c(s): the printed s and s^2 coefficients divided by alpha0
-/// (paper-conventions.md), which puts the antiresonance at 1685 rad/s, between the modes.
+/// (docs/paper-conventions.md), which puts the antiresonance at 1685 rad/s, between the modes.
 pub fn eq5_n_corrected() -> [f64; 3] {
     [
         1.0,

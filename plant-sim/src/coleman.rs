@@ -5,7 +5,7 @@ use core::fmt;
 use core::str::FromStr;
 use microgrip_control::paper;
 
-/// Which reading of eq (6)'s alpha to use (see `paper-conventions.md`).
+/// Which reading of eq (6)'s alpha to use (see `docs/paper-conventions.md`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum ColemanReading {
     /// alpha is per amplifier-input volt (x50): 0.014/50 per piezo volt. Reproduces the

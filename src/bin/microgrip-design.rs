@@ -302,6 +302,12 @@ fn identify(
             c.map_or(f64::NAN, |c| c.zeta * 100.0)
         );
     }
+    if d.held > 0 {
+        eprintln!(
+            "identify: {} of {} samples had no new conversion (held the last one)",
+            d.held, d.ticks
+        );
+    }
     let fragment = ron_fragment(&header, &q, &m)?;
     match out {
         Some(path) => {

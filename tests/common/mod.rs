@@ -231,9 +231,15 @@ impl Card {
                 concat!(env!("CARGO_MANIFEST_DIR"), "/config/card.ron"),
                 "--device",
                 device,
+                // Its own CPU and a priority below the daemon's: a card's converters do not
+                // wait for the host's other work.
+                "--cpu",
+                "0",
+                "--priority",
+                "70",
             ])
             .stdout(Stdio::null())
-            .stderr(Stdio::piped())
+            .stderr(Stdio::null())
             .spawn()
             .expect("spawn microgrip-card");
         let start = Instant::now();

@@ -8,7 +8,7 @@
 //! `close` work on it. Conversions come from the card process; when they stop, a read first
 //! returns the last conversion, then fails: with `ENODEV` once the card process is gone (its
 //! lock on the file is free), with `ETIMEDOUT` when it is alive but stalled for longer than
-//! `MICROGRIP_CARD_STALL_MS` (default 20 ms). The instruction path allocates nothing.
+//! `MICROGRIP_CARD_STALL_MS` (default 50 ms). The instruction path allocates nothing.
 
 use core::ffi::{c_char, c_int, c_uint, c_ulong, c_void};
 use core::sync::atomic::{AtomicI32, AtomicPtr, Ordering};
@@ -77,7 +77,7 @@ fn stall_ns() -> u64 {
         std::env::var("MICROGRIP_CARD_STALL_MS")
             .ok()
             .and_then(|v| v.parse::<u64>().ok())
-            .unwrap_or(20)
+            .unwrap_or(50)
             * 1_000_000
     })
 }

@@ -6,8 +6,10 @@
 //! reach it as the device configured here.
 //!
 //! ```text
-//! microgrip-card --config config/card.ron [--device PATH] [--seconds S]
+//! microgrip-card --config config/card.ron [--device PATH] [--seconds S] [--cpu C --priority P]
 //! ```
+//! `--priority` runs the card's clock at SCHED_FIFO P (pinned to `--cpu`, memory locked), as a
+//! card's converters run regardless of the host's load; it says so loudly when it cannot.
 //! SIGTERM / SIGINT: exit 0 (the registers file stays, so a restarted card serves hosts that
 //! still have the device open).
 
@@ -25,7 +27,9 @@ extern "C" fn on_signal(_: libc::c_int) {
 }
 
 fn usage() -> ExitCode {
-    eprintln!("usage: microgrip-card --config FILE [--device PATH] [--seconds S]");
+    eprintln!(
+        "usage: microgrip-card --config FILE [--device PATH] [--seconds S] [--cpu C --priority P]"
+    );
     ExitCode::from(2)
 }
 
@@ -71,9 +75,45 @@ impl Pending {
     }
 }
 
+/// SCHED_FIFO at `priority`, pinned and locked; each part that fails is said.
+fn realtime(cpu: Option<usize>, priority: i32) {
+    // SAFETY: mlockall has no memory-safety preconditions.
+    if unsafe { libc::mlockall(libc::MCL_CURRENT | libc::MCL_FUTURE) } != 0 {
+        eprintln!(
+            "microgrip-card: WARNING: mlockall failed: {}",
+            std::io::Error::last_os_error()
+        );
+    }
+    if let Some(c) = cpu {
+        // SAFETY: a zeroed cpu_set_t is a valid empty set; c is below CPU_SETSIZE (checked).
+        let r = unsafe {
+            let mut set: libc::cpu_set_t = std::mem::zeroed();
+            libc::CPU_SET(c, &mut set);
+            libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)
+        };
+        if r != 0 {
+            eprintln!(
+                "microgrip-card: WARNING: pin to CPU {c} failed: {}",
+                std::io::Error::last_os_error()
+            );
+        }
+    }
+    let param = libc::sched_param {
+        sched_priority: priority,
+    };
+    // SAFETY: a valid sched_param by reference.
+    if unsafe { libc::sched_setscheduler(0, libc::SCHED_FIFO, &param) } != 0 {
+        eprintln!(
+            "microgrip-card: WARNING: SCHED_FIFO {priority} failed ({}): the card's clock shares the CPU with everything else",
+            std::io::Error::last_os_error()
+        );
+    }
+}
+
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let (mut config, mut device, mut seconds) = (None, None, None::<f64>);
+    let (mut cpu, mut priority) = (None::<usize>, None::<i32>);
     let mut it = args.into_iter();
     while let Some(a) = it.next() {
         match a.as_str() {
@@ -81,6 +121,14 @@ fn main() -> ExitCode {
             "--device" => device = it.next(),
             "--seconds" => match it.next().and_then(|v| v.parse().ok()) {
                 Some(s) if s > 0.0 => seconds = Some(s),
+                _ => return usage(),
+            },
+            "--cpu" => match it.next().and_then(|v| v.parse().ok()) {
+                Some(c) if c < libc::CPU_SETSIZE as usize => cpu = Some(c),
+                _ => return usage(),
+            },
+            "--priority" => match it.next().and_then(|v| v.parse().ok()) {
+                Some(p) if (1..=99).contains(&p) => priority = Some(p),
                 _ => return usage(),
             },
             _ => return usage(),
@@ -131,6 +179,9 @@ fn main() -> ExitCode {
     };
     // SAFETY: PR_SET_TIMERSLACK takes an integer; a 50 us slack would stretch every period.
     unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong, 0, 0, 0) };
+    if let Some(p) = priority {
+        realtime(cpu, p);
+    }
     let shm = map.shm();
     let period_ns = (1e9 / spec.rate_hz as f64).round() as u64;
     let step_ns = period_ns / SUBSTEPS as u64;
