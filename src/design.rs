@@ -229,11 +229,7 @@ fn loop_report(m: &Margins, step: &Response, stable: bool) -> LoopReport {
 
 /// L(jw) = H_L G_d, G_d = G / (1 - K G): the HAC/LAC loop, continuous.
 pub fn hac_lac_loop(s: &DesignSetup, alpha: f64) -> impl Fn(f64) -> Complex {
-    let (g, k, h) = (plant_tf(alpha, &s.dynamics), s.ppf.tf(), s.hac.tf());
-    move |w| {
-        let gg = g.freq(w);
-        h.freq(w) * gg / (Complex::new(1.0, 0.0) - k.freq(w) * gg)
-    }
+    microgrip_control::loops::hac_lac_loop(alpha, &s.dynamics, &s.ppf, &s.hac, 0.0)
 }
 
 fn open_loop_t5_ms(alpha: f64, d: &Dynamics) -> Option<f64> {
@@ -316,10 +312,9 @@ pub fn discrete_report(s: &DesignSetup, rst: &RstDesign) -> Result<DiscreteRepor
 }
 
 pub fn rst_continuous(s: &DesignSetup, rst: &RstDesign) -> Result<RstReport, DesignError> {
-    let g = plant_tf(s.alpha0_um_v, &s.dynamics);
     let cl = plant_ss(s.alpha0_um_v, &s.dynamics).close_two_input(&rst.controller_ss())?;
     let m = margins(
-        |w| rst.feedback_tf(Complex::new(0.0, w)) * g.freq(w),
+        microgrip_control::loops::rst_loop(s.alpha0_um_v, &s.dynamics, rst, 0.0),
         W_LO,
         W_HI,
         GRID,

@@ -174,6 +174,13 @@ pub struct SafetyConfig {
     pub sensor_max_v: f64,
     /// Consecutive bad or missing samples before the outputs are driven safe.
     pub stale_sample_limit: u32,
-    /// Ramp time to 0 V on stop and on SIGTERM.
+    /// Ramp time to 0 V on stop and on SIGTERM (at most 5 s: it must end inside the unit's
+    /// stop timeout).
     pub stop_ramp_ms: f64,
+    /// How far beyond its stroke (`gripper.*.min/max_deflection_um`) an arm may be measured
+    /// before the `stroke-exceeded` fault parks the outputs.
+    pub stroke_margin_um: f64,
+    /// How long a command may stay at a voltage or slew limit before the `saturated` fault
+    /// parks the outputs.
+    pub saturation_limit_ms: f64,
 }

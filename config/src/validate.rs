@@ -3,13 +3,11 @@
 
 use crate::schema::*;
 use core::fmt;
-use microgrip_control::analysis::is_stable_continuous;
 use microgrip_control::arm::{ArmControllerParams, Mode};
 use microgrip_control::bezout::{RstDesign, design_rst};
 use microgrip_control::check::{Checker, FieldError};
-use microgrip_control::models::{
-    Dynamics, HacParams, PpfParams, damped_plant_ss, hac_lac_closed_loop_ss, plant_tf,
-};
+use microgrip_control::loops;
+use microgrip_control::models::{Dynamics, HacParams, PpfParams, plant_tf};
 use microgrip_control::runtime::OutputLimits;
 use microgrip_plant_sim::config::ArmPhysics;
 use microgrip_plant_sim::gripper::GripperPlantParams;
@@ -180,6 +178,8 @@ pub struct SafetySpec {
     pub sensor_max_v: f64,
     pub stale_sample_limit: u32,
     pub stop_ramp_ticks: u64,
+    pub stroke_margin_um: f64,
+    pub saturation_limit_ticks: u32,
 }
 
 /// A configuration that passed every check, with everything derived from it.
@@ -362,43 +362,8 @@ fn controller(
     c.range("max_speed_um_s", k.max_speed_um_s, 1e-3, 1e6, "um/s")?;
     c.range("bumpless_fade_ms", k.bumpless_fade_ms, 0.1, 1e4, "ms")?;
 
-    // The loops must be stable over the whole static-gain range (eq 14).
-    let alphas = [
-        k.alpha0_um_v - k.alpha_e_um_v,
-        k.alpha0_um_v,
-        k.alpha0_um_v + k.alpha_e_um_v,
-    ];
-    for a in alphas {
-        if ppf.gain * a >= 1.0 {
-            return Err(c.err(
-                "ppf.gain",
-                format!(
-                    "g * alpha = {:.3} >= 1 at alpha = {a} um/V: the positive feedback is statically unstable",
-                    ppf.gain * a
-                ),
-            ));
-        }
-        let stable = damped_plant_ss(a, &dynamics, &ppf)
-            .map(|s| is_stable_continuous(&s.poles()))
-            .unwrap_or(false);
-        if !stable {
-            return Err(c.err(
-                "ppf",
-                format!("the PPF loop is unstable at alpha = {a} um/V (within alpha0 +- alphaE)"),
-            ));
-        }
-        let stable = hac_lac_closed_loop_ss(a, &dynamics, &ppf, &hac)
-            .map(|s| is_stable_continuous(&s.poles()))
-            .unwrap_or(false);
-        if !stable {
-            return Err(c.err(
-                "hac",
-                format!(
-                    "the HAC/LAC loop is unstable at alpha = {a} um/V (within alpha0 +- alphaE)"
-                ),
-            ));
-        }
-    }
+    // Every loop must be stable with margins over the whole static-gain range (eq 14), with
+    // the runtime's delays in it (the hold's half sample and the card's one-tick exchange).
     let g = plant_tf(k.alpha0_um_v, &dynamics);
     let rst = design_rst(
         &g.den,
@@ -408,6 +373,67 @@ fn controller(
         5000.0,
     )
     .map_err(|e| c.err("rst", e.to_string()))?;
+    let tau = loops::runtime_delay_s(tick_s, 1);
+    let margins_text = |l: &loops::LoopCheck| {
+        format!(
+            "{} at alpha = {:.4} um/V (gain margin {}, phase margin {}; required: {} dB, {} deg)",
+            if l.stable {
+                "too little margin"
+            } else {
+                "unstable"
+            },
+            l.alpha_um_v,
+            l.gain_margin_db()
+                .map_or("none".into(), |v| format!("{v:.1} dB")),
+            l.phase_margin_deg()
+                .map_or("none".into(), |v| format!("{v:.1} deg")),
+            loops::MIN_GAIN_MARGIN_DB,
+            loops::MIN_PHASE_MARGIN_DEG
+        )
+    };
+    for a in [
+        k.alpha0_um_v - k.alpha_e_um_v,
+        k.alpha0_um_v,
+        k.alpha0_um_v + k.alpha_e_um_v,
+    ] {
+        if ppf.gain * a >= 1.0 {
+            return Err(c.err(
+                "ppf.gain",
+                format!(
+                    "g * alpha = {:.3} >= 1 at alpha = {a} um/V: the positive feedback is statically unstable",
+                    ppf.gain * a
+                ),
+            ));
+        }
+        // The PPF loop's own gain crossings (around the damped mode) carry no phase margin
+        // meaning; its gain margin is the distance to its static and spillover limits.
+        let l = loops::check_ppf(a, &dynamics, &ppf, tick_s, tau);
+        if !l.holds(loops::MIN_PPF_GAIN_MARGIN_DB, -180.0) {
+            return Err(c.err(
+                "ppf",
+                format!(
+                    "the PPF loop is {} at alpha = {a:.4} um/V (gain margin {}; required {} dB)",
+                    if l.stable {
+                        "too close to instability"
+                    } else {
+                        "unstable"
+                    },
+                    l.gain_margin_db()
+                        .map_or("none".into(), |v| format!("{v:.1} dB")),
+                    loops::MIN_PPF_GAIN_MARGIN_DB
+                ),
+            ));
+        }
+        let l = loops::check_hac_lac(a, &dynamics, &ppf, &hac, tick_s, tau);
+        if !l.holds(loops::MIN_GAIN_MARGIN_DB, loops::MIN_PHASE_MARGIN_DEG) {
+            return Err(c.err("hac", format!("the HAC/LAC loop is {}", margins_text(&l))));
+        }
+        let l = loops::check_rst(a, &dynamics, &rst, tick_s, tau)
+            .map_err(|e| c.err("rst", e.to_string()))?;
+        if !l.holds(loops::MIN_GAIN_MARGIN_DB, loops::MIN_PHASE_MARGIN_DEG) {
+            return Err(c.err("rst", format!("the RST loop is {}", margins_text(&l))));
+        }
+    }
     let arm_params = |i: usize| ArmControllerParams {
         tick_s,
         alpha0_um_v: k.alpha0_um_v,
@@ -428,6 +454,25 @@ fn controller(
         rst,
         max_speed_um_s: k.max_speed_um_s,
     })
+}
+
+/// The longest stop ramp a configuration may ask for (ms): it must end well inside the
+/// systemd unit's stop timeout (`TimeoutStopSec=10` in config/microgripd.service).
+pub const MAX_STOP_RAMP_MS: f64 = 5_000.0;
+
+/// The CPUs this process may be pinned to (its affinity mask).
+fn allowed_cpus() -> Vec<usize> {
+    // SAFETY: a zeroed cpu_set_t is a valid empty set; sched_getaffinity fills it through a
+    // valid pointer of the size given; CPU_ISSET reads inside it.
+    unsafe {
+        let mut set: libc::cpu_set_t = core::mem::zeroed();
+        if libc::sched_getaffinity(0, core::mem::size_of::<libc::cpu_set_t>(), &mut set) != 0 {
+            return Vec::new();
+        }
+        (0..libc::CPU_SETSIZE as usize)
+            .filter(|&c| libc::CPU_ISSET(c, &set))
+            .collect()
+    }
 }
 
 impl Config {
@@ -476,6 +521,27 @@ impl Config {
             tick_s * 1e6,
             "us (0 to one period)",
         )?;
+        c.int_range(
+            "max_consecutive_overruns",
+            l.max_consecutive_overruns,
+            0,
+            1_000_000,
+            "periods",
+        )?;
+        let cpus = allowed_cpus();
+        if !cpus.is_empty() && !cpus.contains(&(l.cpu as usize)) {
+            return Err(c.err(
+                "cpu",
+                format!(
+                    "CPU {} is not available to this process (allowed: {})",
+                    l.cpu,
+                    cpus.iter()
+                        .map(|c| c.to_string())
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                ),
+            ));
+        }
         let loop_ = LoopSpec {
             rate_hz: l.rate_hz,
             period_ns: (1e9 / l.rate_hz as f64).round() as i64,
@@ -518,12 +584,55 @@ impl Config {
             100_000,
             "ticks",
         )?;
-        c.range("stop_ramp_ms", s.stop_ramp_ms, 1.0, 5_000.0, "ms")?;
+        c.range(
+            "stop_ramp_ms",
+            s.stop_ramp_ms,
+            1.0,
+            MAX_STOP_RAMP_MS,
+            "ms (it must end inside the unit's stop timeout)",
+        )?;
+        c.range("stroke_margin_um", s.stroke_margin_um, 0.0, 10.0, "um")?;
+        c.range(
+            "saturation_limit_ms",
+            s.saturation_limit_ms,
+            1.0,
+            10_000.0,
+            "ms",
+        )?;
+        for (name, a) in ["left", "right"].iter().zip(&gripper.arms) {
+            let ac = top.sub(&format!("gripper.{name}"));
+            let slew = a.limits.max_step_v / tick_s;
+            // The stop ramp must be able to reach 0 V in its time at the slew limit.
+            let swing = a.limits.max_v.max(-a.limits.min_v);
+            let need = swing / (s.stop_ramp_ms * 1e-3);
+            if slew < need * (1.0 - 1e-9) {
+                return Err(ac.err(
+                    "slew_v_per_s",
+                    format!(
+                        "{slew} V/s cannot ramp {swing} V to 0 V within safety.stop_ramp_ms = {} ms (it needs at least {need} V/s)",
+                        s.stop_ramp_ms
+                    ),
+                ));
+            }
+            // A full swing at the slew limit must not count as saturation.
+            let full_swing_ms = (a.limits.max_v - a.limits.min_v) / slew * 1e3;
+            if s.saturation_limit_ms < 2.0 * full_swing_ms {
+                return Err(c.err(
+                    "saturation_limit_ms",
+                    format!(
+                        "{} ms is shorter than twice the {name} arm's full swing at its slew limit ({full_swing_ms:.2} ms)",
+                        s.saturation_limit_ms
+                    ),
+                ));
+            }
+        }
         let safety = SafetySpec {
             sensor_min_v: s.sensor_min_v,
             sensor_max_v: s.sensor_max_v,
             stale_sample_limit: s.stale_sample_limit,
             stop_ramp_ticks: (s.stop_ramp_ms * 1e-3 / tick_s).ceil() as u64,
+            stroke_margin_um: s.stroke_margin_um,
+            saturation_limit_ticks: (s.saturation_limit_ms * 1e-3 / tick_s).ceil() as u32,
         };
 
         let backend = match &self.backend {

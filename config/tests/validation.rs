@@ -257,3 +257,148 @@ fn a_comedi_backend_is_validated_before_any_device_is_opened() {
         assert!(e.contains(&format!("field `{field}`")), "{to}: {e}");
     }
 }
+
+#[test]
+fn configs_that_validated_before_but_must_not_are_refused_with_the_field_and_the_range() {
+    let cases = [
+        (
+            "stop_ramp_ms: 200.0,",
+            "stop_ramp_ms: 1e300,",
+            "safety.stop_ramp_ms",
+            "1e300",
+        ),
+        (
+            "rst: (tc_ms: 3.47,",
+            "rst: (tc_ms: 1e-9,",
+            "controller.rst.tc_ms",
+            "outside",
+        ),
+        // 1 us is in range, but the loop it designs has no margin at all.
+        (
+            "rst: (tc_ms: 3.47,",
+            "rst: (tc_ms: 0.001,",
+            "controller.rst",
+            "RST loop",
+        ),
+        ("cpu: 1,", "cpu: 99,", "loop.cpu", "not available"),
+        (
+            "sensor_min_v: -9.9,",
+            "sensor_min_v: 9.9,",
+            "safety.sensor_max_v",
+            "above sensor_min_v",
+        ),
+        (
+            "sensor_v_per_um: 0.5,",
+            "sensor_v_per_um: 1e-300,",
+            "gripper.left.sensor_v_per_um",
+            "outside",
+        ),
+        (
+            "max_speed_um_s: 10000.0,",
+            "max_speed_um_s: 1e-300,",
+            "controller.max_speed_um_s",
+            "outside",
+        ),
+        (
+            "max_speed_um_s: 10000.0,",
+            "max_speed_um_s: 1e308,",
+            "controller.max_speed_um_s",
+            "outside",
+        ),
+        (
+            "slew_v_per_s: 50000.0,",
+            "slew_v_per_s: 1e-300,",
+            "gripper.left.slew_v_per_s",
+            "outside",
+        ),
+        (
+            "slew_v_per_s: 50000.0,",
+            "slew_v_per_s: 1e308,",
+            "gripper.left.slew_v_per_s",
+            "outside",
+        ),
+        // Slow enough to be in range, too slow for the 200 ms stop ramp to reach 0 V.
+        (
+            "slew_v_per_s: 50000.0,",
+            "slew_v_per_s: 100.0,",
+            "gripper.left.slew_v_per_s",
+            "stop_ramp_ms",
+        ),
+        (
+            "saturation_limit_ms: 100.0,",
+            "saturation_limit_ms: 2.0,",
+            "safety.saturation_limit_ms",
+            "full swing",
+        ),
+        (
+            "bumpless_fade_ms: 20.0,",
+            "bumpless_fade_ms: 1e308,",
+            "controller.bumpless_fade_ms",
+            "outside",
+        ),
+        (
+            "stroke_margin_um: 1.0,",
+            "stroke_margin_um: -1.0,",
+            "safety.stroke_margin_um",
+            "outside",
+        ),
+        (
+            "hac: (gain_per_s: 2389.0,",
+            "hac: (gain_per_s: 30000.0,",
+            "controller.hac",
+            "HAC/LAC loop",
+        ),
+    ];
+    for (from, to, field, says) in cases {
+        let e = error_of(&with(from, to));
+        assert!(
+            e.contains(&format!("field `{field}`")) && e.contains(says),
+            "{to}: want {field} and {says:?}: {e}"
+        );
+        assert!(e.len() < 400, "{to}: a bounded message: {e}");
+    }
+}
+
+#[test]
+fn a_huge_bad_value_is_quoted_as_a_bounded_prefix() {
+    let huge = "x".repeat(40_000_000);
+    for (from, to, field) in [
+        ("name: \"default\"", format!("name: \"{huge}\""), "ipc.name"),
+        (
+            "start_mode: \"hac-lac\",",
+            format!("start_mode: \"{huge}\","),
+            "controller.start_mode",
+        ),
+        (
+            "coleman: \"default\",",
+            format!("coleman: \"{huge}\","),
+            "backend.Sim.plant.coleman",
+        ),
+    ] {
+        let e = error_of(&with(from, &to));
+        assert!(e.contains(field), "{e:.300}");
+        assert!(e.len() < 400, "{} bytes: {e:.300}", e.len());
+        assert!(e.contains("40000000 characters"), "{e:.300}");
+    }
+}
+
+#[test]
+fn the_stop_ramp_fits_inside_the_units_stop_timeout() {
+    let unit = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/microgripd.service"))
+        .unwrap();
+    let timeout_s: f64 = unit
+        .lines()
+        .find_map(|l| l.strip_prefix("TimeoutStopSec="))
+        .and_then(|v| v.trim().parse().ok())
+        .expect("TimeoutStopSec in the unit");
+    assert!(
+        microgrip_config::MAX_STOP_RAMP_MS * 1e-3 * 2.0 <= timeout_s,
+        "the longest ramp ({} ms) must end well inside TimeoutStopSec={timeout_s}",
+        microgrip_config::MAX_STOP_RAMP_MS
+    );
+    let e = error_of(&with("stop_ramp_ms: 200.0,", "stop_ramp_ms: 6000.0,"));
+    assert!(
+        e.contains("safety.stop_ramp_ms") && e.contains("stop timeout"),
+        "{e}"
+    );
+}

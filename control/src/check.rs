@@ -109,5 +109,19 @@ fn unit_suffix(unit: &str) -> String {
 }
 
 fn num(v: f64, unit: &str) -> String {
-    format!("{v}{}", unit_suffix(unit))
+    format!("{}{}", short(v), unit_suffix(unit))
+}
+
+/// A number as a message writes it: 1e300 as `1e300`, not as 301 digits.
+pub fn short(v: f64) -> String {
+    if v != 0.0 && v.is_finite() && !(1e-6..1e9).contains(&v.abs()) {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
+    }
+}
+
+/// A value quoted for an error message, cut to a bounded length.
+pub fn quote(v: &str) -> String {
+    microgrip_wire::services::quote_prefix(v, 40)
 }

@@ -48,7 +48,8 @@ impl FromStr for PlantVariant {
             "n-corrected" => Ok(PlantVariant::NCorrected),
             "eq5-printed" => Ok(PlantVariant::Eq5Printed),
             _ => Err(format!(
-                "unknown plant variant {s:?} (expected one of {:?})",
+                "unknown plant variant {} (expected one of {:?})",
+                crate::check::quote(s),
                 PlantVariant::NAMES
             )),
         }
@@ -228,7 +229,7 @@ impl DynamicsConfig {
         let d = match self {
             DynamicsConfig::Paper(name) => Dynamics::paper(
                 name.parse::<PlantVariant>()
-                    .map_err(|e| c.err("", format!("Paper({name:?}): {e}")))?,
+                    .map_err(|e| c.err("", format!("Paper(..): {e}")))?,
             ),
             DynamicsConfig::Modal(terms) => match terms.as_slice() {
                 [a, b] => Dynamics::Modal([*a, *b]),

@@ -11,7 +11,7 @@ use microgrip_config::{GripperSpec, SafetySpec, Spec};
 use microgrip_control::arm::{ArmController, Mode};
 use microgrip_control::error::DesignError;
 use microgrip_control::runtime::RateLimiter;
-use microgrip_wire::{Arm, Fault, FaultCode, TelemetrySample, arm_flags};
+use microgrip_wire::{Arm, ArmSample, Fault, FaultCode, TelemetrySample, arm_flags};
 
 /// A command as the control thread applies it (validated for range by the IPC thread).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -51,6 +51,10 @@ pub struct Tick<B: Backend> {
     safety: SafetySpec,
     /// Consecutive ticks without a valid sample, per arm.
     stale: [u32; 2],
+    /// Consecutive ticks with the command at a voltage or slew limit, per arm.
+    saturated: [u32; 2],
+    /// The measured deflection window per arm (um): the stroke plus its margin.
+    envelope_um: [(f64, f64); 2],
     fault: Option<Fault>,
     tick: u64,
     last_y_um: [f64; 2],
@@ -84,6 +88,12 @@ impl<B: Backend> Tick<B> {
             gripper: spec.gripper,
             safety: spec.safety,
             stale: [0; 2],
+            saturated: [0; 2],
+            envelope_um: [0, 1].map(|i| {
+                let a = &spec.gripper.arms[i];
+                let m = spec.safety.stroke_margin_um;
+                (a.min_deflection_um - m, a.max_deflection_um + m)
+            }),
             fault: None,
             tick: 0,
             last_y_um: [0.0; 2],
@@ -146,6 +156,7 @@ impl<B: Backend> Tick<B> {
             TickCommand::ClearFault => {
                 self.fault = None;
                 self.stale = [0; 2];
+                self.saturated = [0; 2];
                 Ok(())
             }
             _ if self.shutting_down => Err(TickRefusal::ShuttingDown),
@@ -239,8 +250,19 @@ impl<B: Backend> Tick<B> {
                 held = [true; 2];
             }
         }
-        // Hold the last good measurement; after too many, drive the outputs safe.
+        // Hold the last good measurement; after too many, drive the outputs safe. A measured
+        // deflection beyond the stroke and its margin parks the outputs at once.
         for i in 0..2 {
+            let (lo, hi) = self.envelope_um[i];
+            let y = self.last_y_um[i];
+            // `contains` is false for NaN too: a NaN reading is out of the envelope.
+            let inside = (lo..=hi).contains(&y);
+            if !held[i] && !inside {
+                self.raise_fault(Fault::new(
+                    FaultCode::StrokeExceeded,
+                    Some(Arm::from_index(i)),
+                ));
+            }
             if held[i] {
                 self.stale[i] += 1;
                 if self.stale[i] >= self.safety.stale_sample_limit {
@@ -250,38 +272,62 @@ impl<B: Backend> Tick<B> {
                 self.stale[i] = 0;
             }
         }
-        let mut s = TelemetrySample {
-            tick: self.tick,
-            time_ns: woke_ns as u64,
-            opening_um: self.gripper.opening_um(self.last_y_um),
-            opening_setpoint_um: self.gripper.opening_um(self.setpoint_um),
-            ..TelemetrySample::default()
-        };
+        let mut reference = [0.0; 2];
+        let mut command = [0.0; 2];
+        let mut flags = [0u32; 2];
         for i in 0..2 {
             let r = self.shaper[i].step(self.setpoint_um[i]);
-            let y = self.last_y_um[i];
-            let cmd = self.ctrl[i].step(r, y);
-            let dac = self.gripper.arms[i].dac_v(cmd.command_v);
-            self.pending_dac_v[i] = dac;
-            let flags = if cmd.limited > 0.0 {
+            let cmd = self.ctrl[i].step(r, self.last_y_um[i]);
+            self.pending_dac_v[i] = self.gripper.arms[i].dac_v(cmd.command_v);
+            reference[i] = r;
+            command[i] = cmd.command_v;
+            // Held at a limit for too long: the loop cannot do what it is asked (an
+            // unreachable setpoint, a plant that left its model): park.
+            if cmd.limited != 0.0 && self.ctrl[i].mode() != Mode::Off {
+                self.saturated[i] += 1;
+                if self.saturated[i] > self.safety.saturation_limit_ticks {
+                    self.raise_fault(Fault::new(FaultCode::Saturated, Some(Arm::from_index(i))));
+                }
+            } else {
+                self.saturated[i] = 0;
+            }
+            flags[i] = if cmd.limited > 0.0 {
                 arm_flags::LIMITED_HIGH
             } else if cmd.limited < 0.0 {
                 arm_flags::LIMITED_LOW
             } else {
                 0
             } | if held[i] { arm_flags::SAMPLE_HELD } else { 0 };
-            // The record's arms, written in place (no copy of the 176-byte record).
-            let a = if i == 0 { &mut s.left } else { &mut s.right };
-            a.setpoint_um = self.setpoint_um[i];
-            a.reference_um = r;
-            a.measured_um = y;
-            a.command_v = cmd.command_v;
-            a.adc_v = self.last_adc_v[i];
-            a.dac_v = dac;
-            a.flags = flags;
         }
-        s.mode = self.ctrl[0].mode() as u8;
-        s.set_fault(self.fault);
+        let arm = |i: usize| ArmSample {
+            setpoint_um: self.setpoint_um[i],
+            reference_um: reference[i],
+            measured_um: self.last_y_um[i],
+            command_v: command[i],
+            feedforward_v: 0.0,
+            adc_v: self.last_adc_v[i],
+            dac_v: self.pending_dac_v[i],
+            flags: flags[i],
+            _pad0: 0,
+        };
+        let (fault_code, fault_arm, fault_detail) = Fault::encode(self.fault);
+        // Every field written once, in place (the record is 176 bytes).
+        let s = TelemetrySample {
+            tick: self.tick,
+            time_ns: woke_ns as u64,
+            mode: self.ctrl[0].mode() as u8,
+            shaping: 0,
+            fault_arm,
+            _pad0: 0,
+            fault_code,
+            _pad1: 0,
+            fault_detail,
+            _pad2: 0,
+            opening_um: self.gripper.opening_um(self.last_y_um),
+            opening_setpoint_um: self.gripper.opening_um(self.setpoint_um),
+            left: arm(0),
+            right: arm(1),
+        };
         self.tick += 1;
         s
     }

@@ -126,12 +126,35 @@ fn config_with(dir_tag: &str, from: &str, to: &str) -> std::path::PathBuf {
     path
 }
 
+/// The daemon without the capabilities real-time set-up needs (CAP_SYS_NICE for
+/// SCHED_FIFO, CAP_IPC_LOCK for mlockall beyond RLIMIT_MEMLOCK): as root, `setpriv`
+/// drops them from the bounding set so the exec'd daemon cannot have them; as any
+/// other user the daemon lacks them already.
+fn daemon_without_rt_capabilities() -> Command {
+    // SAFETY: geteuid has no preconditions.
+    let root = unsafe { libc::geteuid() } == 0;
+    let plain = daemon();
+    if !root {
+        return plain;
+    }
+    let mut c = Command::new("setpriv");
+    c.args([
+        "--bounding-set",
+        "-sys_nice,-ipc_lock",
+        "--inh-caps",
+        "-sys_nice,-ipc_lock",
+        "--",
+    ]);
+    c.arg(plain.get_program());
+    c.args(plain.get_args());
+    c.stdout(Stdio::null()).stderr(Stdio::piped());
+    c
+}
+
 #[test]
 fn a_failed_real_time_part_is_said_loudly_and_required_real_time_refuses() {
-    // CPU 63 does not exist here: pinning fails.
-    let path = config_with("nort", "cpu: 1,", "cpu: 63,");
-    let out = daemon()
-        .args(["--config", path.to_str().unwrap(), "--run-ticks", "2000"])
+    let out = daemon_without_rt_capabilities()
+        .args(["--run-ticks", "2000"])
         .output()
         .unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
@@ -140,7 +163,7 @@ fn a_failed_real_time_part_is_said_loudly_and_required_real_time_refuses() {
         "require_realtime is false in sim.ron: it runs\n{err}"
     );
     assert!(
-        err.contains("real-time affinity: FAILED") && err.contains("NOT REAL-TIME"),
+        err.contains("real-time sched-fifo: FAILED") && err.contains("NOT REAL-TIME"),
         "{err}"
     );
     let path = config_with(
@@ -148,11 +171,7 @@ fn a_failed_real_time_part_is_said_loudly_and_required_real_time_refuses() {
         "require_realtime: false,",
         "require_realtime: true,",
     );
-    let text = std::fs::read_to_string(&path)
-        .unwrap()
-        .replacen("cpu: 1,", "cpu: 63,", 1);
-    std::fs::write(&path, text).unwrap();
-    let out = daemon()
+    let out = daemon_without_rt_capabilities()
         .args(["--config", path.to_str().unwrap(), "--run-ticks", "2000"])
         .output()
         .unwrap();
@@ -160,7 +179,7 @@ fn a_failed_real_time_part_is_said_loudly_and_required_real_time_refuses() {
     assert_eq!(out.status.code(), Some(1), "{err}");
     assert!(err.contains("Refusing to run"), "{err}");
     // --allow-non-rt overrides the requirement.
-    let out = daemon()
+    let out = daemon_without_rt_capabilities()
         .args([
             "--config",
             path.to_str().unwrap(),
@@ -175,4 +194,16 @@ fn a_failed_real_time_part_is_said_loudly_and_required_real_time_refuses() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+}
+
+#[test]
+fn a_cpu_outside_the_affinity_mask_is_a_config_error() {
+    let path = config_with("cpu99", "cpu: 1,", "cpu: 99,");
+    let out = daemon()
+        .args(["--config", path.to_str().unwrap(), "--run-ticks", "2000"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(78), "{err}");
+    assert!(err.contains("loop.cpu") && err.contains("99"), "{err}");
 }

@@ -1,7 +1,8 @@
 //! One simulated arm: DAC -> amplifier x50 (saturating) -> Coleman H_i(U) -> D(s)
 //! (+ contact force s_p D F_m, + creep) -> F(s) -> laser sensor -> ADC.
 
-use crate::coleman::{Coleman, ColemanParams, ColemanReading};
+use crate::coleman::{ColemanParams, ColemanReading};
+use crate::hysteresis::Hysteresis;
 use crate::lti::DiscreteLti;
 use crate::noise::SplitMix64;
 use microgrip_control::models::{Dynamics, PlantVariant, filter_ss};
@@ -125,7 +126,7 @@ pub struct ArmReading {
 #[derive(Clone, Debug)]
 pub struct ArmPlant {
     p: ArmPlantParams,
-    coleman: Coleman,
+    coleman: Hysteresis,
     creep_um: f64,
     creep_decay: f64,
     lti: DiscreteLti<8>,
@@ -146,7 +147,7 @@ impl ArmPlant {
         }
         let c_meas: Vec<f64> = (0..8).map(|j| sys.c[(0, j)]).collect();
         ArmPlant {
-            coleman: Coleman::new(p.coleman),
+            coleman: Hysteresis::new(p.coleman),
             creep_um: 0.0,
             creep_decay: (-p.tick_s / p.creep_tau_s).exp(),
             lti: DiscreteLti::from_discrete(&sysd, &c_true, &c_meas, d.order()),
@@ -243,18 +244,24 @@ mod tests {
 
     #[test]
     fn static_gain_in_the_linear_region_is_near_b() {
-        // A small step stays on the initial (steep) branch: slope close to b = 0.0635 um/V.
+        // From the demagnetized rest, a small step's gain lies within the paper's static-gain
+        // range alpha0 +- alphaE (eq 14: 0.0518 to 0.0762 um/V).
         let mut arm = ArmPlant::new(ArmPlantParams {
             creep_gain: 0.0,
             ..ArmPlantParams::paper_default()
         });
+        let rest = arm.read().true_um;
         for _ in 0..20_000 {
             arm.write(0.1, 0.0); // 5 V piezo
         }
         let r = arm.read();
         assert!((arm.piezo_v() - 5.0).abs() < 0.01, "{}", arm.piezo_v());
-        let gain = r.true_um / arm.piezo_v();
-        assert!((gain - 0.0635).abs() < 0.002, "{gain}");
+        let gain = (r.true_um - rest) / arm.piezo_v();
+        let (lo, hi) = (
+            paper::ALPHA0_UM_V - paper::ALPHA_E_UM_V,
+            paper::ALPHA0_UM_V + paper::ALPHA_E_UM_V,
+        );
+        assert!(gain > lo && gain < hi, "{gain}");
         assert!((r.measured_um - r.true_um).abs() < 0.011);
     }
 
@@ -276,10 +283,11 @@ mod tests {
         for _ in 0..20_000 {
             arm.write(0.0, 0.1);
         }
-        let want = -0.1 * paper::compliance_um_per_n();
+        // The tip gives way by s_p F from where the hysteresis holds it.
+        let want = arm.hysteresis_um() - 0.1 * paper::compliance_um_per_n();
         assert!(
             (arm.true_deflection_um() - want).abs() < 1e-6,
-            "{}",
+            "{} vs {want}",
             arm.true_deflection_um()
         );
     }

@@ -50,7 +50,8 @@ impl FromStr for ColemanReading {
             "default" => Ok(ColemanReading::AmplifierInputVolts),
             "as-printed" => Ok(ColemanReading::AsPrinted),
             _ => Err(format!(
-                "unknown Coleman reading {s:?} (expected one of {:?})",
+                "unknown Coleman reading {} (expected one of {:?})",
+                microgrip_control::check::quote(s),
                 ColemanReading::NAMES
             )),
         }
@@ -123,6 +124,29 @@ impl Coleman {
     }
 }
 
+/// The tips `(delta at +u_max, delta at -u_max)` of eq (6)'s stationary loop at `+-u_max_v`
+/// (iterated until it closes on itself to 1e-12 um).
+pub fn stationary_loop_tips(p: ColemanParams, u_max_v: f64) -> (f64, f64) {
+    let mut c = Coleman::new(p);
+    let steps = 400;
+    let (mut top, mut bottom) = (f64::NAN, f64::NAN);
+    for _ in 0..2000 {
+        for k in 0..=steps {
+            c.step(u_max_v * (-1.0 + 2.0 * k as f64 / steps as f64));
+        }
+        let t = c.output_um();
+        for k in 0..=steps {
+            c.step(u_max_v * (1.0 - 2.0 * k as f64 / steps as f64));
+        }
+        let b = c.output_um();
+        if (t - top).abs() < 1e-12 && (b - bottom).abs() < 1e-12 {
+            break;
+        }
+        (top, bottom) = (t, b);
+    }
+    (top, bottom)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -130,6 +154,7 @@ mod tests {
     /// Fine explicit RK4 integration of eq (6) along a time path of U (independent reference).
     fn ode_reference(
         p: ColemanParams,
+        d0: f64,
         u: impl Fn(f64) -> f64,
         du: impl Fn(f64) -> f64,
         t_end: f64,
@@ -138,7 +163,7 @@ mod tests {
         let f =
             |t: f64, d: f64| p.alpha_per_v * du(t).abs() * (p.a_um_v * u(t) - d) + p.b_um_v * du(t);
         let h = t_end / steps as f64;
-        let mut d = 0.0;
+        let mut d = d0;
         for k in 0..steps {
             let t = k as f64 * h;
             let k1 = f(t, d);
@@ -161,7 +186,7 @@ mod tests {
             let u = |t: f64| 100.0 * (w * t).sin();
             let du = |t: f64| 100.0 * w * (w * t).cos();
             let t_end = 1.7; // ends mid-branch after two reversals
-            let want = ode_reference(p, u, du, t_end, 400_000);
+            let want = ode_reference(p, 0.0, u, du, t_end, 400_000);
             let mut c = Coleman::new(p);
             let n = 2000;
             for k in 1..=n {
@@ -173,6 +198,49 @@ mod tests {
                 "{reading}: {got} vs {want}"
             );
         }
+    }
+
+    #[test]
+    fn over_many_cycles_the_exact_update_and_a_fine_ode_agree_and_minor_loops_ratchet() {
+        // 20 large cycles (+-100 V, 0.5 Hz) by RK4 at 2.5 us and by the exact update at 1 ms:
+        // the same delta. Then, from 80 V, 200 minor cycles between 80 and 90 V (20 Hz): the
+        // same again, and they drive delta far past the major loop (+-6.4 um). The drift is
+        // eq (6)'s own, not the integrator's: the plant uses `hysteresis::Hysteresis`.
+        let p = ColemanParams::paper(ColemanReading::AmplifierInputVolts);
+        let w = 2.0 * core::f64::consts::PI * 0.5;
+        let t_big = 40.0 - 1e-9;
+        let big = |t: f64| 100.0 * (w * t).sin();
+        let dbig = |t: f64| 100.0 * w * (w * t).cos();
+        let mut c = Coleman::new(p);
+        for k in 1..=40_000 {
+            c.step(big(t_big * k as f64 / 40_000.0));
+        }
+        let ode = ode_reference(p, 0.0, big, dbig, t_big, 16_000_000);
+        assert!(
+            (c.output_um() - ode).abs() < 1e-5,
+            "20 cycles: {} vs {ode}",
+            c.output_um()
+        );
+        let w2 = 2.0 * core::f64::consts::PI * 20.0;
+        let minor = |t: f64| 85.0 - 5.0 * (w2 * t).cos();
+        let dminor = |t: f64| 5.0 * w2 * (w2 * t).sin();
+        let mut m = Coleman::new(p);
+        m.step(80.0);
+        let d0 = m.output_um();
+        for k in 1..=200_000 {
+            m.step(minor(10.0 * k as f64 / 200_000.0));
+        }
+        let ode = ode_reference(p, d0, minor, dminor, 10.0, 4_000_000);
+        assert!(
+            (m.output_um() - ode).abs() < 1e-5 * ode.abs(),
+            "minor: {} vs {ode}",
+            m.output_um()
+        );
+        assert!(
+            m.output_um() > 3.0 * 6.4,
+            "minor cycles ratchet: {}",
+            m.output_um()
+        );
     }
 
     #[test]

@@ -12,6 +12,7 @@ pub mod coleman;
 pub mod comedi_abi;
 pub mod config;
 pub mod gripper;
+pub mod hysteresis;
 pub mod lti;
 pub mod noise;
 

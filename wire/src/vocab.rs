@@ -77,8 +77,13 @@ impl fmt::Display for Mode {
 impl core::str::FromStr for Mode {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
-        Mode::from_name(s)
-            .ok_or_else(|| format!("unknown mode {s:?} (expected one of {})", Mode::names()))
+        Mode::from_name(s).ok_or_else(|| {
+            format!(
+                "unknown mode {} (expected one of {})",
+                crate::services::quote_prefix(s, 40),
+                Mode::names()
+            )
+        })
     }
 }
 
