@@ -106,7 +106,11 @@ fn full_tick(c: &mut Criterion) {
 /// Off the control thread: the IPC thread's iceoryx2 state publish (send_copy + notify).
 fn ipc_publish(c: &mut Criterion) {
     let name = format!("bench-{}", std::process::id());
-    let ports = DaemonPorts::create(&name).expect("iceoryx2 ports");
+    let cap = microgripd::ipc::server::Capacity {
+        clients: 128,
+        recorders: 8,
+    };
+    let ports = DaemonPorts::create(&name, cap).expect("iceoryx2 ports");
     let mut st = State::default();
     c.bench_function("ipc_thread/publish_state", |b| {
         b.iter(|| {

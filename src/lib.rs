@@ -5,7 +5,8 @@
 pub mod closed_loop;
 pub mod config_setup;
 pub mod design;
-pub mod hysteresis;
+/// The quadrilateral fit lives with the plant it identifies.
+pub use microgrip_plant_sim::quadrilateral as hysteresis;
 pub mod identify;
 pub mod plots;
 pub mod svg;

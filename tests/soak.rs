@@ -1,7 +1,11 @@
 //! Soak: the daemon on the simulated plant under four command-flooding client processes (valid
-//! and invalid commands), one full-rate telemetry recorder, one slow state reader, and a fifth
-//! client SIGKILLed mid-run. `SOAK_SECONDS=N cargo test --release --test soak -- --nocapture`
-//! (default 5 s; CI runs the default, the long runs are in BENCHMARKS.md).
+//! and invalid commands, mode switches among them), one full-rate telemetry recorder, one slow
+//! state reader, the mode switched between HAC/LAC and RST every few seconds, and a fifth
+//! client SIGKILLed every minute (and replaced). Checked: no unanswered command, no telemetry
+//! gap, no fault, no dropped sample, every period a tick or a counted skip, RSS flat.
+//! `SOAK_SECONDS=N cargo test --release --test soak -- --nocapture` (default 5 s, where the
+//! kills and switches come proportionally faster; CI runs the default, the one-hour run is in
+//! BENCHMARKS.md).
 
 mod common;
 
@@ -76,13 +80,46 @@ fn soak_under_command_flood_with_a_killed_client() {
             .unwrap()
     };
     let clients: Vec<_> = (1..=4).map(|k| client(k, seconds)).collect();
-    let mut victim = client(99, seconds);
-    // Warm-up, then the reference RSS.
-    std::thread::sleep(Duration::from_secs_f64((seconds * 0.2).min(5.0)));
-    let rss_warm = rss_kib(pid);
-    std::thread::sleep(Duration::from_secs_f64(seconds * 0.3));
-    victim.kill().unwrap(); // SIGKILL, most likely with a request in flight
+    // A minute between kills and 3 s between mode switches in a long run; in a short run, three
+    // kills and ten switches.
+    let kill_every = Duration::from_secs_f64((seconds / 3.0).min(60.0));
+    let switch_every = Duration::from_secs_f64((seconds / 10.0).min(3.0));
+    let warm_up = Duration::from_secs_f64((seconds * 0.2).min(60.0));
+    let (mut victim, mut victim_since) = (client(99, seconds), Instant::now());
+    let (mut kills, mut switches, mut last_switch) = (0u32, 0u32, Instant::now());
+    let mut rss_warm = None;
+    let mut rss_max = 0u64;
+    let mut last_rss = Instant::now();
+    let end = t0 + Duration::from_secs_f64(seconds);
+    while Instant::now() < end {
+        std::thread::sleep(Duration::from_millis(20));
+        if victim_since.elapsed() >= kill_every {
+            victim.kill().unwrap(); // SIGKILL, most likely with a request in flight
+            let _ = victim.wait();
+            kills += 1;
+            let left = end.saturating_duration_since(Instant::now()).as_secs_f64();
+            (victim, victim_since) = (client(100 + kills as u64, left), Instant::now());
+        }
+        if last_switch.elapsed() >= switch_every {
+            let mode = if switches % 2 == 0 {
+                microgrip_client::Mode::Rst
+            } else {
+                microgrip_client::Mode::HacLac
+            };
+            g.set_mode(mode).expect("mode switch");
+            switches += 1;
+            last_switch = Instant::now();
+        }
+        if t0.elapsed() >= warm_up && last_rss.elapsed() >= Duration::from_secs(1) {
+            let r = rss_kib(pid);
+            rss_warm.get_or_insert(r);
+            rss_max = rss_max.max(r);
+            last_rss = Instant::now();
+        }
+    }
+    let _ = victim.kill();
     let _ = victim.wait();
+    let rss_warm = rss_warm.unwrap_or_else(|| rss_kib(pid));
     let mut totals = (0u64, 0u64, 0u64);
     for c in clients {
         let out = c.wait_with_output().unwrap();
@@ -128,9 +165,9 @@ fn soak_under_command_flood_with_a_killed_client() {
     let rows = std::fs::read_to_string(&path).unwrap().lines().count() - 1;
     let _ = std::fs::remove_file(&path);
     eprintln!(
-        "soak {seconds} s: {} commands ({} accepted, {} rejected as expected) from 4 clients, 1 client SIGKILLed; \
-         {rows} telemetry rows, 0 gaps; ticks {} + missed {} = {periods} periods for {expected:.0} expected; \
-         RSS {rss_warm} KiB after warm-up, {rss_end} KiB at the end ({:+} KiB); lateness p50 {:.1} us p99 {:.1} us p99.9 {:.1} us max {:.1} us; \
+        "soak {seconds} s: {} commands ({} accepted, {} rejected as expected) from 4 clients, {kills} clients SIGKILLed, \
+         {switches} mode switches; {rows} telemetry rows, 0 gaps; ticks {} + missed {} = {periods} periods for {expected:.0} expected; \
+         RSS {rss_warm} KiB after warm-up, max {rss_max} KiB, {rss_end} KiB at the end ({:+} KiB); lateness p50 {:.1} us p99 {:.1} us p99.9 {:.1} us max {:.1} us; \
          compute max {:.1} us; samples dropped {}; wall {:.1} s",
         totals.0,
         totals.1,
@@ -154,9 +191,13 @@ fn soak_under_command_flood_with_a_killed_client() {
         "{periods} periods vs {expected:.0}"
     );
     assert!(
-        rss_end <= rss_warm + 1024,
+        rss_end.max(rss_max) <= rss_warm + 1024,
         "RSS grew by {} KiB",
-        rss_end as i64 - rss_warm as i64
+        rss_end.max(rss_max) as i64 - rss_warm as i64
+    );
+    assert!(
+        kills >= 1 && switches >= 2,
+        "{kills} kills, {switches} switches"
     );
     // The daemon still answers after it all.
     assert!(g.set_opening_um(97.0).is_ok());

@@ -22,6 +22,10 @@ pub enum ConnectError {
     VersionMismatch { daemon: Option<u32>, client: u32 },
     #[error("bad gripper name: {0}")]
     BadName(String),
+    /// The daemon admits no more peers of this kind (`ipc.max_clients` or
+    /// `ipc.max_recorders` in its config); [`crate::notify_stop`] still gets through.
+    #[error("gripper {gripper:?} is at its capacity: {what}")]
+    Full { gripper: String, what: &'static str },
     #[error(transparent)]
     Ipc(#[from] IpcError),
 }
@@ -47,6 +51,10 @@ pub enum ClientError {
     Timeout,
     #[error("bad gripper name: {0}")]
     BadName(String),
+    /// The daemon admits no more peers of this kind (`ipc.max_clients` or
+    /// `ipc.max_recorders` in its config); [`crate::notify_stop`] still gets through.
+    #[error("gripper {gripper:?} is at its capacity: {what}")]
+    Full { gripper: String, what: &'static str },
     #[error(transparent)]
     Ipc(#[from] IpcError),
 }
@@ -59,6 +67,7 @@ impl From<ConnectError> for ClientError {
                 ClientError::VersionMismatch { daemon, client }
             }
             ConnectError::BadName(n) => ClientError::BadName(n),
+            ConnectError::Full { gripper, what } => ClientError::Full { gripper, what },
             ConnectError::Ipc(e) => ClientError::Ipc(e),
         }
     }

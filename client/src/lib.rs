@@ -26,7 +26,7 @@ pub use microgrip_wire::{
     Arm, ArmSample, Command, CommandKind, Fault, FaultCode, Mode, Reason, Reply, Shaping, State,
     TELEMETRY_BATCH, TelemetryBatch, TelemetrySample, WIRE_VERSION,
 };
-pub use ports::TelemetrySubscriber;
+pub use ports::{TelemetrySubscriber, notify_stop};
 
 use ports::ClientPorts;
 use std::time::{Duration, Instant};
@@ -37,6 +37,8 @@ pub const REPLY_TIMEOUT: Duration = Duration::from_secs(2);
 /// (at most every few milliseconds even under load); no new state for this long means the
 /// daemon is gone (killed, exited, hung, stopped or a zombie), and every wait (a command in
 /// flight included) ends with [`ClientError::DaemonGone`] within this bound plus one poll.
+/// The silence is counted from the later of the last new state and the start of the call,
+/// so a daemon that was stopped and resumed is alive again for the next call.
 pub const LIVENESS_BOUND: Duration = Duration::from_millis(500);
 
 /// An accepted command.
@@ -80,9 +82,10 @@ impl Gripper {
         Ok(None)
     }
 
-    /// The daemon is gone when its heartbeat (new states) stopped for [`LIVENESS_BOUND`].
-    fn check_alive(&self) -> Result<(), ClientError> {
-        let quiet = self.last_fresh.elapsed();
+    /// The daemon is gone when its heartbeat (new states) stopped for [`LIVENESS_BOUND`], both
+    /// before the last new state and since `call` began.
+    fn check_alive(&self, call: Instant) -> Result<(), ClientError> {
+        let quiet = self.last_fresh.elapsed().min(call.elapsed());
         if quiet >= LIVENESS_BOUND {
             return Err(ClientError::DaemonGone(format!(
                 "no new state for {} ms (liveness bound {} ms): the daemon was killed, exited, hangs or is stopped",
@@ -97,11 +100,10 @@ impl Gripper {
     pub fn state(&mut self) -> Result<State, ClientError> {
         self.refresh()?;
         match self.last {
-            Some(s) => {
-                self.check_alive()?;
-                Ok(s)
-            }
-            None => self.next_state(Duration::from_secs(1)),
+            // Fresh: no need to wait.
+            Some(s) if self.last_fresh.elapsed() < LIVENESS_BOUND => Ok(s),
+            // Quiet for the bound already: wait for a new one (at most the bound again).
+            _ => self.next_state(Duration::from_secs(1)),
         }
     }
 
@@ -115,7 +117,7 @@ impl Gripper {
             {
                 return Ok(s);
             }
-            self.check_alive()?;
+            self.check_alive(start)?;
             let left = timeout
                 .checked_sub(start.elapsed())
                 .ok_or(ClientError::Timeout)?;
@@ -141,7 +143,7 @@ impl Gripper {
             // liveness bound instead of the reply timeout.
             if checked.elapsed() >= Duration::from_millis(5) {
                 self.refresh()?;
-                self.check_alive()?;
+                self.check_alive(start)?;
                 checked = Instant::now();
             }
             if start.elapsed() > REPLY_TIMEOUT {

@@ -6,12 +6,16 @@ use core::time::Duration;
 use iceoryx2::pending_response::PendingResponse;
 use iceoryx2::port::client::Client;
 use iceoryx2::port::listener::Listener;
+use iceoryx2::port::listener::ListenerCreateError;
+use iceoryx2::port::notifier::NotifierCreateError;
 use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::subscriber::SubscriberCreateError;
 use iceoryx2::prelude::*;
 use iceoryx2::service::builder::event::EventOpenError;
 use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
 use iceoryx2::service::builder::request_response::RequestResponseOpenError;
-use microgrip_wire::services::{Service, service_path};
+use iceoryx2::service::port_factory::client::ClientCreateError;
+use microgrip_wire::services::{STOP_EVENT_ID, Service, service_path};
 use microgrip_wire::{Command, Reply, State, TelemetryBatch, WIRE_VERSION, WIRE_VERSION_KEY};
 
 /// Telemetry messages this client may hold (the daemon's buffer).
@@ -71,6 +75,11 @@ impl ClientPorts {
         microgrip_wire::services::check_gripper_name(gripper).map_err(ConnectError::BadName)?;
         let node = node_for_client()?;
         let not_running = || ConnectError::DaemonNotRunning(gripper.to_string());
+        let full = |what| ConnectError::Full {
+            gripper: gripper.to_string(),
+            what,
+        };
+        const NODES: &str = "no more nodes may open its services (ipc.max_clients)";
         // The event service has no payload type: it opens whatever the daemon's version, so
         // the version check can name both versions instead of failing on a type mismatch.
         let event = node
@@ -79,6 +88,7 @@ impl ClientPorts {
             .open()
             .map_err(|e| match e {
                 EventOpenError::DoesNotExist => not_running(),
+                EventOpenError::ExceedsMaxNumberOfNodes => full(NODES),
                 other => ipc("open state event")(other).into(),
             })?;
         let daemon = advertised_version(event.attributes());
@@ -88,34 +98,45 @@ impl ClientPorts {
                 client: WIRE_VERSION,
             });
         }
-        let listener = event
-            .listener_builder()
-            .create()
-            .map_err(ipc("state listener"))?;
+        let listener = event.listener_builder().create().map_err(|e| match e {
+            ListenerCreateError::ExceedsMaxSupportedListeners => {
+                full("no more state listeners (ipc.max_clients)")
+            }
+            other => ipc("state listener")(other).into(),
+        })?;
         let state_svc = node
             .service_builder(&name(gripper, Service::State)?)
             .publish_subscribe::<State>()
             .open()
             .map_err(|e| match e {
                 PublishSubscribeOpenError::DoesNotExist => not_running(),
+                PublishSubscribeOpenError::ExceedsMaxNumberOfNodes => full(NODES),
                 other => ipc("open state")(other).into(),
             })?;
         let state = state_svc
             .subscriber_builder()
             .create()
-            .map_err(ipc("state subscriber"))?;
+            .map_err(|e| match e {
+                SubscriberCreateError::ExceedsMaxSupportedSubscribers => {
+                    full("no more state subscribers (ipc.max_clients)")
+                }
+                other => ipc("state subscriber")(other).into(),
+            })?;
         let cmd_svc = node
             .service_builder(&name(gripper, Service::Command)?)
             .request_response::<Command, Reply>()
             .open()
             .map_err(|e| match e {
                 RequestResponseOpenError::DoesNotExist => not_running(),
+                RequestResponseOpenError::ExceedsMaxNumberOfNodes => full(NODES),
                 other => ipc("open command")(other).into(),
             })?;
-        let command = cmd_svc
-            .client_builder()
-            .create()
-            .map_err(ipc("command client"))?;
+        let command = cmd_svc.client_builder().create().map_err(|e| match e {
+            ClientCreateError::ExceedsMaxSupportedClients => {
+                full("no more command clients (ipc.max_clients)")
+            }
+            other => ipc("command client")(other).into(),
+        })?;
         Ok(ClientPorts {
             node,
             gripper: gripper.to_string(),
@@ -150,18 +171,32 @@ impl ClientPorts {
         Ok(pending.receive().map_err(ipc("receive reply"))?.map(|r| *r))
     }
 
-    pub fn telemetry(&self) -> Result<TelemetrySubscriber, IpcError> {
+    pub fn telemetry(&self) -> Result<TelemetrySubscriber, ConnectError> {
+        let full = |what| ConnectError::Full {
+            gripper: self.gripper.clone(),
+            what,
+        };
         let svc = self
             .node
             .service_builder(&name(&self.gripper, Service::Telemetry)?)
             .publish_subscribe::<TelemetryBatch>()
             .open()
-            .map_err(ipc("open telemetry"))?;
+            .map_err(|e| match e {
+                PublishSubscribeOpenError::ExceedsMaxNumberOfNodes => {
+                    full("no more nodes may open its telemetry (ipc.max_recorders)")
+                }
+                other => ipc("open telemetry")(other).into(),
+            })?;
         let sub = svc
             .subscriber_builder()
             .buffer_size(TELEMETRY_BUFFER)
             .create()
-            .map_err(ipc("telemetry subscriber"))?;
+            .map_err(|e| match e {
+                SubscriberCreateError::ExceedsMaxSupportedSubscribers => {
+                    full("no more telemetry subscribers (ipc.max_recorders)")
+                }
+                other => ipc("telemetry subscriber")(other).into(),
+            })?;
         Ok(TelemetrySubscriber { sub })
     }
 }
@@ -179,4 +214,51 @@ impl TelemetrySubscriber {
             .map_err(ipc("receive telemetry"))?
             .map(|s| *s))
     }
+}
+
+/// Stops `gripper` (ramp to 0 V, then off) through its `stop` event service, without a
+/// connection: a stopper holds a notifier only for this call, so it gets through when the
+/// daemon is at its client capacity. Returns once the daemon's listener was notified; the
+/// ramp then runs as for a `Stop` command (a stop while stopping keeps the running ramp).
+pub fn notify_stop(gripper: &str) -> Result<(), ConnectError> {
+    microgrip_wire::services::check_gripper_name(gripper).map_err(ConnectError::BadName)?;
+    let node = node_for_client()?;
+    let full = |what| ConnectError::Full {
+        gripper: gripper.to_string(),
+        what,
+    };
+    let svc = node
+        .service_builder(&name(gripper, Service::Stop)?)
+        .event()
+        .open()
+        .map_err(|e| match e {
+            EventOpenError::DoesNotExist => ConnectError::DaemonNotRunning(gripper.to_string()),
+            EventOpenError::ExceedsMaxNumberOfNodes => {
+                full("no more nodes may open its stop service (stoppers at once)")
+            }
+            other => ipc("open stop")(other).into(),
+        })?;
+    let daemon = advertised_version(svc.attributes());
+    if daemon != Some(WIRE_VERSION) {
+        return Err(ConnectError::VersionMismatch {
+            daemon,
+            client: WIRE_VERSION,
+        });
+    }
+    let notifier = svc
+        .notifier_builder()
+        .default_event_id(EventId::new(STOP_EVENT_ID))
+        .create()
+        .map_err(|e| match e {
+            NotifierCreateError::ExceedsMaxSupportedNotifiers => {
+                full("no more stop notifiers (stoppers at once)")
+            }
+            other => ipc("stop notifier")(other).into(),
+        })?;
+    let reached = notifier.notify().map_err(ipc("notify stop"))?;
+    if reached == 0 {
+        // The service exists but no daemon listens: it is gone.
+        return Err(ConnectError::DaemonNotRunning(gripper.to_string()));
+    }
+    Ok(())
 }

@@ -4,8 +4,9 @@
 //!
 //! Loading never panics: a malformed or inconsistent file gives a [`ConfigError`] naming the
 //! file, the field and the problem. The result is a [`Spec`], the daemon's only source of
-//! configuration.
+//! configuration. [`command::validate`] checks a wire command against it.
 
+pub mod command;
 mod legacy;
 mod schema;
 mod validate;

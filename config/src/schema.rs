@@ -164,6 +164,28 @@ pub struct RstConfig {
 pub struct IpcConfig {
     /// Gripper name: services live under `microgrip/<name>/`.
     pub name: String,
+    /// Connections (`Gripper::connect`, each `gripctl` call) the daemon's services admit at
+    /// once: state subscribers and listeners, command clients. A full house never blocks a
+    /// stop: `gripctl stop` falls back to the `stop` event service, which holds no slot.
+    #[serde(default = "default_max_clients")]
+    pub max_clients: u32,
+    /// Telemetry subscribers (recorders) admitted at once. Each one reserves its 256-batch
+    /// buffer in the telemetry segment (2.9 MB, locked in RAM with the rest of the daemon).
+    #[serde(default = "default_max_recorders")]
+    pub max_recorders: u32,
+}
+
+/// The documented default of `ipc.max_clients`.
+pub const DEFAULT_MAX_CLIENTS: u32 = 128;
+/// The documented default of `ipc.max_recorders`.
+pub const DEFAULT_MAX_RECORDERS: u32 = 8;
+
+fn default_max_clients() -> u32 {
+    DEFAULT_MAX_CLIENTS
+}
+
+fn default_max_recorders() -> u32 {
+    DEFAULT_MAX_RECORDERS
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]

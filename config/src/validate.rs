@@ -5,7 +5,7 @@ use crate::schema::*;
 use core::fmt;
 use microgrip_control::arm::{ArmControllerParams, Mode};
 use microgrip_control::bezout::{RstDesign, design_rst};
-use microgrip_control::check::{Checker, FieldError};
+use microgrip_control::check::{Checker, FieldError, short};
 use microgrip_control::loops;
 use microgrip_control::models::{Dynamics, HacParams, PpfParams, plant_tf};
 use microgrip_control::runtime::OutputLimits;
@@ -66,6 +66,12 @@ pub struct ArmSpec {
 }
 
 impl ArmSpec {
+    /// Deflection (um) -> the sensor's volts at the card's input.
+    #[inline(always)]
+    pub fn adc_v(&self, deflection_um: f64) -> f64 {
+        deflection_um * self.physics.sensor_v_per_um + self.physics.sensor_offset_v
+    }
+
     /// Measured volts at the card's input -> deflection (um).
     #[inline(always)]
     pub fn deflection_um(&self, adc_v: f64) -> f64 {
@@ -170,7 +176,14 @@ pub struct ControllerSpec {
 #[derive(Clone, Debug, PartialEq)]
 pub struct IpcSpec {
     pub name: String,
+    pub max_clients: u32,
+    pub max_recorders: u32,
 }
+
+/// The most connections a config may admit (each costs a few kB of shared memory per service).
+pub const MAX_IPC_CLIENTS: u32 = 1024;
+/// The most recorders a config may admit (each reserves 2.9 MB of locked telemetry buffer).
+pub const MAX_IPC_RECORDERS: u32 = 64;
 
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SafetySpec {
@@ -374,64 +387,37 @@ fn controller(
     )
     .map_err(|e| c.err("rst", e.to_string()))?;
     let tau = loops::runtime_delay_s(tick_s, 1);
-    let margins_text = |l: &loops::LoopCheck| {
-        format!(
-            "{} at alpha = {:.4} um/V (gain margin {}, phase margin {}; required: {} dB, {} deg)",
-            if l.stable {
-                "too little margin"
-            } else {
-                "unstable"
-            },
-            l.alpha_um_v,
-            l.gain_margin_db()
-                .map_or("none".into(), |v| format!("{v:.1} dB")),
-            l.phase_margin_deg()
-                .map_or("none".into(), |v| format!("{v:.1} deg")),
-            loops::MIN_GAIN_MARGIN_DB,
-            loops::MIN_PHASE_MARGIN_DEG
-        )
-    };
-    for a in [
+    let alphas = [
         k.alpha0_um_v - k.alpha_e_um_v,
         k.alpha0_um_v,
         k.alpha0_um_v + k.alpha_e_um_v,
-    ] {
-        if ppf.gain * a >= 1.0 {
-            return Err(c.err(
-                "ppf.gain",
+    ];
+    check_loops(&dynamics, alphas, &ppf, &hac, &rst, tick_s, tau)
+        .map_err(|(field, problem)| c.err(field, problem))?;
+    // The stroke must be reachable inside the voltage limits, or holding its edge saturates.
+    for (name, a) in ["left", "right"].iter().zip(&gripper.arms) {
+        let ac = Checker::new(format!("gripper.{name}"));
+        let (hi, lo) = (
+            k.alpha0_um_v * a.limits.max_v,
+            k.alpha0_um_v * a.limits.min_v,
+        );
+        if a.max_deflection_um > hi * (1.0 + 1e-9) {
+            return Err(ac.err(
+                "max_deflection_um",
                 format!(
-                    "g * alpha = {:.3} >= 1 at alpha = {a} um/V: the positive feedback is statically unstable",
-                    ppf.gain * a
+                    "{} um is out of reach: controller.alpha0_um_v x max_v = {hi:.3} um",
+                    short(a.max_deflection_um)
                 ),
             ));
         }
-        // The PPF loop's own gain crossings (around the damped mode) carry no phase margin
-        // meaning; its gain margin is the distance to its static and spillover limits.
-        let l = loops::check_ppf(a, &dynamics, &ppf, tick_s, tau);
-        if !l.holds(loops::MIN_PPF_GAIN_MARGIN_DB, -180.0) {
-            return Err(c.err(
-                "ppf",
+        if a.min_deflection_um < lo * (1.0 + 1e-9) {
+            return Err(ac.err(
+                "min_deflection_um",
                 format!(
-                    "the PPF loop is {} at alpha = {a:.4} um/V (gain margin {}; required {} dB)",
-                    if l.stable {
-                        "too close to instability"
-                    } else {
-                        "unstable"
-                    },
-                    l.gain_margin_db()
-                        .map_or("none".into(), |v| format!("{v:.1} dB")),
-                    loops::MIN_PPF_GAIN_MARGIN_DB
+                    "{} um is out of reach: controller.alpha0_um_v x min_v = {lo:.3} um",
+                    short(a.min_deflection_um)
                 ),
             ));
-        }
-        let l = loops::check_hac_lac(a, &dynamics, &ppf, &hac, tick_s, tau);
-        if !l.holds(loops::MIN_GAIN_MARGIN_DB, loops::MIN_PHASE_MARGIN_DEG) {
-            return Err(c.err("hac", format!("the HAC/LAC loop is {}", margins_text(&l))));
-        }
-        let l = loops::check_rst(a, &dynamics, &rst, tick_s, tau)
-            .map_err(|e| c.err("rst", e.to_string()))?;
-        if !l.holds(loops::MIN_GAIN_MARGIN_DB, loops::MIN_PHASE_MARGIN_DEG) {
-            return Err(c.err("rst", format!("the RST loop is {}", margins_text(&l))));
         }
     }
     let arm_params = |i: usize| ArmControllerParams {
@@ -454,6 +440,140 @@ fn controller(
         rst,
         max_speed_um_s: k.max_speed_um_s,
     })
+}
+
+/// Checks the three loops a controller closes (PPF, HAC/LAC, RST) on a plant of `dynamics` at
+/// each static gain of `alphas` (um/V), with the runtime's delay `tau_s`. On failure: the
+/// controller field at fault (under `controller.`) and the problem.
+fn check_loops(
+    dynamics: &Dynamics,
+    alphas: [f64; 3],
+    ppf: &PpfParams,
+    hac: &HacParams,
+    rst: &RstDesign,
+    tick_s: f64,
+    tau_s: f64,
+) -> Result<(), (&'static str, String)> {
+    // An unstable loop's margins mean nothing; a stable one's say how close it is.
+    let verdict = |l: &loops::LoopCheck, min_pm: Option<f64>| {
+        if !l.stable {
+            return format!(
+                "unstable at alpha = {:.4} um/V (closed-loop poles in the right half-plane)",
+                l.alpha_um_v
+            );
+        }
+        let gm = l
+            .gain_margin_db()
+            .map_or("none".into(), |v| format!("{v:.1} dB"));
+        match min_pm {
+            Some(pm) => format!(
+                "too close to instability at alpha = {:.4} um/V (gain margin {gm}, phase margin {}; required: {} dB, {pm} deg)",
+                l.alpha_um_v,
+                l.phase_margin_deg()
+                    .map_or("none".into(), |v| format!("{v:.1} deg")),
+                loops::MIN_GAIN_MARGIN_DB,
+            ),
+            None => format!(
+                "too close to instability at alpha = {:.4} um/V (gain margin {gm}; required {} dB)",
+                l.alpha_um_v,
+                loops::MIN_PPF_GAIN_MARGIN_DB
+            ),
+        }
+    };
+    for a in alphas {
+        if ppf.gain * a >= 1.0 {
+            return Err((
+                "ppf.gain",
+                format!(
+                    "g * alpha = {:.3} >= 1 at alpha = {a:.4} um/V: the positive feedback is statically unstable",
+                    ppf.gain * a
+                ),
+            ));
+        }
+        // The PPF loop's own gain crossings (around the damped mode) carry no phase margin
+        // meaning; its gain margin is the distance to its static and spillover limits.
+        let l = loops::check_ppf(a, dynamics, ppf, tick_s, tau_s);
+        if !l.holds(loops::MIN_PPF_GAIN_MARGIN_DB, -180.0) {
+            return Err(("ppf", format!("the PPF loop is {}", verdict(&l, None))));
+        }
+        let l = loops::check_hac_lac(a, dynamics, ppf, hac, tick_s, tau_s);
+        if !l.holds(loops::MIN_GAIN_MARGIN_DB, loops::MIN_PHASE_MARGIN_DEG) {
+            return Err((
+                "hac",
+                format!(
+                    "the HAC/LAC loop is {}",
+                    verdict(&l, Some(loops::MIN_PHASE_MARGIN_DEG))
+                ),
+            ));
+        }
+        let l = loops::check_rst(a, dynamics, rst, tick_s, tau_s)
+            .map_err(|e| ("rst", e.to_string()))?;
+        if !l.holds(loops::MIN_GAIN_MARGIN_DB, loops::MIN_PHASE_MARGIN_DEG) {
+            return Err((
+                "rst",
+                format!(
+                    "the RST loop is {}",
+                    verdict(&l, Some(loops::MIN_PHASE_MARGIN_DEG))
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// The simulated plant is known: the controllers must hold it too, not only their design
+/// model (a `gain_scale` of 2 doubles the loop gain). Its static-gain range is the
+/// quadrilateral of its own hysteresis on the major loop, times `gain_scale`.
+fn check_loops_on_the_simulated_plant(
+    c: &Checker,
+    sim: &microgrip_plant_sim::config::PlantModelConfig,
+    plant: &microgrip_plant_sim::gripper::GripperPlantParams,
+    gripper: &GripperSpec,
+    ctl: &ControllerSpec,
+    tick_s: f64,
+) -> Result<(), FieldError> {
+    let tau = loops::runtime_delay_s(tick_s, 1);
+    for ((name, arm), limits) in ["left", "right"]
+        .iter()
+        .zip(&plant.arms)
+        .zip(ctl.arms.iter().map(|a| a.limits))
+    {
+        // Its reach: the tips of its major loops at the voltage limits.
+        let hi = microgrip_plant_sim::coleman::stationary_loop_tips(arm.coleman, limits.max_v).0
+            * arm.gain_scale;
+        let lo = microgrip_plant_sim::coleman::stationary_loop_tips(arm.coleman, -limits.min_v).1
+            * arm.gain_scale;
+        let stroke = &gripper.arms[if *name == "left" { 0 } else { 1 }];
+        if stroke.max_deflection_um > hi || stroke.min_deflection_um < lo {
+            return Err(c.err(
+                "",
+                format!(
+                    "the simulated {name} arm reaches {lo:.3} to {hi:.3} um inside its voltage limits (gain_scale {}), short of the stroke gripper.{name}.min/max_deflection_um = {} to {} um",
+                    sim.gain_scale,
+                    short(stroke.min_deflection_um),
+                    short(stroke.max_deflection_um)
+                ),
+            ));
+        }
+        let (lo, hi) = microgrip_plant_sim::quadrilateral::static_gain_range_um_v(
+            arm.coleman,
+            arm.amplifier_max_v,
+        );
+        let (lo, hi) = (lo * arm.gain_scale, hi * arm.gain_scale);
+        let alphas = [lo, (lo + hi) / 2.0, hi];
+        check_loops(&arm.dynamics, alphas, &ctl.ppf, &ctl.hac, &ctl.rst, tick_s, tau).map_err(
+            |(field, problem)| {
+                c.err(
+                    "",
+                    format!(
+                        "controller.{field} does not hold the simulated plant of the {name} arm (gain_scale {}, frequency_scale {}: static gain {lo:.4} to {hi:.4} um/V): {problem}",
+                        sim.gain_scale, sim.frequency_scale
+                    ),
+                )
+            },
+        )?;
+    }
+    Ok(())
 }
 
 /// The longest stop ramp a configuration may ask for (ms): it must end well inside the
@@ -601,6 +721,26 @@ impl Config {
         )?;
         for (name, a) in ["left", "right"].iter().zip(&gripper.arms) {
             let ac = top.sub(&format!("gripper.{name}"));
+            // The sensor must show the stroke with its margin, so that the stroke fault, not
+            // the sensor's range, catches an arm beyond it.
+            let (lo_um, hi_um) = (
+                a.min_deflection_um - s.stroke_margin_um,
+                a.max_deflection_um + s.stroke_margin_um,
+            );
+            let (v_lo, v_hi) = (a.adc_v(lo_um), a.adc_v(hi_um));
+            let (v_lo, v_hi) = (v_lo.min(v_hi), v_lo.max(v_hi));
+            if v_lo < s.sensor_min_v || v_hi > s.sensor_max_v {
+                return Err(ac.err(
+                    "sensor_v_per_um",
+                    format!(
+                        "{} V/um (offset {} V) puts the stroke with its margin ({lo_um} to {hi_um} um) at {v_lo:.3} to {v_hi:.3} V, outside safety.sensor_min_v..sensor_max_v = {} to {} V",
+                        short(a.physics.sensor_v_per_um),
+                        a.physics.sensor_offset_v,
+                        s.sensor_min_v,
+                        s.sensor_max_v
+                    ),
+                ));
+            }
             let slew = a.limits.max_step_v / tick_s;
             // The stop ramp must be able to reach 0 V in its time at the slew limit.
             let swing = a.limits.max_v.max(-a.limits.min_v);
@@ -682,9 +822,34 @@ impl Config {
         };
 
         let controller = controller(&top.sub("controller"), &self.controller, &gripper, tick_s)?;
+        if let (BackendSpec::Sim(plant), BackendConfig::Sim(sim)) = (&backend, &self.backend) {
+            check_loops_on_the_simulated_plant(
+                &top.sub("backend.Sim.plant"),
+                &sim.plant,
+                plant,
+                &gripper,
+                &controller,
+                tick_s,
+            )?;
+        }
         check_gripper_name(&self.ipc.name).map_err(|p| top.err("ipc.name", p))?;
+        let ic = top.sub("ipc");
         let ipc = IpcSpec {
             name: self.ipc.name.clone(),
+            max_clients: ic.int_range(
+                "max_clients",
+                self.ipc.max_clients,
+                1,
+                MAX_IPC_CLIENTS,
+                "",
+            )?,
+            max_recorders: ic.int_range(
+                "max_recorders",
+                self.ipc.max_recorders,
+                1,
+                MAX_IPC_RECORDERS,
+                "",
+            )?,
         };
         Ok(((loop_, gripper, backend, controller, ipc, safety), self))
     }

@@ -402,3 +402,47 @@ fn the_stop_ramp_fits_inside_the_units_stop_timeout() {
         "{e}"
     );
 }
+
+#[test]
+fn controllers_must_hold_the_simulated_plant_not_only_their_model() {
+    // The design model is unchanged; the simulated truth has twice its static gain.
+    let e = error_of(&with("gain_scale: 1.0,", "gain_scale: 2.0,"));
+    assert!(
+        e.contains("field `backend.Sim.plant`")
+            && e.contains("controller.ppf")
+            && e.contains("gain_scale 2"),
+        "{e}"
+    );
+    // Twice the frequencies with twice the gain: the PPF holds, HAC/LAC lacks phase margin.
+    let text = EMBEDDED_SIM_RON
+        .replacen("gain_scale: 1.0,", "gain_scale: 1.5,", 1)
+        .replacen("frequency_scale: 1.0,", "frequency_scale: 2.0,", 1);
+    assert!(Config::from_ron(&text, "test.ron").is_ok());
+}
+
+#[test]
+fn a_stroke_out_of_reach_of_the_voltage_limits_is_rejected() {
+    // alpha0 x 100 V = 6.4 um: a 7 um stroke cannot be held without saturating.
+    let e = error_of(&with("max_deflection_um: 6.0,", "max_deflection_um: 7.0,"));
+    assert!(
+        e.contains("field `gripper.left.max_deflection_um`") && e.contains("6.400 um"),
+        "{e}"
+    );
+    // The model reaches 6 um, the simulated arm at 0.9 of its gain does not (5.74 um).
+    let e = error_of(&with("gain_scale: 1.0,", "gain_scale: 0.9,"));
+    assert!(
+        e.contains("field `backend.Sim.plant`") && e.contains("short of the stroke"),
+        "{e}"
+    );
+}
+
+#[test]
+fn a_sensor_that_cannot_show_the_stroke_with_its_margin_is_rejected() {
+    // 1.5 V/um x 7 um = 10.5 V, beyond the 9.9 V sensor range: the stroke fault could
+    // never fire before the sensor saturates.
+    let e = error_of(&with("sensor_v_per_um: 0.5,", "sensor_v_per_um: 1.5,"));
+    assert!(
+        e.contains("field `gripper.left.sensor_v_per_um`") && e.contains("10.500 V"),
+        "{e}"
+    );
+}

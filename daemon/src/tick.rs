@@ -14,17 +14,7 @@ use microgrip_control::runtime::RateLimiter;
 use microgrip_wire::{Arm, ArmSample, Fault, FaultCode, TelemetrySample, arm_flags};
 
 /// A command as the control thread applies it (validated for range by the IPC thread).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum TickCommand {
-    /// Deflection setpoints per arm and the reference speed (um/s; 0 = configured maximum).
-    SetDeflections {
-        um: [f64; 2],
-        speed_um_s: f64,
-    },
-    SetMode(Mode),
-    Stop,
-    ClearFault,
-}
+pub use microgrip_config::command::ValidCommand as TickCommand;
 
 /// Why the control thread refused a command (the stateful checks).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

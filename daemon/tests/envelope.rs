@@ -131,9 +131,12 @@ fn a_measured_deflection_beyond_the_stroke_faults_with_the_arm() {
 #[test]
 fn a_command_held_at_its_limit_faults_as_saturated() {
     // 60 V of reach: 6 um (95 V) is unreachable; HAC/LAC holds the limit until the fault.
-    let text =
-        EMBEDDED_SIM_RON.replacen("            max_v: 100.0,", "            max_v: 60.0,", 1);
-    let spec = Config::from_ron(&text, "low-limit.ron").unwrap();
+    // Validation refuses such a config (the stroke is out of reach of max_v), so the limit is
+    // lowered in the validated spec: the situation of a real arm weaker than its config says,
+    // which only the runtime monitor can catch.
+    let mut spec = Config::embedded_default();
+    spec.gripper.arms[0].limits.max_v = 60.0;
+    spec.controller.arms[0].limits.max_v = 60.0;
     let mut t = tick(&spec);
     t.apply(TickCommand::SetDeflections {
         um: [6.0, 0.0],

@@ -15,6 +15,7 @@ pub mod gripper;
 pub mod hysteresis;
 pub mod lti;
 pub mod noise;
+pub mod quadrilateral;
 
 pub mod prelude {
     pub use crate::arm::{ArmPlant, ArmPlantParams, ArmReading, Converter, SensorParams};

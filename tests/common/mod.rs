@@ -349,3 +349,15 @@ pub fn opening_step_t5_ms(g: &mut Gripper, mode: microgrip_client::Mode) -> f64 
     assert_eq!(at.left.setpoint_um, 2.5);
     t5_ms(&samples, ack.effective_tick, 100.0, 20_000.0)
 }
+
+/// The embedded `config/sim.ron` with `edits` (from, to) applied, written to a temp file.
+pub fn sim_config(tag: &str, edits: &[(&str, &str)]) -> PathBuf {
+    let mut text = microgrip_config::EMBEDDED_SIM_RON.to_string();
+    for (from, to) in edits {
+        assert!(text.contains(from), "fixture: {from:?} not in sim.ron");
+        text = text.replacen(from, to, 1);
+    }
+    let path = std::env::temp_dir().join(format!("{}.ron", unique_name(tag)));
+    std::fs::write(&path, text).unwrap();
+    path
+}

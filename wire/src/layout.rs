@@ -129,3 +129,29 @@ pub fn markdown() -> String {
     s.push_str("\nA code this build does not know is shown as unknown (e.g. `unknown fault 17`), never as another meaning.\n");
     s
 }
+
+/// Types for which every bit pattern is a valid value and which have no padding: fixed-width
+/// integers, `f64`, arrays of them, and the records (whose fields are all `Plain`, checked by
+/// `wire_record!`). A `Plain` value can be read from any bytes of its size.
+///
+/// # Safety
+/// Implement only for types that satisfy both properties.
+pub unsafe trait Plain: Copy + 'static {}
+
+// SAFETY: fixed-width integers and IEEE floats have no invalid bit patterns and no padding.
+unsafe impl Plain for u8 {}
+// SAFETY: as above.
+unsafe impl Plain for u16 {}
+// SAFETY: as above.
+unsafe impl Plain for u32 {}
+// SAFETY: as above.
+unsafe impl Plain for u64 {}
+// SAFETY: as above.
+unsafe impl Plain for i32 {}
+// SAFETY: as above.
+unsafe impl Plain for f64 {}
+// SAFETY: an array of Plain elements has no padding between them and no invalid value.
+unsafe impl<T: Plain, const N: usize> Plain for [T; N] {}
+
+/// Compile-time proof that a field type is [`Plain`] (used by `wire_record!`).
+pub const fn assert_plain<T: Plain>() {}

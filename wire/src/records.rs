@@ -2,7 +2,7 @@
 //! compile time that its size, alignment and every field offset are the numbers written here
 //! and that it has no implicit padding, and records the layout for [`crate::layout`].
 
-use crate::layout::{FieldLayout, WireRecord};
+use crate::layout::{FieldLayout, Plain, WireRecord, assert_plain};
 #[cfg(feature = "ipc")]
 use iceoryx2::prelude::*;
 
@@ -32,7 +32,37 @@ macro_rules! wire_record {
             $( assert!(core::mem::offset_of!($name, $field) == $off, "offset"); )*
             // No implicit padding: the fields fill the record exactly.
             assert!(0 $(+ core::mem::size_of::<$ty>())* == $size, "implicit padding");
+            // Every field is plain data: any bytes are a valid record.
+            $( assert_plain::<$ty>(); )*
         };
+
+        // SAFETY: the const block above proves every field Plain and the record free of
+        // implicit padding; repr(C) fixes the layout.
+        unsafe impl Plain for $name {}
+
+        impl $name {
+            /// The record from exactly its size in bytes (native endianness, any alignment),
+            /// as a reader of the shared memory or of a recording sees it. `None` for any
+            /// other length. Every bit pattern is a valid record; decode its codes with the
+            /// vocabulary's `from_code` functions.
+            pub fn from_bytes(b: &[u8]) -> Option<Self> {
+                if b.len() != $size {
+                    return None;
+                }
+                // SAFETY: `b` holds exactly size_of::<Self>() bytes; Self is Plain (any bit
+                // pattern is valid); read_unaligned has no alignment requirement.
+                Some(unsafe { core::ptr::read_unaligned(b.as_ptr().cast::<Self>()) })
+            }
+
+            /// The record's bytes (no padding: every byte is a field's).
+            pub fn as_bytes(&self) -> &[u8] {
+                // SAFETY: Self has no padding (checked above), so all size_of::<Self>() bytes
+                // are initialized; the slice borrows self.
+                unsafe {
+                    core::slice::from_raw_parts((self as *const Self).cast::<u8>(), $size)
+                }
+            }
+        }
 
         impl WireRecord for $name {
             const TYPE_NAME: &'static str = $tname;

@@ -19,7 +19,16 @@ pub enum Service {
     /// Request/response ([`crate::Command`] -> [`crate::Reply`]); also an event service of the
     /// same name on which clients notify the daemon after sending.
     Command,
+    /// Event service: a notification stops the gripper (ramp to 0 V, then off) like a `Stop`
+    /// command. It is the way in when the command service is at its client capacity: a stopper
+    /// holds its notifier only for the call, so connected clients never use its slots up.
+    Stop,
 }
+
+/// The event id a stop notification carries on [`Service::Stop`].
+pub const STOP_EVENT_ID: usize = 1;
+/// Notifiers the stop service admits at once (each is held only while stopping).
+pub const MAX_STOPPERS: usize = 16;
 
 impl Service {
     pub fn leaf(self) -> &'static str {
@@ -27,6 +36,7 @@ impl Service {
             Service::State => "state",
             Service::Telemetry => "telemetry",
             Service::Command => "command",
+            Service::Stop => "stop",
         }
     }
 }

@@ -34,3 +34,28 @@ fn every_record_field_is_listed_without_overlap_or_gap() {
         assert!(r.type_name.starts_with("microgrip::"));
     }
 }
+
+#[test]
+fn records_round_trip_through_their_bytes() {
+    use microgrip_wire::{Command, CommandKind, Reply, State, TelemetryBatch};
+    let mut s = State::default();
+    s.sample.tick = 42;
+    s.sample.left.command_v = -12.5;
+    s.published_ns = u64::MAX;
+    assert_eq!(State::from_bytes(s.as_bytes()), Some(s));
+    assert_eq!(s.as_bytes().len(), 296);
+    // Any other length is refused, not read past or short.
+    assert_eq!(State::from_bytes(&s.as_bytes()[..295]), None);
+    assert_eq!(Reply::from_bytes(&[0u8; 25]), None);
+    let c = Command {
+        id: 9,
+        kind: CommandKind::Stop.code(),
+        ..Command::default()
+    };
+    assert_eq!(Command::from_bytes(c.as_bytes()), Some(c));
+    // Field offsets are where docs/wire.md says: the id is the first 8 bytes.
+    assert_eq!(&c.as_bytes()[..8], &9u64.to_ne_bytes());
+    let b = TelemetryBatch::from_bytes(&vec![0xffu8; 11280]).unwrap();
+    // A garbage count never reads past the batch.
+    assert_eq!(b.samples().len(), microgrip_wire::TELEMETRY_BATCH);
+}

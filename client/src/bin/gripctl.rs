@@ -3,7 +3,8 @@
 //! sent; `gripctl completions bash` prints shell completions.
 //!
 //! Exit codes: 0 ok, 1 failure, 2 usage, 3 rejected, 4 daemon not running or gone, 5 timeout,
-//! 6 wire version mismatch.
+//! 6 wire version mismatch, 7 the daemon is at its client capacity (`gripctl stop` still
+//! stops: it falls back to the stop event service).
 
 use clap::{CommandFactory, Parser, Subcommand};
 use microgrip_client::wire::{Lifecycle, mode_name, rt_flags};
@@ -322,7 +323,18 @@ fn run(cli: Cli) -> Result<(), Failure> {
         );
         return Ok(());
     }
-    let mut g = Gripper::connect(&cli.gripper)?;
+    let mut g = match Gripper::connect(&cli.gripper) {
+        Ok(g) => g,
+        // A full house must not block a stop: the stop service holds no connection slot.
+        Err(ClientError::Full { what, .. }) if matches!(cli.command, Cmd::Stop) => {
+            microgrip_client::notify_stop(&cli.gripper).map_err(ClientError::from)?;
+            println!(
+                "stop delivered through the stop service (the daemon is at its capacity: {what})"
+            );
+            return Ok(());
+        }
+        Err(e) => return Err(e.into()),
+    };
     match cli.command {
         Cmd::Status { json: as_json } => {
             let s = g.state()?;
@@ -388,6 +400,7 @@ fn main() -> ExitCode {
                 ClientError::Timeout => 5,
                 ClientError::VersionMismatch { .. } => 6,
                 ClientError::BadName(_) => 2,
+                ClientError::Full { .. } => 7,
                 ClientError::Ipc(_) => 1,
             })
         }

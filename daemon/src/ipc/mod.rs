@@ -9,7 +9,6 @@
 //! carries every tick.
 
 pub mod server;
-pub mod validate;
 
 use crate::clock::now_ns;
 use crate::lifecycle::Lifecycle;
@@ -17,6 +16,7 @@ use crate::rt_link::{IpcEnd, LinkCommand};
 use crate::stats::SharedStats;
 use crate::tick::TickRefusal;
 use microgrip_config::Spec;
+use microgrip_config::command::{CommandLimits, validate};
 use microgrip_wire::{
     Lifecycle as WireLifecycle, Reason, Reply, State, TELEMETRY_BATCH, TelemetryBatch,
     TelemetrySample, WIRE_VERSION, rt_flags,
@@ -26,7 +26,6 @@ use std::sync::Arc;
 use std::sync::mpsc;
 use std::thread::JoinHandle;
 use std::time::Duration;
-use validate::{CommandLimits, validate};
 
 /// What the IPC thread needs to know of the configuration (all from the one spec).
 #[derive(Clone, Debug)]
@@ -36,6 +35,7 @@ pub struct IpcParams {
     pub limits: CommandLimits,
     pub rate_hz: u32,
     pub cpu: u32,
+    pub capacity: server::Capacity,
 }
 
 impl IpcParams {
@@ -43,12 +43,13 @@ impl IpcParams {
         IpcParams {
             gripper_name: s.ipc.name.clone(),
             poll: Duration::from_micros(250),
-            limits: CommandLimits {
-                gripper: s.gripper,
-                max_speed_um_s: s.controller.max_speed_um_s,
-            },
+            limits: CommandLimits::from_spec(s),
             rate_hz: s.loop_.rate_hz,
             cpu: s.loop_.cpu,
+            capacity: server::Capacity {
+                clients: s.ipc.max_clients as usize,
+                recorders: s.ipc.max_recorders as usize,
+            },
         }
     }
 }
@@ -103,6 +104,10 @@ fn outcome(r: Result<u64, TickRefusal>) -> Result<u64, Reason> {
     })
 }
 
+/// The token of a stop that came as a notification: no request waits for its answer
+/// ([`DaemonPorts::respond`] ignores it, as request tokens start at 1).
+const STOP_NOTIFICATION_TOKEN: u64 = 0;
+
 fn run(
     ports: &mut DaemonPorts,
     p: &IpcParams,
@@ -116,8 +121,24 @@ fn run(
         rejected: 0,
     };
     let report = |what: &str, e: &dyn std::fmt::Display| eprintln!("microgripd: ipc: {what}: {e}");
+    // A stop notification not yet handed to the control thread (its ring was full).
+    let mut stop_pending = false;
     loop {
         let finished = life.is_finished();
+        match ports.stop_requested() {
+            Ok(stop) => stop_pending |= stop,
+            Err(e) => report("stop", &e),
+        }
+        // Token 0: nobody waits for the acknowledgement of a stop notification.
+        if stop_pending
+            && !finished
+            && end.commands.push(LinkCommand {
+                token: STOP_NOTIFICATION_TOKEN,
+                command: crate::tick::TickCommand::Stop,
+            })
+        {
+            stop_pending = false;
+        }
         let mut latest = None;
         while let Some(s) = end.samples.pop() {
             batch.samples[batch.count as usize] = s;
@@ -199,7 +220,7 @@ pub fn spawn(
         .spawn(move || {
             // The IPC thread sleeps on short deadlines: no 50 us timer slack.
             crate::rt::set_timer_slack_ns(1);
-            let mut ports = match DaemonPorts::create(&p.gripper_name) {
+            let mut ports = match DaemonPorts::create(&p.gripper_name, p.capacity) {
                 Ok(ports) => {
                     let _ = ready_tx.send(Ok(()));
                     ports

@@ -4,20 +4,38 @@
 //! an attribute. Requests waiting for the control thread are held in one table, by token.
 
 use iceoryx2::active_request::ActiveRequest;
+use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::server::Server;
 use iceoryx2::prelude::*;
 use iceoryx2::service::attribute::{AttributeKey, AttributeValue};
-use microgrip_wire::services::{Service, service_path};
+use microgrip_wire::services::{MAX_STOPPERS, STOP_EVENT_ID, Service, service_path};
 use microgrip_wire::{Command, Reply, State, TelemetryBatch, WIRE_VERSION, WIRE_VERSION_KEY};
 use std::collections::HashMap;
 
 /// Telemetry messages a subscriber may hold (256 x 3.2 ms = 0.8 s of slack).
 pub const TELEMETRY_BUFFER: usize = 256;
-pub const MAX_CLIENTS: usize = 32;
-pub const MAX_SUBSCRIBERS: usize = 32;
-pub const MAX_NODES: usize = 64;
+/// Requests one client may have in flight.
+pub const MAX_REQUESTS_PER_CLIENT: usize = 4;
+
+/// How many of each kind of peer the services admit (from `ipc.max_clients` and
+/// `ipc.max_recorders`).
+#[derive(Clone, Copy, Debug)]
+pub struct Capacity {
+    /// Connections: state subscribers and listeners, command clients.
+    pub clients: usize,
+    /// Telemetry subscribers.
+    pub recorders: usize,
+}
+
+impl Capacity {
+    /// Nodes a service admits: every connection's node, the daemon's, and the transient
+    /// nodes of stoppers (so a full house of connections leaves room to stop).
+    fn nodes(self) -> usize {
+        self.clients + self.recorders + MAX_STOPPERS + 1
+    }
+}
 
 /// An iceoryx2 failure, with what was being done and the library's own error.
 #[derive(Debug, thiserror::Error)]
@@ -56,6 +74,7 @@ pub struct DaemonPorts {
     state_notifier: Notifier<ipc::Service>,
     telemetry: Publisher<ipc::Service, TelemetryBatch, ()>,
     server: CommandServer,
+    stop_listener: Listener<ipc::Service>,
     /// The one table of requests handed to the control thread, by token.
     held: HashMap<u64, HeldRequest>,
     next_token: u64,
@@ -78,7 +97,7 @@ fn version() -> Result<AttributeVerifier, IpcError> {
 }
 
 impl DaemonPorts {
-    pub fn create(gripper: &str) -> Result<Self, PortsError> {
+    pub fn create(gripper: &str, cap: Capacity) -> Result<Self, PortsError> {
         // Quiet by default (the "no config file" warning); IOX2_LOG_LEVEL overrides.
         set_log_level_from_env_or(LogLevel::Error);
         let node_name: NodeName = format!("microgripd-{gripper}")
@@ -100,8 +119,8 @@ impl DaemonPorts {
             .subscriber_max_buffer_size(1)
             .enable_safe_overflow(true)
             .max_publishers(1)
-            .max_subscribers(MAX_SUBSCRIBERS)
-            .max_nodes(MAX_NODES)
+            .max_subscribers(cap.clients)
+            .max_nodes(cap.nodes())
             .open_or_create_with_attributes(&v)
             .map_err(ipc("state service"))?;
         let state = state_svc
@@ -116,8 +135,9 @@ impl DaemonPorts {
         let event = node
             .service_builder(&name(gripper, Service::State)?)
             .event()
-            .max_listeners(MAX_SUBSCRIBERS)
-            .max_nodes(MAX_NODES)
+            .max_listeners(cap.clients)
+            .max_notifiers(1)
+            .max_nodes(cap.nodes())
             .open_or_create_with_attributes(&v)
             .map_err(ipc("state event service"))?;
         let state_notifier = event
@@ -131,8 +151,8 @@ impl DaemonPorts {
             .subscriber_max_buffer_size(TELEMETRY_BUFFER)
             .enable_safe_overflow(true)
             .max_publishers(1)
-            .max_subscribers(MAX_SUBSCRIBERS)
-            .max_nodes(MAX_NODES)
+            .max_subscribers(cap.recorders)
+            .max_nodes(cap.nodes())
             .open_or_create_with_attributes(&v)
             .map_err(ipc("telemetry service"))?;
         let telemetry = tel_svc
@@ -143,9 +163,9 @@ impl DaemonPorts {
             .service_builder(&name(gripper, Service::Command)?)
             .request_response::<Command, Reply>()
             .max_servers(1)
-            .max_clients(MAX_CLIENTS)
-            .max_active_requests_per_client(4)
-            .max_nodes(MAX_NODES)
+            .max_clients(cap.clients)
+            .max_active_requests_per_client(MAX_REQUESTS_PER_CLIENT)
+            .max_nodes(cap.nodes())
             .open_or_create_with_attributes(&v)
             .map_err(ipc("command service"))?;
         let server = cmd_svc.server_builder().create().map_err(|e| match e {
@@ -154,12 +174,25 @@ impl DaemonPorts {
             }
             other => ipc("command server")(other).into(),
         })?;
+        let stop_svc = node
+            .service_builder(&name(gripper, Service::Stop)?)
+            .event()
+            .max_listeners(1)
+            .max_notifiers(MAX_STOPPERS)
+            .max_nodes(cap.nodes())
+            .open_or_create_with_attributes(&v)
+            .map_err(ipc("stop service"))?;
+        let stop_listener = stop_svc
+            .listener_builder()
+            .create()
+            .map_err(ipc("stop listener"))?;
         Ok(DaemonPorts {
             _node: node,
             state,
             state_notifier,
             telemetry,
             server,
+            stop_listener,
             held: HashMap::with_capacity(64),
             next_token: 1,
         })
@@ -214,6 +247,15 @@ impl DaemonPorts {
             let reply = f(&req);
             let _ = req.send_copy(reply);
         }
+    }
+
+    /// Whether a stop notification arrived since the last call (drains them all).
+    pub fn stop_requested(&self) -> Result<bool, IpcError> {
+        let mut stop = false;
+        self.stop_listener
+            .try_wait(|e| stop |= e.id.as_value() == STOP_EVENT_ID)
+            .map_err(ipc("receive stop"))?;
+        Ok(stop)
     }
 
     /// Requests waiting for the control loop's acknowledgement.

@@ -1,6 +1,8 @@
-//! The paper's quadrilateral identification of the static hysteresis (section IV.C, Fig. 12).
+//! The paper's quadrilateral identification of the static hysteresis (section IV.C, Fig. 12):
+//! the design tool reports it, identification fits it to measurements, and validation takes the
+//! simulated plant's static-gain range from it.
 
-use microgrip_plant_sim::coleman::{Coleman, ColemanParams};
+use crate::coleman::{Coleman, ColemanParams};
 use serde::Serialize;
 
 /// Result of the quadrilateral fit of one stationary loop.
@@ -111,4 +113,11 @@ pub fn stationary_loop(
 pub fn identify_static(p: ColemanParams, amplitude_v: f64, frequency_hz: f64) -> Quadrilateral {
     let (u, d, periods) = stationary_loop(p, amplitude_v, 4000, 1e-9, 2000);
     fit_quadrilateral(&u, &d, amplitude_v, frequency_hz, periods)
+}
+
+/// The simulated static gain range (um/V) of eq (6) on its major loop of `amplitude_v`:
+/// the quadrilateral's (alpha_m, alpha_M).
+pub fn static_gain_range_um_v(p: ColemanParams, amplitude_v: f64) -> (f64, f64) {
+    let q = identify_static(p, amplitude_v, 0.5);
+    (q.alpha_min_um_v, q.alpha_max_um_v)
 }

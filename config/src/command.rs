@@ -1,11 +1,26 @@
-//! The stateless checks of a command (finite, within the stroke, known kind and mode, speed in
-//! range). Anything that depends on the loop's state (a fault, a shutdown) is the control
-//! thread's to refuse.
+//! The stateless checks of a wire command against the validated configuration (finite, within
+//! the stroke, known kind and mode, speed in range): what comes out is a [`ValidCommand`] the
+//! control thread can apply as is. Anything that depends on the loop's state (a fault, a
+//! shutdown) is the control thread's to refuse. Here, beside the spec it checks against, so
+//! that it is a small pure function (fuzzed in `fuzz/`).
 
-use crate::tick::TickCommand;
-use microgrip_config::GripperSpec;
+use crate::{GripperSpec, Spec};
 use microgrip_control::arm::Mode;
 use microgrip_wire::{Command, CommandKind, Reason, Shaping};
+
+/// A command that passed [`validate`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum ValidCommand {
+    /// Deflection setpoints per arm, inside the stroke, and the reference speed (um/s, finite,
+    /// within the configured maximum; 0 = the maximum).
+    SetDeflections {
+        um: [f64; 2],
+        speed_um_s: f64,
+    },
+    SetMode(Mode),
+    Stop,
+    ClearFault,
+}
 
 /// What validation needs to know of the configuration.
 #[derive(Clone, Copy, Debug)]
@@ -14,7 +29,16 @@ pub struct CommandLimits {
     pub max_speed_um_s: f64,
 }
 
-pub fn validate(c: &Command, p: &CommandLimits) -> Result<TickCommand, Reason> {
+impl CommandLimits {
+    pub fn from_spec(s: &Spec) -> Self {
+        CommandLimits {
+            gripper: s.gripper,
+            max_speed_um_s: s.controller.max_speed_um_s,
+        }
+    }
+}
+
+pub fn validate(c: &Command, p: &CommandLimits) -> Result<ValidCommand, Reason> {
     let speed = |s: f64| {
         if !s.is_finite() {
             Err(Reason::NotFinite)
@@ -48,19 +72,19 @@ pub fn validate(c: &Command, p: &CommandLimits) -> Result<TickCommand, Reason> {
             let um = in_stroke(p.gripper.deflections_for(c.opening_um))?;
             let speed_um_s = speed(c.speed_um_s)?;
             shaping(c.shaping)?;
-            Ok(TickCommand::SetDeflections { um, speed_um_s })
+            Ok(ValidCommand::SetDeflections { um, speed_um_s })
         }
         Some(CommandKind::SetDeflections) => {
             let um = in_stroke([c.left_um, c.right_um])?;
             let speed_um_s = speed(c.speed_um_s)?;
             shaping(c.shaping)?;
-            Ok(TickCommand::SetDeflections { um, speed_um_s })
+            Ok(ValidCommand::SetDeflections { um, speed_um_s })
         }
         Some(CommandKind::SetMode) => Mode::from_code(c.mode)
-            .map(TickCommand::SetMode)
+            .map(ValidCommand::SetMode)
             .ok_or(Reason::UnknownMode),
-        Some(CommandKind::Stop) => Ok(TickCommand::Stop),
-        Some(CommandKind::ClearFault) => Ok(TickCommand::ClearFault),
+        Some(CommandKind::Stop) => Ok(ValidCommand::Stop),
+        Some(CommandKind::ClearFault) => Ok(ValidCommand::ClearFault),
         None => Err(Reason::UnknownCommand),
     }
 }
@@ -70,11 +94,7 @@ mod tests {
     use super::*;
 
     fn limits() -> CommandLimits {
-        let s = microgrip_config::Config::embedded_default();
-        CommandLimits {
-            gripper: s.gripper,
-            max_speed_um_s: s.controller.max_speed_um_s,
-        }
+        CommandLimits::from_spec(&crate::Config::embedded_default())
     }
 
     fn cmd(kind: CommandKind) -> Command {
@@ -93,7 +113,7 @@ mod tests {
         };
         assert_eq!(
             validate(&c, &limits()),
-            Ok(TickCommand::SetDeflections {
+            Ok(ValidCommand::SetDeflections {
                 um: [2.5, 2.5],
                 speed_um_s: 0.0
             })
