@@ -64,6 +64,7 @@ fn main() {
         max_consecutive_overruns: 0,
         max_ticks: Some(ticks),
         stats_every: 20_000,
+        stall_after_ticks: None,
     };
     let s = run(&mut tick, &params, &Lifecycle::new(), &shared, &mut rt_end);
     done.store(true, Ordering::Release);

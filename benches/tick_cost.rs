@@ -110,7 +110,8 @@ fn ipc_publish(c: &mut Criterion) {
         clients: 128,
         recorders: 8,
     };
-    let ports = DaemonPorts::create(&name, cap).expect("iceoryx2 ports");
+    let ports = DaemonPorts::create(&name, cap, &microgrip_wire::domain::Domain::Default)
+        .expect("iceoryx2 ports");
     let mut st = State::default();
     c.bench_function("ipc_thread/publish_state", |b| {
         b.iter(|| {

@@ -382,3 +382,76 @@ fn identification_on_the_card_recovers_its_plant() {
     let _ = std::fs::remove_file(out_path);
     remove_card_file(&device);
 }
+
+/// The last voltage written to an analog output of the emulated card (V at its terminals).
+fn last_ao_v(device: &str, chan: u32) -> f64 {
+    let m = microgrip_plant_sim::card::shm::CardMapping::open(device).unwrap();
+    let shm = m.shm();
+    let head = shm.ao[chan as usize]
+        .head
+        .load(std::sync::atomic::Ordering::Acquire);
+    let mut last = f64::NAN;
+    shm.ao_writes_since(chan, head.saturating_sub(1), |_, _, v| last = v);
+    last
+}
+
+#[test]
+fn after_a_sigkill_the_units_stop_post_command_parks_both_outputs() {
+    let _one = timed();
+    let device = Card::device("park");
+    let card = Card::start(&device);
+    let cfg = hil_config(&card.device, &[]);
+    let name = common::unique_name("hil-park");
+    let mut cmd = daemon_command(&name, Some(&cfg));
+    with_card_env(&mut cmd, &card.device);
+    let mut d = Daemon::spawn(&name, cmd);
+    let mut g = d.client();
+    g.set_mode(Mode::HacLac).unwrap();
+    // Both arms closed by 5 um: about 78 V on each piezo, 1.6 V at the card.
+    g.set_opening_um(90.0).unwrap();
+    g.wait_settled(0.05, Duration::from_secs(5)).unwrap();
+    d.signal(libc::SIGKILL);
+    let _ = d.wait_exit(Duration::from_secs(5));
+    let held = [last_ao_v(&device, 0), last_ao_v(&device, 1)];
+    assert!(
+        held.iter().all(|v| v.abs() > 1.0),
+        "the killed daemon left {held:?} V: the card holds its last voltage"
+    );
+    // The unit's ExecStopPost, pointed at this build and this config.
+    let unit = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/config/microgripd.service"
+    ))
+    .unwrap();
+    let post = unit
+        .lines()
+        .find_map(|l| l.strip_prefix("ExecStopPost="))
+        .expect("ExecStopPost in the unit");
+    let argv: Vec<String> = post
+        .split_whitespace()
+        .map(|a| match a {
+            "/usr/local/bin/microgripd" => common::bin("microgripd").display().to_string(),
+            "/etc/microgrip/microgripd.ron" => cfg.display().to_string(),
+            other => other.to_string(),
+        })
+        .collect();
+    let mut park = std::process::Command::new(&argv[0]);
+    park.args(&argv[1..]);
+    with_card_env(&mut park, &card.device);
+    let out = park.output().unwrap();
+    assert!(
+        out.status.success(),
+        "{post}: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(String::from_utf8_lossy(&out.stdout).contains("both outputs at 0 V"));
+    // 0 V to the converter's resolution: the code nearest 0 V on the +-2 V, 16-bit range.
+    let lsb_v = 4.0 / 65535.0;
+    let parked = [last_ao_v(&device, 0), last_ao_v(&device, 1)];
+    assert!(
+        parked.iter().all(|v| v.abs() <= 1.5 * lsb_v),
+        "after park: {parked:?} V"
+    );
+    drop(card);
+    remove_card_file(&device);
+}

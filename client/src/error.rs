@@ -26,6 +26,12 @@ pub enum ConnectError {
     /// `ipc.max_recorders` in its config); [`crate::notify_stop`] still gets through.
     #[error("gripper {gripper:?} is at its capacity: {what}")]
     Full { gripper: String, what: &'static str },
+    /// This user may not use the gripper (not in the group of its domain).
+    #[error("{0}")]
+    NotPermitted(String),
+    /// The gripper's domain cannot be trusted or used.
+    #[error("{0}")]
+    Domain(String),
     #[error(transparent)]
     Ipc(#[from] IpcError),
 }
@@ -55,6 +61,12 @@ pub enum ClientError {
     /// `ipc.max_recorders` in its config); [`crate::notify_stop`] still gets through.
     #[error("gripper {gripper:?} is at its capacity: {what}")]
     Full { gripper: String, what: &'static str },
+    /// This user may not use the gripper (not in the group of its domain).
+    #[error("{0}")]
+    NotPermitted(String),
+    /// The gripper's domain cannot be trusted or used.
+    #[error("{0}")]
+    Domain(String),
     #[error(transparent)]
     Ipc(#[from] IpcError),
 }
@@ -68,6 +80,8 @@ impl From<ConnectError> for ClientError {
             }
             ConnectError::BadName(n) => ClientError::BadName(n),
             ConnectError::Full { gripper, what } => ClientError::Full { gripper, what },
+            ConnectError::NotPermitted(m) => ClientError::NotPermitted(m),
+            ConnectError::Domain(m) => ClientError::Domain(m),
             ConnectError::Ipc(e) => ClientError::Ipc(e),
         }
     }

@@ -54,7 +54,19 @@ fn advertised_version(attrs: &iceoryx2::service::attribute::AttributeSet) -> Opt
         .and_then(|a| a.value().to_string().parse().ok())
 }
 
-fn node_for_client() -> Result<Node<ipc::Service>, IpcError> {
+/// The iceoryx2 configuration of `gripper`'s domain (docs/deployment.md).
+fn domain_config(gripper: &str) -> Result<iceoryx2::config::Config, ConnectError> {
+    use microgrip_wire::domain::{Domain, DomainError};
+    Domain::for_client()
+        .client_config(gripper)
+        .map_err(|e| match e {
+            DomainError::NotServed { .. } => ConnectError::DaemonNotRunning(gripper.to_string()),
+            DomainError::NotPermitted { .. } => ConnectError::NotPermitted(e.to_string()),
+            other => ConnectError::Domain(other.to_string()),
+        })
+}
+
+fn node_for_client(config: &iceoryx2::config::Config) -> Result<Node<ipc::Service>, IpcError> {
     // Quiet by default (the "no config file" warning); IOX2_LOG_LEVEL overrides.
     set_log_level_from_env_or(LogLevel::Error);
     static N: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
@@ -65,6 +77,7 @@ fn node_for_client() -> Result<Node<ipc::Service>, IpcError> {
         .map_err(ipc("node name"))?;
     NodeBuilder::new()
         .name(&node_name)
+        .config(config)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
         .map_err(ipc("create node"))
@@ -73,7 +86,8 @@ fn node_for_client() -> Result<Node<ipc::Service>, IpcError> {
 impl ClientPorts {
     pub fn connect(gripper: &str) -> Result<Self, ConnectError> {
         microgrip_wire::services::check_gripper_name(gripper).map_err(ConnectError::BadName)?;
-        let node = node_for_client()?;
+        let config = domain_config(gripper)?;
+        let node = node_for_client(&config)?;
         let not_running = || ConnectError::DaemonNotRunning(gripper.to_string());
         let full = |what| ConnectError::Full {
             gripper: gripper.to_string(),
@@ -222,7 +236,8 @@ impl TelemetrySubscriber {
 /// ramp then runs as for a `Stop` command (a stop while stopping keeps the running ramp).
 pub fn notify_stop(gripper: &str) -> Result<(), ConnectError> {
     microgrip_wire::services::check_gripper_name(gripper).map_err(ConnectError::BadName)?;
-    let node = node_for_client()?;
+    let config = domain_config(gripper)?;
+    let node = node_for_client(&config)?;
     let full = |what| ConnectError::Full {
         gripper: gripper.to_string(),
         what,

@@ -173,6 +173,18 @@ pub struct IpcConfig {
     /// buffer in the telemetry segment (2.9 MB, locked in RAM with the rest of the daemon).
     #[serde(default = "default_max_recorders")]
     pub max_recorders: u32,
+    /// Where the iceoryx2 resources live: `Default` (iceoryx2's own, one user) or
+    /// `Dir("/run/microgrip")` (a deployed gripper: only the directory's group may reach it;
+    /// docs/deployment.md).
+    #[serde(default)]
+    pub domain: DomainConfig,
+}
+
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub enum DomainConfig {
+    #[default]
+    Default,
+    Dir(String),
 }
 
 /// The documented default of `ipc.max_clients`.

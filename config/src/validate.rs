@@ -5,7 +5,7 @@ use crate::schema::*;
 use core::fmt;
 use microgrip_control::arm::{ArmControllerParams, Mode};
 use microgrip_control::bezout::{RstDesign, design_rst};
-use microgrip_control::check::{Checker, FieldError, short};
+use microgrip_control::check::{Checker, FieldError, quote, short};
 use microgrip_control::loops;
 use microgrip_control::models::{Dynamics, HacParams, PpfParams, plant_tf};
 use microgrip_control::runtime::OutputLimits;
@@ -176,6 +176,7 @@ pub struct ControllerSpec {
 #[derive(Clone, Debug, PartialEq)]
 pub struct IpcSpec {
     pub name: String,
+    pub domain: microgrip_wire::domain::Domain,
     pub max_clients: u32,
     pub max_recorders: u32,
 }
@@ -834,8 +835,29 @@ impl Config {
         }
         check_gripper_name(&self.ipc.name).map_err(|p| top.err("ipc.name", p))?;
         let ic = top.sub("ipc");
+        let domain = match &self.ipc.domain {
+            DomainConfig::Default => microgrip_wire::domain::Domain::Default,
+            DomainConfig::Dir(d) => {
+                let ok = d.starts_with('/')
+                    && d.len() <= 128
+                    && d.chars()
+                        .all(|c| c.is_ascii_alphanumeric() || "/-_.".contains(c))
+                    && !d.split('/').any(|part| part == "..");
+                if !ok {
+                    return Err(ic.err(
+                        "domain",
+                        format!(
+                            "Dir({}) must be an absolute path of at most 128 characters of [A-Za-z0-9/_.-] without ..",
+                            quote(d)
+                        ),
+                    ));
+                }
+                microgrip_wire::domain::Domain::Dir(d.into())
+            }
+        };
         let ipc = IpcSpec {
             name: self.ipc.name.clone(),
+            domain,
             max_clients: ic.int_range(
                 "max_clients",
                 self.ipc.max_clients,

@@ -22,6 +22,10 @@ pub struct LoopParams {
     pub max_ticks: Option<u64>,
     /// Ticks between quantile refreshes of the shared stats (~1 s).
     pub stats_every: u64,
+    /// Fault injection for the watchdog test (`--inject-stall-after-ms`, hidden, off by
+    /// default, unreachable from clients): after this many ticks the loop stops advancing
+    /// while the other threads run on.
+    pub stall_after_ticks: Option<u64>,
 }
 
 impl LoopParams {
@@ -32,6 +36,7 @@ impl LoopParams {
             max_consecutive_overruns: l.max_consecutive_overruns,
             max_ticks,
             stats_every: l.rate_hz as u64,
+            stall_after_ticks: None,
         }
     }
 }
@@ -83,10 +88,18 @@ pub fn run<B: Backend>(
         hooks.before_step(tick);
         let sample = tick.step(woke);
         hooks.after_step(&sample);
+        shared.mode.store(sample.mode as u32, Ordering::Relaxed);
+        shared.fault.store(
+            sample.fault_code as u32 | (sample.fault_arm as u32) << 16,
+            Ordering::Relaxed,
+        );
         let done = now_ns();
         let took = (done - woke).max(0) as u64;
         compute.record(took);
         n += 1;
+        if p.stall_after_ticks == Some(n) {
+            stall_forever();
+        }
         // Next deadline; on a miss, skip whole periods (never burst) and count them.
         deadline += p.period_ns;
         if done > deadline {
@@ -130,5 +143,14 @@ pub fn run<B: Backend>(
         lateness,
         compute,
         fault: tick.fault(),
+    }
+}
+
+/// The injected stall: the control thread stops here for good (it sleeps, so it does not
+/// starve the others of the CPU). Only the watchdog (or SIGKILL) ends the process now.
+#[cold]
+fn stall_forever() -> ! {
+    loop {
+        std::thread::sleep(std::time::Duration::from_secs(3600));
     }
 }

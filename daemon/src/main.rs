@@ -14,6 +14,7 @@ use microgripd::backend::{self, Backend};
 use microgripd::control_loop::{LoopParams, run};
 use microgripd::ipc::{self, IpcParams};
 use microgripd::lifecycle::Lifecycle;
+use microgripd::notify::{Heartbeat, Notifier};
 use microgripd::rt;
 use microgripd::rt_link::link;
 use microgripd::stats::SharedStats;
@@ -47,6 +48,36 @@ enum Cmd {
     Probe(ConfigArg),
     /// Validate a configuration file and print what it configures.
     CheckConfig(ConfigArg),
+    /// Open the configured backend, drive both outputs to 0 V and close it (the unit's
+    /// ExecStopPost: after any end of the daemon, a card does not hold its last voltage).
+    Park(ConfigArg),
+    /// Print the systemd unit for this configuration (deploy/install.sh writes it).
+    Unit(UnitArgs),
+}
+
+#[derive(Args, Clone)]
+struct UnitArgs {
+    #[command(flatten)]
+    config: ConfigArg,
+    /// Where the installed configuration will be (ExecStart, ExecStopPost).
+    #[arg(
+        long,
+        value_name = "FILE",
+        default_value = "/etc/microgrip/microgripd.ron"
+    )]
+    installed_config: String,
+    /// The installed microgripd binary.
+    #[arg(long, value_name = "FILE", default_value = "/usr/local/bin/microgripd")]
+    bin: String,
+    /// The service's user.
+    #[arg(long, default_value = "microgrip")]
+    user: String,
+    /// The service's group: its members may use the gripper.
+    #[arg(long, default_value = "microgrip")]
+    group: String,
+    /// The CPUs the service may use (CPUAffinity=; default: this machine's online CPUs).
+    #[arg(long, value_name = "LIST")]
+    cpus: Option<String>,
 }
 
 #[derive(Args, Clone)]
@@ -72,6 +103,10 @@ struct RunArgs {
     /// Seconds between status lines on stderr.
     #[arg(long, value_name = "S", default_value_t = 1.0, value_parser = positive_seconds)]
     status_interval_s: f64,
+    /// Fault injection for the watchdog test: the control loop stops advancing after this
+    /// many milliseconds while the other threads run on. Not for use with hardware.
+    #[arg(long, value_name = "MS", hide = true)]
+    inject_stall_after_ms: Option<u64>,
 }
 
 fn positive_seconds(s: &str) -> Result<f64, String> {
@@ -124,6 +159,8 @@ fn main() -> ExitCode {
         None => run_daemon(cli.run),
         Some(Cmd::Run(a)) => run_daemon(a),
         Some(Cmd::Probe(a)) => probe(&a),
+        Some(Cmd::Park(a)) => park(&a),
+        Some(Cmd::Unit(a)) => unit(&a),
         Some(Cmd::CheckConfig(a)) => match load(&a) {
             Ok(s) => {
                 println!(
@@ -180,6 +217,72 @@ fn probe(a: &ConfigArg) -> ExitCode {
     }
 }
 
+fn park(a: &ConfigArg) -> ExitCode {
+    let spec = match load(a) {
+        Ok(s) => s,
+        Err(e) => return config_failure(&e),
+    };
+    if let BackendSpec::Sim(_) = spec.backend {
+        println!(
+            "{}: backend sim: nothing to park (the simulated plant lived in the daemon's process)",
+            spec.origin
+        );
+        return ExitCode::SUCCESS;
+    }
+    let mut b = match backend::open(&spec) {
+        Ok(b) => b,
+        Err(e) => {
+            eprintln!("microgripd: park: cannot open the backend: {e}");
+            return if e.is_config_error() {
+                ExitCode::from(EX_CONFIG)
+            } else {
+                ExitCode::FAILURE
+            };
+        }
+    };
+    let parked = b.park();
+    let closed = b.close();
+    match parked.and(closed) {
+        Ok(()) => {
+            println!("{}: both outputs at 0 V", b.name());
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("microgripd: park: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn unit(a: &UnitArgs) -> ExitCode {
+    let spec = match load(&a.config) {
+        Ok(s) => s,
+        Err(e) => return config_failure(&e),
+    };
+    let cpus = a.cpus.clone().unwrap_or_else(|| {
+        std::fs::read_to_string("/sys/devices/system/cpu/online")
+            .map(|s| s.trim().to_string())
+            .unwrap_or_else(|_| spec.loop_.cpu.to_string())
+    });
+    let u = microgripd::unit::UnitParams {
+        bin: a.bin.clone(),
+        config: a.installed_config.clone(),
+        user: a.user.clone(),
+        group: a.group.clone(),
+        cpus,
+    };
+    match microgripd::unit::render(&spec, &u) {
+        Ok(text) => {
+            print!("{text}");
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("microgripd: unit: {e}");
+            ExitCode::from(EX_CONFIG)
+        }
+    }
+}
+
 fn run_daemon(args: RunArgs) -> ExitCode {
     let spec = match load(&args.config) {
         Ok(s) => s,
@@ -208,10 +311,33 @@ fn run_daemon(args: RunArgs) -> ExitCode {
         return ExitCode::FAILURE;
     }
 
-    // The reporter thread is created before the real-time set-up, so it stays SCHED_OTHER
+    let notifier = match Notifier::from_env() {
+        Ok(n) => n,
+        Err(e) => {
+            eprintln!("microgripd: systemd notification is OFF: {e}");
+            Notifier::none()
+        }
+    };
+    if let Some(w) = notifier.watchdog() {
+        eprintln!(
+            "microgripd: systemd watchdog {} ms: heartbeats only while the loop advances",
+            w.as_millis()
+        );
+    }
+    let notifier = Arc::new(notifier);
+
+    // The supervisor thread is created before the real-time set-up, so it stays SCHED_OTHER
     // and unpinned; the control loop never prints.
     let shared = Arc::new(SharedStats::default());
-    spawn_reporter(Arc::clone(&shared), args.status_interval_s, l.rate_hz);
+    if let Err(e) = spawn_supervisor(
+        Arc::clone(&shared),
+        Arc::clone(&notifier),
+        args.status_interval_s,
+        l.rate_hz,
+    ) {
+        eprintln!("microgripd: cannot start the supervisor thread: {e}");
+        return ExitCode::FAILURE;
+    }
 
     let life: &'static Lifecycle = &LIFE;
     // The link's sample ring holds 0.8 s of ticks: slack for an IPC thread that stalls.
@@ -227,7 +353,14 @@ fn run_daemon(args: RunArgs) -> ExitCode {
         Ok(h) => h,
         Err(e) => {
             eprintln!("microgripd: cannot start: {e}");
-            return ExitCode::FAILURE;
+            // A domain that cannot be trusted or reached stays so across restarts.
+            return match e {
+                ipc::server::PortsError::Domain(
+                    microgrip_wire::domain::DomainError::Unsafe { .. }
+                    | microgrip_wire::domain::DomainError::NotPermitted { .. },
+                ) => ExitCode::from(EX_CONFIG),
+                _ => ExitCode::FAILURE,
+            };
         }
     };
     let finish_ipc = |life: &Lifecycle, h: std::thread::JoinHandle<()>| {
@@ -287,7 +420,15 @@ fn run_daemon(args: RunArgs) -> ExitCode {
             return ExitCode::FAILURE;
         }
     }
-    let params = LoopParams::from_spec(l, args.run_ticks);
+    let mut params = LoopParams::from_spec(l, args.run_ticks);
+    if let Some(ms) = args.inject_stall_after_ms {
+        eprintln!("microgripd: FAULT INJECTION: the control loop stalls after {ms} ms");
+        params.stall_after_ticks = Some((ms * l.rate_hz as u64 / 1000).max(1));
+    }
+    // Everything is up: the real-time set-up, the backend, the services.
+    if let Err(e) = notifier.send("READY=1\nSTATUS=running") {
+        eprintln!("microgripd: could not notify systemd (READY=1): {e}");
+    }
     let summary = run(&mut tick, &params, &LIFE, &shared, &mut rt_end);
     let parked = tick.park();
     let closed = tick.backend_mut().close();
@@ -321,25 +462,81 @@ fn run_daemon(args: RunArgs) -> ExitCode {
     ExitCode::SUCCESS
 }
 
-fn spawn_reporter(stats: Arc<SharedStats>, interval_s: f64, rate_hz: u32) {
+/// The supervisor (SCHED_OTHER): status lines on stderr every `interval_s`; for systemd,
+/// `STATUS=` with mode, fault and missed periods, `WATCHDOG=1` only when the tick counter
+/// moved since the last beat (a stalled loop goes unheard even if every other thread runs),
+/// and `STOPPING=1` once the final ramp starts.
+fn spawn_supervisor(
+    stats: Arc<SharedStats>,
+    notifier: Arc<Notifier>,
+    interval_s: f64,
+    rate_hz: u32,
+) -> std::io::Result<()> {
     let interval = Duration::from_secs_f64(interval_s);
-    let rate = rate_hz as f64;
-    std::thread::spawn(move || {
-        loop {
-            std::thread::sleep(interval);
-            let g = SharedStats::get;
-            let s = &stats;
-            eprintln!(
-                "microgripd: ticks {} ({:.1} s), missed periods {}, lateness p50 {:.1} us p99 {:.1} us p99.9 {:.1} us max {:.1} us, compute max {:.1} us",
-                g(&s.ticks),
-                g(&s.ticks) as f64 / rate,
-                g(&s.missed_periods),
-                g(&s.lateness_p50_ns) as f64 / 1e3,
-                g(&s.lateness_p99_ns) as f64 / 1e3,
-                g(&s.lateness_p999_ns) as f64 / 1e3,
-                g(&s.lateness_max_ns) as f64 / 1e3,
-                g(&s.compute_max_ns) as f64 / 1e3,
-            );
-        }
+    // Beats at half the watchdog period; 100 ms otherwise (STOPPING=1 is that prompt).
+    let beat = notifier.watchdog().map_or(Duration::from_millis(100), |w| {
+        (w / 2).min(Duration::from_millis(100))
     });
+    let rate = rate_hz as f64;
+    std::thread::Builder::new()
+        .name("microgripd-sup".into())
+        .spawn(move || {
+            let mut heartbeat = Heartbeat::new(0);
+            let mut last_line = std::time::Instant::now();
+            let mut said_stopping = false;
+            let mut lost = false;
+            let mut send = |what: &str, n: &Notifier| {
+                if let Err(e) = n.send(what)
+                    && !lost
+                {
+                    eprintln!("microgripd: systemd notification failed ({what:?}): {e}");
+                    lost = true;
+                }
+            };
+            loop {
+                std::thread::sleep(beat);
+                let g = SharedStats::get;
+                let s = &stats;
+                let ticks = g(&s.ticks);
+                if notifier.is_active() {
+                    if notifier.watchdog().is_some() && heartbeat.advanced(ticks) {
+                        send("WATCHDOG=1", &notifier);
+                    }
+                    if LIFE.is_stopping() && !said_stopping {
+                        send("STOPPING=1\nSTATUS=stopping: ramping the outputs to 0 V", &notifier);
+                        said_stopping = true;
+                    }
+                }
+                if last_line.elapsed() < interval {
+                    continue;
+                }
+                last_line = std::time::Instant::now();
+                let mode = microgrip_wire::mode_name(s.mode.load(Ordering::Relaxed) as u8);
+                let f = s.fault.load(Ordering::Relaxed);
+                let fault = microgrip_wire::Fault::decode((f & 0xffff) as u16, (f >> 16) as u8, 0)
+                    .map_or("none".to_string(), |f| f.to_string());
+                // Before the first tick the set-up is still running (READY=1 not sent yet).
+                if notifier.is_active() && !said_stopping && ticks > 0 {
+                    send(
+                        &format!(
+                            "STATUS=mode {mode}, fault {fault}, {} missed periods, {ticks} ticks",
+                            g(&s.missed_periods)
+                        ),
+                        &notifier,
+                    );
+                }
+                eprintln!(
+                    "microgripd: ticks {} ({:.1} s), mode {mode}, fault {fault}, missed periods {}, lateness p50 {:.1} us p99 {:.1} us p99.9 {:.1} us max {:.1} us, compute max {:.1} us",
+                    ticks,
+                    ticks as f64 / rate,
+                    g(&s.missed_periods),
+                    g(&s.lateness_p50_ns) as f64 / 1e3,
+                    g(&s.lateness_p99_ns) as f64 / 1e3,
+                    g(&s.lateness_p999_ns) as f64 / 1e3,
+                    g(&s.lateness_max_ns) as f64 / 1e3,
+                    g(&s.compute_max_ns) as f64 / 1e3,
+                );
+            }
+        })
+        .map(|_| ())
 }

@@ -19,6 +19,10 @@ pub struct SharedStats {
     pub samples_dropped: AtomicU64,
     /// Acknowledgements lost the same way (the client then times out).
     pub acks_dropped: AtomicU64,
+    /// The last tick's `Mode` code.
+    pub mode: AtomicU32,
+    /// The last tick's fault: `FaultCode` code, arm code << 16 (0: none).
+    pub fault: AtomicU32,
 }
 
 impl SharedStats {

@@ -189,6 +189,7 @@ fn consecutive_overruns_raise_the_overrun_fault() {
         max_consecutive_overruns: 50,
         max_ticks: Some(200),
         stats_every: 1000,
+        stall_after_ticks: None,
     };
     let s = run(
         &mut t,
@@ -240,6 +241,7 @@ fn skip_ahead_counts_missed_periods_and_never_bursts() {
         max_consecutive_overruns: 0,
         max_ticks: Some(2000),
         stats_every: 1000,
+        stall_after_ticks: None,
     };
     let start = std::time::Instant::now();
     let s = run(
@@ -277,6 +279,7 @@ fn a_lost_ipc_thread_ramps_the_outputs_down_and_ends_the_loop() {
         max_consecutive_overruns: 0,
         max_ticks: None,
         stats_every: 20_000,
+        stall_after_ticks: None,
     };
     // Let it track for a while on a separate thread of its own, then lose the IPC side.
     std::thread::scope(|sc| {

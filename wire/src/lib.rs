@@ -10,10 +10,13 @@
 //!   compares the file with the code), so that another language can check its mirror.
 //! - [`services`]: service names under `microgrip/<gripper>/` and the wire version that the
 //!   daemon publishes as a service attribute.
+//! - [`domain`]: where a gripper's iceoryx2 resources live and who may reach them.
 //!
 //! With the default `ipc` feature the records derive iceoryx2's `ZeroCopySend` with stable type
-//! names; without it the crate has no dependency at all.
+//! names and a domain builds its iceoryx2 configuration; without it the crate depends on libc
+//! only.
 
+pub mod domain;
 pub mod layout;
 pub mod records;
 pub mod services;

@@ -4,7 +4,8 @@
 //!
 //! Exit codes: 0 ok, 1 failure, 2 usage, 3 rejected, 4 daemon not running or gone, 5 timeout,
 //! 6 wire version mismatch, 7 the daemon is at its client capacity (`gripctl stop` still
-//! stops: it falls back to the stop event service).
+//! stops: it falls back to the stop event service), 8 not permitted (not in the group of the
+//! gripper's domain).
 
 use clap::{CommandFactory, Parser, Subcommand};
 use microgrip_client::wire::{Lifecycle, mode_name, rt_flags};
@@ -401,6 +402,8 @@ fn main() -> ExitCode {
                 ClientError::VersionMismatch { .. } => 6,
                 ClientError::BadName(_) => 2,
                 ClientError::Full { .. } => 7,
+                ClientError::NotPermitted(_) => 8,
+                ClientError::Domain(_) => 1,
                 ClientError::Ipc(_) => 1,
             })
         }

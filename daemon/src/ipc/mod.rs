@@ -36,6 +36,7 @@ pub struct IpcParams {
     pub rate_hz: u32,
     pub cpu: u32,
     pub capacity: server::Capacity,
+    pub domain: microgrip_wire::domain::Domain,
 }
 
 impl IpcParams {
@@ -50,6 +51,7 @@ impl IpcParams {
                 clients: s.ipc.max_clients as usize,
                 recorders: s.ipc.max_recorders as usize,
             },
+            domain: s.ipc.domain.clone(),
         }
     }
 }
@@ -206,6 +208,9 @@ fn run(
     }
 }
 
+/// How long creating the ports may take (iceoryx2's own creation timeout is 2 s per resource).
+pub const SET_UP_BOUND: Duration = Duration::from_secs(10);
+
 /// Creates the daemon's ports on a new thread and runs it. Returns once the ports exist, or
 /// the reason they could not be created (e.g. another daemon serves the same name).
 pub fn spawn(
@@ -220,7 +225,7 @@ pub fn spawn(
         .spawn(move || {
             // The IPC thread sleeps on short deadlines: no 50 us timer slack.
             crate::rt::set_timer_slack_ns(1);
-            let mut ports = match DaemonPorts::create(&p.gripper_name, p.capacity) {
+            let mut ports = match DaemonPorts::create(&p.gripper_name, p.capacity, &p.domain) {
                 Ok(ports) => {
                     let _ = ready_tx.send(Ok(()));
                     ports
@@ -246,13 +251,16 @@ pub fn spawn(
                 source: Box::new(e),
             })
         })?;
-    match ready_rx.recv() {
+    // Bounded: a damaged segment must not hang the daemon before it serves (it would be
+    // deaf to SIGTERM too). On a timeout the caller exits; the stuck thread goes with it.
+    match ready_rx.recv_timeout(SET_UP_BOUND) {
         Ok(Ok(())) => Ok(handle),
         Ok(Err(e)) => {
             let _ = handle.join();
             Err(e)
         }
-        Err(_) => Err(PortsError::Ipc(server::IpcError {
+        Err(mpsc::RecvTimeoutError::Timeout) => Err(PortsError::SetUpTimeout(SET_UP_BOUND)),
+        Err(mpsc::RecvTimeoutError::Disconnected) => Err(PortsError::Ipc(server::IpcError {
             what: "the IPC thread ended during start-up",
             source: "no ports".into(),
         })),

@@ -61,6 +61,14 @@ pub enum PortsError {
     /// Another live daemon serves this gripper name.
     #[error("another microgripd already serves gripper {0:?}")]
     AlreadyRunning(String),
+    /// The domain directory cannot be trusted or used.
+    #[error("{0}")]
+    Domain(#[from] microgrip_wire::domain::DomainError),
+    /// iceoryx2 did not finish setting up in time (a damaged shared resource?).
+    #[error(
+        "the iceoryx2 set-up did not finish within {0:?} (a damaged or foreign shared-memory segment in the domain?)"
+    )]
+    SetUpTimeout(std::time::Duration),
     #[error(transparent)]
     Ipc(#[from] IpcError),
 }
@@ -97,15 +105,21 @@ fn version() -> Result<AttributeVerifier, IpcError> {
 }
 
 impl DaemonPorts {
-    pub fn create(gripper: &str, cap: Capacity) -> Result<Self, PortsError> {
+    pub fn create(
+        gripper: &str,
+        cap: Capacity,
+        domain: &microgrip_wire::domain::Domain,
+    ) -> Result<Self, PortsError> {
         // Quiet by default (the "no config file" warning); IOX2_LOG_LEVEL overrides.
         set_log_level_from_env_or(LogLevel::Error);
         let node_name: NodeName = format!("microgripd-{gripper}")
             .as_str()
             .try_into()
             .map_err(ipc("node name"))?;
+        let config = domain.daemon_config(gripper)?;
         let node = NodeBuilder::new()
             .name(&node_name)
+            .config(&config)
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
             .map_err(ipc("create node"))?;
