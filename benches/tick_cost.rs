@@ -110,8 +110,9 @@ fn ipc_publish(c: &mut Criterion) {
         clients: 128,
         recorders: 8,
     };
-    let ports = DaemonPorts::create(&name, cap, &microgrip_wire::domain::Domain::Default)
-        .expect("iceoryx2 ports");
+    let (ports, _wake) =
+        DaemonPorts::create(&name, cap, &microgrip_wire::domain::Domain::Default, None)
+            .expect("iceoryx2 ports");
     let mut st = State::default();
     c.bench_function("ipc_thread/publish_state", |b| {
         b.iter(|| {

@@ -12,10 +12,10 @@ fn a_full_house_never_blocks_a_stop() {
     let name = unique_name("full");
     let cfg = sim_config(
         "full",
-        &[(
-            "max_clients: 128, max_recorders: 8",
-            "max_clients: 3, max_recorders: 1",
-        )],
+        &[
+            ("max_clients: 128,", "max_clients: 3,"),
+            ("max_recorders: 8,", "max_recorders: 1,"),
+        ],
     );
     let _d = Daemon::spawn(&name, daemon_command(&name, Some(&cfg)));
     let mut house: Vec<Gripper> = (0..3).map(|_| Gripper::connect(&name).unwrap()).collect();

@@ -31,6 +31,9 @@ pub use ports::{TelemetrySubscriber, notify_stop};
 use ports::ClientPorts;
 use std::time::{Duration, Instant};
 
+/// How long `connect` waits for the daemon's first state.
+pub const CONNECT_TIMEOUT: Duration = Duration::from_secs(2);
+
 /// How long a command may wait for the daemon's reply while the daemon is alive.
 pub const REPLY_TIMEOUT: Duration = Duration::from_secs(2);
 /// The liveness bound: while its loop runs the daemon publishes a new state every IPC cycle
@@ -67,8 +70,16 @@ impl Gripper {
             last: None,
             last_fresh: Instant::now(),
         };
-        g.next_state(Duration::from_secs(2))?;
-        Ok(g)
+        // A daemon that just created its services may still be setting up real time and
+        // its backend: wait for its first state up to the connect timeout.
+        match g.next_state(CONNECT_TIMEOUT) {
+            Ok(_) => Ok(g),
+            Err(ClientError::Timeout) => Err(ClientError::DaemonGone(format!(
+                "no first state within {} ms: the daemon is starting slowly or hangs",
+                CONNECT_TIMEOUT.as_millis()
+            ))),
+            Err(e) => Err(e),
+        }
     }
 
     fn refresh(&mut self) -> Result<Option<State>, ClientError> {
@@ -83,8 +94,12 @@ impl Gripper {
     }
 
     /// The daemon is gone when its heartbeat (new states) stopped for [`LIVENESS_BOUND`], both
-    /// before the last new state and since `call` began.
+    /// before the last new state and since `call` began. Before its first state there is no
+    /// heartbeat to miss: the caller's timeout applies.
     fn check_alive(&self, call: Instant) -> Result<(), ClientError> {
+        if self.last.is_none() {
+            return Ok(());
+        }
         let quiet = self.last_fresh.elapsed().min(call.elapsed());
         if quiet >= LIVENESS_BOUND {
             return Err(ClientError::DaemonGone(format!(

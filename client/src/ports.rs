@@ -44,6 +44,8 @@ pub struct ClientPorts {
     state: Subscriber<ipc::Service, State, ()>,
     listener: Listener<ipc::Service>,
     command: CmdClient,
+    /// Wakes the daemon's IPC thread after each request.
+    command_notifier: iceoryx2::port::notifier::Notifier<ipc::Service>,
 }
 
 /// The wire version a service advertises (None: it advertises none, an older daemon).
@@ -151,12 +153,28 @@ impl ClientPorts {
             }
             other => ipc("command client")(other).into(),
         })?;
+        let cmd_event = node
+            .service_builder(&name(gripper, Service::Command)?)
+            .event()
+            .open()
+            .map_err(|e| match e {
+                EventOpenError::DoesNotExist => not_running(),
+                EventOpenError::ExceedsMaxNumberOfNodes => full(NODES),
+                other => ipc("open command event")(other).into(),
+            })?;
+        let command_notifier = cmd_event.notifier_builder().create().map_err(|e| match e {
+            NotifierCreateError::ExceedsMaxSupportedNotifiers => {
+                full("no more command notifiers (ipc.max_clients)")
+            }
+            other => ipc("command notifier")(other).into(),
+        })?;
         Ok(ClientPorts {
             node,
             gripper: gripper.to_string(),
             state,
             listener,
             command,
+            command_notifier,
         })
     }
 
@@ -177,8 +195,13 @@ impl ClientPorts {
         Ok(())
     }
 
+    /// Sends a request and wakes the daemon's IPC thread for it.
     pub fn send(&self, c: Command) -> Result<PendingReply, IpcError> {
-        self.command.send_copy(c).map_err(ipc("send command"))
+        let pending = self.command.send_copy(c).map_err(ipc("send command"))?;
+        self.command_notifier
+            .notify()
+            .map_err(ipc("notify the command"))?;
+        Ok(pending)
     }
 
     pub fn receive_reply(pending: &PendingReply) -> Result<Option<Reply>, IpcError> {

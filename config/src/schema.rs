@@ -178,6 +178,28 @@ pub struct IpcConfig {
     /// docs/deployment.md).
     #[serde(default)]
     pub domain: DomainConfig,
+    /// How the IPC thread waits: `Events` (woken by each request, and every millisecond for
+    /// state and telemetry) or `Poll(us)` (a fixed poll, the former behaviour, kept to compare).
+    #[serde(default)]
+    pub wake: WakeConfig,
+    /// SCHED_FIFO priority of the IPC thread, below `loop.sched_fifo_priority` (the control
+    /// thread always preempts it): woken by a client, it runs at once.
+    #[serde(default = "default_ipc_priority")]
+    pub sched_fifo_priority: u8,
+}
+
+/// The documented default of `ipc.sched_fifo_priority`.
+pub const DEFAULT_IPC_PRIORITY: u8 = 70;
+
+fn default_ipc_priority() -> u8 {
+    DEFAULT_IPC_PRIORITY
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub enum WakeConfig {
+    #[default]
+    Events,
+    Poll(u32),
 }
 
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]

@@ -177,6 +177,8 @@ pub struct ControllerSpec {
 pub struct IpcSpec {
     pub name: String,
     pub domain: microgrip_wire::domain::Domain,
+    pub wake: WakeConfig,
+    pub sched_fifo_priority: u8,
     pub max_clients: u32,
     pub max_recorders: u32,
 }
@@ -855,9 +857,30 @@ impl Config {
                 microgrip_wire::domain::Domain::Dir(d.into())
             }
         };
+        ic.int_range(
+            "sched_fifo_priority",
+            self.ipc.sched_fifo_priority,
+            1,
+            self.loop_.sched_fifo_priority.saturating_sub(1).max(1),
+            "(below loop.sched_fifo_priority)",
+        )?;
+        if self.ipc.sched_fifo_priority >= self.loop_.sched_fifo_priority {
+            return Err(ic.err(
+                "sched_fifo_priority",
+                format!(
+                    "{} must be below loop.sched_fifo_priority ({}): the IPC thread must never preempt the control thread",
+                    self.ipc.sched_fifo_priority, self.loop_.sched_fifo_priority
+                ),
+            ));
+        }
+        if let WakeConfig::Poll(us) = self.ipc.wake {
+            ic.int_range("wake", us, 50, 10_000, "us (Poll)")?;
+        }
         let ipc = IpcSpec {
             name: self.ipc.name.clone(),
             domain,
+            wake: self.ipc.wake,
+            sched_fifo_priority: self.ipc.sched_fifo_priority,
             max_clients: ic.int_range(
                 "max_clients",
                 self.ipc.max_clients,

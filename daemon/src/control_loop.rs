@@ -66,6 +66,46 @@ impl<B: Backend> TickHooks<B> for NoHooks {
     fn after_step(&mut self, _: &TelemetrySample) {}
 }
 
+/// The period's clock: absolute deadlines, the spin margin, and skip-ahead (a missed period is
+/// skipped and counted, never made up in a burst). `run` and the lateness bench share it.
+pub struct Pacer {
+    period_ns: i64,
+    spin_ns: i64,
+    deadline: i64,
+}
+
+impl Pacer {
+    /// The first deadline is one period from now.
+    pub fn new(period_ns: i64, spin_ns: i64) -> Pacer {
+        Pacer {
+            period_ns,
+            spin_ns,
+            deadline: now_ns() + period_ns,
+        }
+    }
+
+    /// Sleeps (and spins) to the current deadline: the wake-up time and its lateness (ns).
+    #[inline]
+    pub fn wait(&mut self) -> (i64, u64) {
+        let woke = wait_until(self.deadline, self.spin_ns);
+        (woke, (woke - self.deadline).max(0) as u64)
+    }
+
+    /// Moves to the next deadline after a period that finished at `done_ns`; returns how many
+    /// whole periods it had to skip (0 when on time).
+    #[inline]
+    pub fn advance(&mut self, done_ns: i64) -> u64 {
+        self.deadline += self.period_ns;
+        if done_ns > self.deadline {
+            let skip = ((done_ns - self.deadline) / self.period_ns + 1) as u64;
+            self.deadline += skip as i64 * self.period_ns;
+            skip
+        } else {
+            0
+        }
+    }
+}
+
 /// Runs until a stop is requested, the IPC side is lost or `max_ticks` pass, then ramps the
 /// outputs to 0 V and returns once they are there.
 pub fn run<B: Backend>(
@@ -77,13 +117,12 @@ pub fn run<B: Backend>(
 ) -> LoopSummary {
     let mut lateness = LatencyHistogram::default();
     let mut compute = LatencyHistogram::default();
+    let mut pacer = Pacer::new(p.period_ns, p.spin_ns);
     let (mut missed, mut consecutive) = (0u64, 0u32);
     let mut stopping = false;
-    let mut deadline = now_ns() + p.period_ns;
     let mut n = 0u64;
     loop {
-        let woke = wait_until(deadline, p.spin_ns);
-        let late = (woke - deadline).max(0) as u64;
+        let (woke, late) = pacer.wait();
         lateness.record(late);
         hooks.before_step(tick);
         let sample = tick.step(woke);
@@ -100,12 +139,9 @@ pub fn run<B: Backend>(
         if p.stall_after_ticks == Some(n) {
             stall_forever();
         }
-        // Next deadline; on a miss, skip whole periods (never burst) and count them.
-        deadline += p.period_ns;
-        if done > deadline {
-            let skip = ((done - deadline) / p.period_ns + 1) as u64;
-            missed += skip;
-            deadline += skip as i64 * p.period_ns;
+        let skipped = pacer.advance(done);
+        if skipped > 0 {
+            missed += skipped;
             consecutive += 1;
             if p.max_consecutive_overruns > 0 && consecutive >= p.max_consecutive_overruns {
                 tick.raise_fault(Fault::new(FaultCode::Overrun, None));

@@ -107,6 +107,10 @@ struct RunArgs {
     /// many milliseconds while the other threads run on. Not for use with hardware.
     #[arg(long, value_name = "MS", hide = true)]
     inject_stall_after_ms: Option<u64>,
+    /// Fault injection for the set-up bound's test: this iceoryx2 prefix instead of a random
+    /// one in a `Dir` domain. Not for deployments.
+    #[arg(long, value_name = "PREFIX", hide = true)]
+    inject_ipc_prefix: Option<String>,
 }
 
 fn positive_seconds(s: &str) -> Result<f64, String> {
@@ -344,12 +348,9 @@ fn run_daemon(args: RunArgs) -> ExitCode {
     let (mut rt_end, ipc_end) = link(16_384, Arc::clone(&shared));
     // The services come first: a second daemon of the same name is refused before it touches
     // the card. The IPC thread is SCHED_OTHER and unpinned too; it owns every iceoryx2 port.
-    let ipc_thread = match ipc::spawn(
-        IpcParams::from_spec(&spec),
-        ipc_end,
-        Arc::clone(&shared),
-        life,
-    ) {
+    let mut ipc_params = IpcParams::from_spec(&spec);
+    ipc_params.fixed_prefix = args.inject_ipc_prefix.clone();
+    let ipc_thread = match ipc::spawn(ipc_params, ipc_end, Arc::clone(&shared), life) {
         Ok(h) => h,
         Err(e) => {
             eprintln!("microgripd: cannot start: {e}");

@@ -176,20 +176,7 @@ pub fn setup_current_thread(cpu: u32, priority: u8) -> RtReport {
         }
     };
     parts.push(affinity);
-    use thread_priority::*;
-    let fifo = ThreadPriorityValue::try_from(priority)
-        .map_err(|e| RtError::Invalid(format!("SCHED_FIFO priority {priority}: {e}")))
-        .and_then(|p| {
-            set_thread_priority_and_policy(
-                thread_native_id(),
-                ThreadPriority::Crossplatform(p),
-                ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo),
-            )
-            .map_err(|source| RtError::Scheduler {
-                what: format!("SCHED_FIFO priority {priority}"),
-                source,
-            })
-        });
+    let fifo = set_current_thread_fifo(priority);
     parts.push(RtPart {
         flag: rt_flags::SCHED_FIFO,
         result: fifo,
@@ -219,8 +206,65 @@ pub fn setup_current_thread(cpu: u32, priority: u8) -> RtReport {
     RtReport { parts, dma_latency }
 }
 
+/// SCHED_FIFO at `priority` for the calling thread.
+pub fn set_current_thread_fifo(priority: u8) -> Result<(), RtError> {
+    use thread_priority::*;
+    ThreadPriorityValue::try_from(priority)
+        .map_err(|e| RtError::Invalid(format!("SCHED_FIFO priority {priority}: {e}")))
+        .and_then(|p| {
+            set_thread_priority_and_policy(
+                thread_native_id(),
+                ThreadPriority::Crossplatform(p),
+                ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo),
+            )
+            .map_err(|source| RtError::Scheduler {
+                what: format!("SCHED_FIFO priority {priority}"),
+                source,
+            })
+        })
+}
+
 /// PR_SET_TIMERSLACK for the calling thread; returns prctl's result (0 on success).
 pub fn set_timer_slack_ns(ns: u64) -> libc::c_int {
     // SAFETY: PR_SET_TIMERSLACK takes an integer argument and touches no memory of ours.
     unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, ns as libc::c_ulong, 0, 0, 0) }
+}
+
+/// The IPC thread's set-up: SCHED_FIFO at `priority` (below the control thread's) and every
+/// CPU but `control_cpu` when there is another. Returns the `rt_flags` bits that took
+/// (`IPC_FIFO`, `IPC_AFFINITY`); a failure is reported on stderr, loudly, and the thread runs on
+/// as SCHED_OTHER (commands then wait longer for it).
+pub fn setup_ipc_thread(control_cpu: u32, priority: u8) -> u32 {
+    let mut flags = 0;
+    match set_current_thread_fifo(priority) {
+        Ok(()) => flags |= rt_flags::IPC_FIFO,
+        Err(e) => eprintln!(
+            "microgripd: real-time ipc-fifo: FAILED: {e} (the IPC thread stays SCHED_OTHER; commands wait for the scheduler)"
+        ),
+    }
+    let cpus = available_cpus();
+    if cpus > 1 {
+        // SAFETY: a zeroed cpu_set_t is a valid empty set; CPU_SET writes inside it (c is below
+        // CPU_SETSIZE, as available_cpus is); sched_setaffinity reads it through a valid pointer.
+        let r = unsafe {
+            let mut set: libc::cpu_set_t = core::mem::zeroed();
+            for c in (0..cpus.min(libc::CPU_SETSIZE as usize)).filter(|&c| c as u32 != control_cpu)
+            {
+                libc::CPU_SET(c, &mut set);
+            }
+            libc::sched_setaffinity(0, core::mem::size_of::<libc::cpu_set_t>(), &set)
+        };
+        if r == 0 {
+            flags |= rt_flags::IPC_AFFINITY;
+        } else {
+            eprintln!(
+                "microgripd: real-time ipc-affinity: FAILED: {}",
+                std::io::Error::last_os_error()
+            );
+        }
+    }
+    if flags & rt_flags::IPC_FIFO != 0 {
+        eprintln!("microgripd: real-time ipc-fifo: active (priority {priority})");
+    }
+    flags
 }

@@ -15,6 +15,8 @@ pub struct SharedStats {
     pub compute_last_ns: AtomicU64,
     /// `rt_flags` of the real-time set-up, set once by the main thread.
     pub rt_flags: AtomicU32,
+    /// `rt_flags` of the IPC thread's set-up, set once by the IPC thread.
+    pub ipc_rt: AtomicU32,
     /// Samples the control thread could not hand to the IPC thread (ring full).
     pub samples_dropped: AtomicU64,
     /// Acknowledgements lost the same way (the client then times out).

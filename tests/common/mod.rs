@@ -1,6 +1,8 @@
 //! Helpers for tests that run microgripd and gripctl as real processes.
 #![allow(dead_code)]
 
+pub mod users;
+
 use microgrip_client::{Gripper, TelemetrySample, TelemetrySubscriber};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};

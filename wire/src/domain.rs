@@ -21,6 +21,7 @@ use iceoryx2::prelude::SemanticString;
 use iceoryx2_bb_system_types::file_name::FileName;
 #[cfg(feature = "ipc")]
 use iceoryx2_bb_system_types::path::Path as IoxPath;
+#[cfg(feature = "ipc")]
 use std::os::unix::fs::{MetadataExt, PermissionsExt};
 use std::path::{Path, PathBuf};
 
@@ -86,6 +87,7 @@ impl std::fmt::Display for DomainError {
 
 impl std::error::Error for DomainError {}
 
+#[cfg(feature = "ipc")]
 fn io(what: impl Into<String>) -> impl FnOnce(std::io::Error) -> DomainError {
     let what = what.into();
     move |e| DomainError::Io {
@@ -192,8 +194,15 @@ impl Domain {
     /// The daemon's iceoryx2 configuration for `gripper`: checks that the directory can be
     /// trusted, draws a new prefix, removes what an earlier run of this gripper left behind and
     /// publishes the prefix. Call before any iceoryx2 node of the daemon exists.
+    ///
+    /// `fixed_prefix` replaces the random one (fault injection for the set-up bound's test:
+    /// a damaged segment must be reachable at a known name; never for deployments).
     #[cfg(feature = "ipc")]
-    pub fn daemon_config(&self, gripper: &str) -> Result<Config, DomainError> {
+    pub fn daemon_config(
+        &self,
+        gripper: &str,
+        fixed_prefix: Option<&str>,
+    ) -> Result<Config, DomainError> {
         let dir = match self {
             Domain::Default => return Ok(default_config()),
             Domain::Dir(d) => d,
@@ -205,7 +214,16 @@ impl Domain {
         {
             remove_own_segments(&prefix);
         }
-        let prefix = format!("mg{}_", random_hex(8)?);
+        let prefix = match fixed_prefix {
+            None => format!("mg{}_", random_hex(8)?),
+            Some(p) => {
+                parse_domain_file(&format!("prefix={p}")).ok_or_else(|| DomainError::Io {
+                    what: "the injected prefix".into(),
+                    why: format!("{p:?} is not of the form mg<alphanumerics>_"),
+                })?
+            }
+        };
+        refuse_foreign_segments(dir, &prefix)?;
         let root = dir.join("iox2");
         std::fs::create_dir_all(&root).map_err(io("create the iceoryx2 root"))?;
         // Members create their nodes' files and listener sockets in it.
@@ -222,6 +240,7 @@ impl Domain {
     }
 }
 
+#[cfg(feature = "ipc")]
 fn parse_domain_file(text: &str) -> Option<String> {
     let prefix = text.lines().find_map(|l| l.strip_prefix("prefix="))?.trim();
     let ok = prefix.len() <= 32
@@ -236,6 +255,7 @@ fn parse_domain_file(text: &str) -> Option<String> {
 /// A daemon's domain directory: a directory (not a symlink) owned by the daemon's user or by
 /// root, in a group the daemon is in, with no access for others. The daemon sets the
 /// set-group-ID bit itself when it owns the directory.
+#[cfg(feature = "ipc")]
 fn check_daemon_dir(dir: &Path) -> Result<(), DomainError> {
     let unsafe_ = |why: String| DomainError::Unsafe {
         dir: dir.to_path_buf(),
@@ -280,6 +300,7 @@ fn check_daemon_dir(dir: &Path) -> Result<(), DomainError> {
     Ok(())
 }
 
+#[cfg(feature = "ipc")]
 fn in_group(gid: u32) -> bool {
     // SAFETY: getegid has no preconditions; getgroups writes at most `size` entries.
     unsafe {
@@ -292,6 +313,7 @@ fn in_group(gid: u32) -> bool {
     }
 }
 
+#[cfg(feature = "ipc")]
 fn random_hex(bytes: usize) -> Result<String, DomainError> {
     use std::io::Read;
     let mut b = vec![0u8; bytes];
@@ -301,8 +323,41 @@ fn random_hex(bytes: usize) -> Result<String, DomainError> {
     Ok(b.iter().map(|x| format!("{x:02x}")).collect())
 }
 
+/// Shared memory under the domain's prefix that someone else put there (a squatter who
+/// learnt the prefix) would be opened as the domain's own: refuse to start instead, naming it.
+#[cfg(feature = "ipc")]
+fn refuse_foreign_segments(dir: &Path, prefix: &str) -> Result<(), DomainError> {
+    // SAFETY: geteuid has no preconditions.
+    let me = unsafe { libc::geteuid() };
+    let group = std::fs::metadata(dir).map(|m| m.gid()).ok();
+    let Ok(entries) = std::fs::read_dir("/dev/shm") else {
+        return Ok(());
+    };
+    for e in entries.flatten() {
+        if !e.file_name().to_string_lossy().starts_with(prefix) {
+            continue;
+        }
+        let Ok(m) = e.metadata() else { continue };
+        let ours = (m.uid() == me || Some(m.gid()) == group) && m.mode() & 0o007 == 0;
+        if !ours {
+            return Err(DomainError::Unsafe {
+                dir: dir.to_path_buf(),
+                why: format!(
+                    "{} (uid {}, gid {}, mode {:04o}) is not the domain's: someone else created it under the domain's prefix; remove it as root",
+                    e.path().display(),
+                    m.uid(),
+                    m.gid(),
+                    m.mode() & 0o7777
+                ),
+            });
+        }
+    }
+    Ok(())
+}
+
 /// Removes this user's shared-memory segments of an earlier prefix (a SIGKILLed daemon leaves
 /// them; with a new prefix nothing would clean them up).
+#[cfg(feature = "ipc")]
 fn remove_own_segments(prefix: &str) {
     // SAFETY: geteuid has no preconditions.
     let me = unsafe { libc::geteuid() };

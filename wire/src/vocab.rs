@@ -476,11 +476,16 @@ pub mod rt_flags {
     pub const TIMER_SLACK: u32 = 1 << 4;
     pub const DMA_LATENCY: u32 = 1 << 5;
     pub const HEAP_PREFAULT: u32 = 1 << 6;
+    /// The IPC thread runs SCHED_FIFO (below the control thread): commands are picked up
+    /// within its wake-up latency.
+    pub const IPC_FIFO: u32 = 1 << 7;
+    /// The IPC thread stays off the control thread's CPU.
+    pub const IPC_AFFINITY: u32 = 1 << 8;
     /// The parts real-time operation requires.
     pub const REQUIRED: u32 = MLOCKALL | PREFAULT | HEAP_PREFAULT | AFFINITY | SCHED_FIFO;
 
     /// Every flag with its name, in bit order.
-    pub const NAMES: [(u32, &str); 7] = [
+    pub const NAMES: [(u32, &str); 9] = [
         (MLOCKALL, "mlockall"),
         (PREFAULT, "prefault"),
         (AFFINITY, "affinity"),
@@ -488,6 +493,8 @@ pub mod rt_flags {
         (TIMER_SLACK, "timer-slack"),
         (DMA_LATENCY, "cpu-dma-latency"),
         (HEAP_PREFAULT, "heap-prefault"),
+        (IPC_FIFO, "ipc-fifo"),
+        (IPC_AFFINITY, "ipc-affinity"),
     ];
 
     pub fn bit_of(name: &str) -> Option<u32> {

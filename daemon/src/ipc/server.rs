@@ -46,7 +46,7 @@ pub struct IpcError {
     pub source: Box<dyn std::error::Error + Send + Sync>,
 }
 
-fn ipc<E: std::error::Error + Send + Sync + 'static>(
+pub(crate) fn ipc<E: std::error::Error + Send + Sync + 'static>(
     what: &'static str,
 ) -> impl FnOnce(E) -> IpcError {
     move |e| IpcError {
@@ -76,13 +76,40 @@ pub enum PortsError {
 type CommandServer = Server<ipc::Service, Command, (), Reply, ()>;
 type HeldRequest = ActiveRequest<ipc::Service, Command, (), Reply, ()>;
 
+/// What wakes the IPC thread: clients notify `command` after sending a request, stoppers
+/// notify `stop`. Kept apart from [`DaemonPorts`] so that a WaitSet can borrow them while the
+/// ports are used mutably.
+pub struct Wakeups {
+    pub command: Listener<ipc::Service>,
+    pub stop: Listener<ipc::Service>,
+}
+
+impl Wakeups {
+    /// Drains the command listener's notifications (the requests themselves are read from the
+    /// server).
+    pub fn drain_command(&self) -> Result<(), IpcError> {
+        self.command
+            .try_wait(|_| {})
+            .map(|_| ())
+            .map_err(ipc("drain command events"))
+    }
+
+    /// Whether a stop notification arrived since the last call (drains them all).
+    pub fn stop_requested(&self) -> Result<bool, IpcError> {
+        let mut stop = false;
+        self.stop
+            .try_wait(|e| stop |= e.id.as_value() == STOP_EVENT_ID)
+            .map_err(ipc("receive stop"))?;
+        Ok(stop)
+    }
+}
+
 pub struct DaemonPorts {
     _node: Node<ipc::Service>,
     state: Publisher<ipc::Service, State, ()>,
     state_notifier: Notifier<ipc::Service>,
     telemetry: Publisher<ipc::Service, TelemetryBatch, ()>,
     server: CommandServer,
-    stop_listener: Listener<ipc::Service>,
     /// The one table of requests handed to the control thread, by token.
     held: HashMap<u64, HeldRequest>,
     next_token: u64,
@@ -109,14 +136,15 @@ impl DaemonPorts {
         gripper: &str,
         cap: Capacity,
         domain: &microgrip_wire::domain::Domain,
-    ) -> Result<Self, PortsError> {
+        fixed_prefix: Option<&str>,
+    ) -> Result<(Self, Wakeups), PortsError> {
         // Quiet by default (the "no config file" warning); IOX2_LOG_LEVEL overrides.
         set_log_level_from_env_or(LogLevel::Error);
         let node_name: NodeName = format!("microgripd-{gripper}")
             .as_str()
             .try_into()
             .map_err(ipc("node name"))?;
-        let config = domain.daemon_config(gripper)?;
+        let config = domain.daemon_config(gripper, fixed_prefix)?;
         let node = NodeBuilder::new()
             .name(&node_name)
             .config(&config)
@@ -200,16 +228,34 @@ impl DaemonPorts {
             .listener_builder()
             .create()
             .map_err(ipc("stop listener"))?;
-        Ok(DaemonPorts {
-            _node: node,
-            state,
-            state_notifier,
-            telemetry,
-            server,
-            stop_listener,
-            held: HashMap::with_capacity(64),
-            next_token: 1,
-        })
+        // Clients notify after each request: the IPC thread sleeps until then (or its interval).
+        let cmd_event = node
+            .service_builder(&name(gripper, Service::Command)?)
+            .event()
+            .max_listeners(1)
+            .max_notifiers(cap.clients)
+            .max_nodes(cap.nodes())
+            .open_or_create_with_attributes(&v)
+            .map_err(ipc("command event service"))?;
+        let command_listener = cmd_event
+            .listener_builder()
+            .create()
+            .map_err(ipc("command listener"))?;
+        Ok((
+            DaemonPorts {
+                _node: node,
+                state,
+                state_notifier,
+                telemetry,
+                server,
+                held: HashMap::with_capacity(64),
+                next_token: 1,
+            },
+            Wakeups {
+                command: command_listener,
+                stop: stop_listener,
+            },
+        ))
     }
 
     pub fn publish_state(&self, s: &State) -> Result<(), IpcError> {
@@ -261,15 +307,6 @@ impl DaemonPorts {
             let reply = f(&req);
             let _ = req.send_copy(reply);
         }
-    }
-
-    /// Whether a stop notification arrived since the last call (drains them all).
-    pub fn stop_requested(&self) -> Result<bool, IpcError> {
-        let mut stop = false;
-        self.stop_listener
-            .try_wait(|e| stop |= e.id.as_value() == STOP_EVENT_ID)
-            .map_err(ipc("receive stop"))?;
-        Ok(stop)
     }
 
     /// Requests waiting for the control loop's acknowledgement.

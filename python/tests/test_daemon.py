@@ -1,0 +1,115 @@
+"""The Python client against a real microgripd on the simulated plant (the binary from
+MICROGRIP_BIN_DIR, as `cargo test --release --workspace` builds it; tests/python.rs runs
+these): a 5 um step and its settled opening, typed rejections, full-rate telemetry into numpy
+without loss, and the wire version refusal."""
+
+import math
+import os
+import subprocess
+import time
+import unittest
+
+import microgrip
+from microgrip import wire
+
+BIN_DIR = os.environ.get("MICROGRIP_BIN_DIR")
+
+
+@unittest.skipUnless(BIN_DIR, "MICROGRIP_BIN_DIR (the directory of microgripd) is not set")
+class AgainstTheDaemon(unittest.TestCase):
+    @classmethod
+    def setUpClass(cls):
+        cls.name = f"py-{os.getpid()}"
+        cls.daemon = subprocess.Popen(
+            [os.path.join(BIN_DIR, "microgripd"), "--name", cls.name, "--allow-non-rt",
+             "--status-interval-s", "60"],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+        )
+        start = time.monotonic()
+        while True:
+            try:
+                cls.g = microgrip.connect(cls.name)
+                return
+            except microgrip.DaemonNotRunning:
+                if cls.daemon.poll() is not None or time.monotonic() - start > 20:
+                    cls.tearDownClass()
+                    raise
+                time.sleep(0.05)
+            except BaseException:
+                # tearDownClass does not run when setUpClass fails: never leave a daemon behind.
+                cls.tearDownClass()
+                raise
+
+    @classmethod
+    def tearDownClass(cls):
+        if cls.daemon.poll() is None:
+            cls.daemon.terminate()
+            try:
+                cls.daemon.wait(10)
+            except subprocess.TimeoutExpired:
+                cls.daemon.kill()
+                cls.daemon.wait()
+
+    def test_a_5_um_step_settles(self):
+        g = self.g
+        g.set_mode(microgrip.Mode.HAC_LAC)
+        g.set_opening_um(100.0)
+        g.wait_settled(0.05, 2.0)
+        ack = g.set_opening_um(95.0)
+        s = g.wait_settled(0.05, 2.0)
+        self.assertLess(abs(s.sample.opening_um - 95.0), 0.05)
+        self.assertGreater(s.sample.tick, ack.effective_tick)
+        self.assertEqual(wire.Mode(s.sample.mode), microgrip.Mode.HAC_LAC)
+        self.assertIsNone(s.sample.fault())
+        self.assertEqual(s.wire_version, wire.WIRE_VERSION)
+
+    def test_bad_commands_are_rejected_with_their_reason(self):
+        g = self.g
+        for call, reason in [
+            (lambda: g.set_opening_um(math.nan), "not-finite"),
+            (lambda: g.set_opening_um(50.0), "out-of-range"),
+            (lambda: g.set_mode(17), "unknown-mode"),
+            (lambda: g.set_opening_um(95.0, speed_um_s=-1.0), "bad-speed"),
+        ]:
+            with self.assertRaises(microgrip.Rejected) as e:
+                call()
+            self.assertEqual(e.exception.reason, reason)
+        # The loop keeps controlling.
+        self.assertIsNone(g.state().sample.fault())
+
+    def test_telemetry_streams_into_numpy_without_loss(self):
+        t = self.g.telemetry()
+        got = []
+        start = time.monotonic()
+        while sum(len(a) for a in got) < 4000 and time.monotonic() - start < 5:
+            got.append(t.read_numpy())
+            time.sleep(0.002)
+        import numpy as np
+
+        a = np.concatenate(got)
+        self.assertGreaterEqual(len(a), 4000)
+        self.assertEqual(t.lost, 0)
+        self.assertTrue((np.diff(a["tick"].astype(np.int64)) == 1).all(), "every tick, in order")
+        self.assertTrue(np.isfinite(a["left"]["measured_um"]).all())
+
+    def test_a_client_of_another_wire_version_is_refused(self):
+        real = wire.WIRE_VERSION
+        try:
+            wire.WIRE_VERSION = 99
+            with self.assertRaises(microgrip.VersionMismatch) as e:
+                microgrip.connect(self.name)
+        finally:
+            wire.WIRE_VERSION = real
+        msg = str(e.exception)
+        self.assertIn(f"version {real}", msg)
+        self.assertIn("version 99", msg)
+        self.assertEqual((e.exception.daemon, e.exception.client), (real, 99))
+
+    def test_no_daemon_is_daemon_not_running(self):
+        with self.assertRaises(microgrip.DaemonNotRunning):
+            microgrip.connect(f"nobody-{os.getpid()}")
+
+
+if __name__ == "__main__":
+    unittest.main()
