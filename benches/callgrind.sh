@@ -44,6 +44,8 @@ declare -A FN=(
     [controller-hac-lac]='*ArmController::step*'
     [controller-rst]='*ArmController::step*'
     [controller-open-loop]='*ArmController::step*'
+    [controller-hac-lac-ff]='*ArmController::step*'
+    [controller-rst-ff]='*ArmController::step*'
     [plant-arm]='*arm_plant_tick*'
     [plant-gripper]='*gripper_plant_tick*'
     [full-tick]='*daemon_tick*'
@@ -54,7 +56,7 @@ declare -A OWN=(
     [comedi-exchange]='ComediBackend|step_cost::comedi_exchange'
 )
 status=0
-for c in controller-hac-lac controller-rst controller-open-loop plant-arm plant-gripper full-tick comedi-exchange comedi-exchange-inclusive; do
+for c in controller-hac-lac controller-rst controller-open-loop controller-hac-lac-ff controller-rst-ff plant-arm plant-gripper full-tick comedi-exchange comedi-exchange-inclusive; do
     run=${c%-inclusive}
     a=$(ir "$run" "$N1" "${FN[$c]}" "${OWN[$c]:-}")
     b=$(ir "$run" "$N2" "${FN[$c]}" "${OWN[$c]:-}")

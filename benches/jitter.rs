@@ -55,6 +55,7 @@ fn main() {
     tick.apply(TickCommand::SetDeflections {
         um: [2.5, 2.5],
         speed_um_s: 0.0,
+        shaping: microgrip_wire::Shaping::Default,
     })
     .expect("setpoint");
     let report = rt::setup_current_thread(cpu, priority);

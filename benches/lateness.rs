@@ -3,7 +3,7 @@
 //! full two-arm HAC/LAC tick on the simulated plant, with a thread draining the samples as the
 //! IPC thread does. Each criterion iteration is one period of the loop; criterion reports the
 //! mean lateness per wake-up with its statistics and plots (target/criterion/lateness/), beside
-//! the tick-cost benches. Two cases: sleep only, and sleep then spin the daemon's 25 us margin.
+//! the tick-cost benches; the bench prints each case's percentiles from the daemon's histogram. Two cases: sleep only, and sleep then spin the daemon's 25 us margin.
 //! `benches/compare_cyclictest.sh` stays the like-for-like comparison with cyclictest.
 //!
 //! cargo bench --bench lateness
@@ -14,6 +14,7 @@ use microgrip_config::Config;
 use microgripd::backend::{self, AnyBackend};
 use microgripd::clock::now_ns;
 use microgripd::control_loop::Pacer;
+use microgripd::histogram::LatencyHistogram;
 use microgripd::rt;
 use microgripd::tick::{Tick, TickCommand};
 use std::cell::Cell;
@@ -81,6 +82,8 @@ struct Period {
     tick: Tick<AnyBackend>,
     pacer: Pacer,
     rt_end: microgripd::rt_link::RtEnd,
+    /// Every wake-up of the current case, for the percentiles criterion does not give.
+    histogram: LatencyHistogram,
 }
 
 impl Period {
@@ -88,6 +91,7 @@ impl Period {
     fn run(&mut self) {
         let (woke, late) = self.pacer.wait();
         LATE_NS.with(|c| c.set(c.get() + late.max(1)));
+        self.histogram.record(late);
         let s = self.tick.step(woke);
         use microgripd::control_loop::TickHooks;
         TickHooks::<AnyBackend>::after_step(&mut self.rt_end, &s);
@@ -110,6 +114,7 @@ fn lateness(c: &mut Criterion<Lateness>) {
     tick.apply(TickCommand::SetDeflections {
         um: [2.5, 2.5],
         speed_um_s: 0.0,
+        shaping: microgrip_wire::Shaping::Default,
     })
     .expect("setpoint");
     let report = rt::setup_current_thread(spec.loop_.cpu, spec.loop_.sched_fifo_priority);
@@ -123,23 +128,39 @@ fn lateness(c: &mut Criterion<Lateness>) {
         tick,
         pacer: Pacer::new(spec.loop_.period_ns, 0),
         rt_end,
+        histogram: LatencyHistogram::default(),
     };
     let mut g = c.benchmark_group("lateness");
-    g.throughput(Throughput::Elements(1));
-    for (name, spin_us) in [("sleep-only", 0i64), ("spin-25us", 25)] {
+    // The budget is lateness, not wall time: criterion's estimate from the warm-up makes it
+    // some 100 000 wake-ups sleeping (~18 us late each) and 20 000-40 000 spinning (~1 us
+    // each, the rare late one weighing most), a few seconds of wall time per case.
+    for (name, spin_us, budget) in [
+        ("sleep-only", 0i64, Duration::from_secs(5)),
+        ("spin-25us", 25, Duration::from_secs(1)),
+    ] {
+        g.measurement_time(budget);
         period.pacer = Pacer::new(spec.loop_.period_ns, spin_us * 1000);
+        period.histogram = LatencyHistogram::default();
         g.bench_function(name, |b| b.iter(|| period.run()));
+        let h = &period.histogram;
+        let us = |ns: u64| ns as f64 / 1e3;
+        println!(
+            "lateness/{name}: {} wake-ups, p50 {:.1} us, p99 {:.1} us, p99.9 {:.1} us, max {:.1} us",
+            h.total(),
+            us(h.quantile_ns(0.5)),
+            us(h.quantile_ns(0.99)),
+            us(h.quantile_ns(0.999)),
+            us(h.max_ns())
+        );
     }
     g.finish();
 }
 
 fn config() -> Criterion<Lateness> {
-    // The budgets are in lateness, not in wall time: 30 ms of lateness is tens of thousands
-    // of wake-ups.
+    // The budgets are in lateness, not in wall time (the group sets each case's).
     Criterion::default()
         .with_measurement(Lateness)
-        .warm_up_time(Duration::from_millis(3))
-        .measurement_time(Duration::from_millis(30))
+        .warm_up_time(Duration::from_millis(20))
         .sample_size(50)
 }
 

@@ -3,7 +3,7 @@
 //! whatever the inliner does elsewhere; callgrind collects only inside the component's own
 //! functions (`--toggle-collect`), and the script divides by the number of calls.
 //!
-//! Usage: step_cost <controller-hac-lac|controller-rst|controller-open-loop|plant-arm|plant-gripper|full-tick|comedi-exchange> N [CONFIG]
+//! Usage: step_cost <controller-hac-lac|controller-rst|controller-open-loop|controller-hac-lac-ff|controller-rst-ff|plant-arm|plant-gripper|full-tick|comedi-exchange> N [CONFIG]
 //! (`comedi-exchange` needs a Comedi config and the device: `benches/callgrind.sh` starts the
 //! emulated card and preloads the interposer.)
 
@@ -63,10 +63,14 @@ fn main() {
     let cfg = Config::embedded_default();
     let mut acc = 0.0;
     match what {
-        "controller-hac-lac" | "controller-rst" | "controller-open-loop" => {
+        "controller-hac-lac"
+        | "controller-rst"
+        | "controller-open-loop"
+        | "controller-hac-lac-ff"
+        | "controller-rst-ff" => {
             let mode = match what {
-                "controller-hac-lac" => Mode::HacLac,
-                "controller-rst" => Mode::Rst,
+                "controller-hac-lac" | "controller-hac-lac-ff" => Mode::HacLac,
+                "controller-rst" | "controller-rst-ff" => Mode::Rst,
                 _ => Mode::OpenLoop,
             };
             // In closed loop on the simulated arm with a +-2 um square-wave reference, so the
@@ -75,6 +79,8 @@ fn main() {
             // real one). Only ArmController::step is collected.
             let mut c = ArmController::new(&cfg.controller.arms[0]).unwrap();
             c.switch_mode(mode, 0.0, 0.0);
+            // The two-degree-of-freedom path (sim.ron designs it; off by default).
+            assert!(c.set_shaping(what.ends_with("-ff"), 0.0, 0.0));
             let mut plant = ArmPlant::new(cfg.sim_plant().unwrap().arms[0]);
             let k_v = cfg.gripper.arms[0].physics.sensor_v_per_um;
             let step: fn(&mut ArmController, f64, f64) -> ArmCommand = ArmController::step;
@@ -112,6 +118,7 @@ fn main() {
             tick.apply(TickCommand::SetDeflections {
                 um: [2.5, 2.5],
                 speed_um_s: 0.0,
+                shaping: microgrip_wire::Shaping::Default,
             })
             .unwrap();
             let f = black_box(daemon_tick as fn(&mut Tick<AnyBackend>, &mut RtEnd) -> f64);

@@ -77,6 +77,7 @@ fn full_tick(c: &mut Criterion) {
     tick.apply(TickCommand::SetDeflections {
         um: [2.5, 2.5],
         speed_um_s: 0.0,
+        shaping: microgrip_wire::Shaping::Default,
     })
     .unwrap();
     let mut k = 0u64;
@@ -92,6 +93,7 @@ fn full_tick(c: &mut Criterion) {
                     command: TickCommand::SetDeflections {
                         um: [d, d],
                         speed_um_s: 0.0,
+                        shaping: microgrip_wire::Shaping::Default,
                     },
                 });
             }

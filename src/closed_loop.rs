@@ -3,9 +3,11 @@
 
 use crate::design::DesignSetup;
 use microgrip_control::analysis::{Response, StepMetrics, step_metrics_from};
-use microgrip_control::arm::{ArmController, ArmControllerParams, Mode};
+use microgrip_control::arm::{ArmController, ArmControllerParams, ArmFeedforwardParams, Mode};
 use microgrip_control::error::DesignError;
-use microgrip_control::runtime::OutputLimits;
+use microgrip_control::feedforward::{BranchModelParams, FeedforwardParams};
+use microgrip_control::loops::runtime_delay_s;
+use microgrip_control::runtime::{OutputLimits, RateLimiter};
 use microgrip_plant_sim::arm::{ArmPlant, ArmPlantParams};
 use microgrip_plant_sim::coleman::ColemanParams;
 
@@ -18,36 +20,176 @@ pub fn simulate_step(
     t_step_s: f64,
     t_end_s: f64,
 ) -> Result<Response, DesignError> {
+    Ok(simulate_case(
+        s,
+        &StepCase {
+            step_um,
+            t_step_s,
+            t_end_s,
+            ..StepCase::new(mode)
+        },
+    )?
+    .response)
+}
+
+/// One simulated step on the full nonlinear arm: the controller (with or without the
+/// feedforward), the plant's truth (perturbed or not), where on the hysteresis loop it starts.
+#[derive(Clone, Debug)]
+pub struct StepCase {
+    pub mode: Mode,
+    /// The feedforward's reference filter t5 (s); None: feedback alone.
+    pub feedforward_t5_s: Option<f64>,
+    /// Compensate the hysteresis branch in the feedforward.
+    pub hysteresis_compensation: bool,
+    /// The least damping of the feedforward's poles (`FeedforwardParams::min_zero_damping`).
+    pub min_zero_damping: f64,
+    /// The plant's static gain and modal frequencies against the controller's model.
+    pub gain_scale: f64,
+    pub frequency_scale: f64,
+    /// Sensor noise (um rms).
+    pub noise_rms_um: f64,
+    /// The slew limit of the command (V/s).
+    pub slew_v_per_s: f64,
+    /// The setpoint's rate limit (um/s, the daemon's `max_speed_um_s`); None: a bare step.
+    pub max_speed_um_s: Option<f64>,
+    /// Before the step, the arm moves to `-pre_move_um`, then back to 0, settling each time:
+    /// the step then starts from another point of the hysteresis loop.
+    pub pre_move_um: f64,
+    pub step_um: f64,
+    pub t_step_s: f64,
+    pub t_end_s: f64,
+}
+
+impl StepCase {
+    /// The design report's step (5 um, feedback alone, the nominal plant, no noise, no slew
+    /// limit to speak of).
+    pub fn new(mode: Mode) -> StepCase {
+        StepCase {
+            mode,
+            feedforward_t5_s: None,
+            hysteresis_compensation: false,
+            min_zero_damping: 0.5,
+            gain_scale: 1.0,
+            frequency_scale: 1.0,
+            noise_rms_um: 0.0,
+            slew_v_per_s: 1.0e6,
+            max_speed_um_s: None,
+            pre_move_um: 0.0,
+            step_um: 5.0,
+            t_step_s: 0.01,
+            t_end_s: 0.08,
+        }
+    }
+}
+
+/// A simulated step and what its command did.
+#[derive(Clone, Debug)]
+pub struct CaseResult {
+    /// From the step's own start (the pre-move is not in it).
+    pub response: Response,
+    /// The reference the feedback tracked and the feedforward voltage, per tick.
+    pub reference_um: Vec<f64>,
+    pub feedforward_v: Vec<f64>,
+    pub command_v: Vec<f64>,
+    pub max_abs_v: f64,
+    pub max_slew_v_per_s: f64,
+    /// Ticks the command spent at a voltage or slew limit.
+    pub limited_ticks: usize,
+}
+
+pub fn simulate_case(s: &DesignSetup, c: &StepCase) -> Result<CaseResult, DesignError> {
     let h = s.tick_s();
     let mut plant_p = ArmPlantParams::paper_default();
     plant_p.tick_s = h;
-    plant_p.dynamics = s.dynamics;
+    plant_p.dynamics = s.dynamics.frequency_scaled(c.frequency_scale);
     plant_p.coleman = ColemanParams::paper(s.coleman);
+    plant_p.gain_scale = c.gain_scale;
+    plant_p.sensor.noise_rms_um = c.noise_rms_um;
     plant_p.creep_gain = 0.0;
     let mut plant = ArmPlant::new(plant_p);
+    let coleman = ColemanParams::paper(s.coleman);
+    let feedforward = c.feedforward_t5_s.map(|t5_s| ArmFeedforwardParams {
+        params: FeedforwardParams {
+            tick_s: h,
+            t5_s,
+            delay_s: runtime_delay_s(h, 1),
+            alpha0_um_v: s.alpha0_um_v,
+            min_zero_damping: c.min_zero_damping,
+            hysteresis: c.hysteresis_compensation.then_some(BranchModelParams {
+                a_um_v: coleman.a_um_v,
+                b_um_v: coleman.b_um_v,
+                alpha_per_v: coleman.alpha_per_v,
+            }),
+        },
+        dynamics: s.dynamics,
+    });
     let mut ctrl = ArmController::new(&ArmControllerParams {
         tick_s: h,
         alpha0_um_v: s.alpha0_um_v,
         ppf: s.ppf,
         hac: s.hac,
         rst: s.rst_design()?,
-        limits: OutputLimits::new(-100.0, 100.0, 1.0e6, h)?,
+        limits: OutputLimits::new(-100.0, 100.0, c.slew_v_per_s, h)?,
         bumpless_fade_s: 0.02,
+        feedforward,
     })?;
-    ctrl.switch_mode(mode, 0.0, 0.0);
-    let n = (t_end_s / h).round() as usize;
-    let mut out = Response {
-        t_s: Vec::with_capacity(n),
-        y: Vec::with_capacity(n),
+    ctrl.switch_mode(c.mode, 0.0, 0.0);
+    ctrl.set_shaping(c.feedforward_t5_s.is_some(), 0.0, 0.0);
+    let mut shaper = match c.max_speed_um_s {
+        Some(v) => Some(RateLimiter::new(0.0, v, h)?),
+        None => None,
     };
+    // The card's one-tick exchange: a tick's command reaches the piezo at the next tick.
+    let mut pending_v = 0.0;
+    let mut run = |r: f64, record: bool, out: &mut CaseResult| {
+        let r = match &mut shaper {
+            Some(s) => s.step(r),
+            None => r,
+        };
+        let y = plant.read().measured_um;
+        plant.write(pending_v / plant_p.amplifier_gain, 0.0);
+        let cmd = ctrl.step(r, y);
+        if record {
+            out.max_abs_v = out.max_abs_v.max(cmd.command_v.abs());
+            out.max_slew_v_per_s = out
+                .max_slew_v_per_s
+                .max((cmd.command_v - pending_v).abs() / h);
+            out.limited_ticks += (cmd.limited != 0.0) as usize;
+            out.reference_um.push(cmd.reference_um);
+            out.feedforward_v.push(cmd.feedforward_v);
+            out.command_v.push(cmd.command_v);
+        }
+        pending_v = cmd.command_v;
+        y
+    };
+    let n = (c.t_end_s / h).round() as usize;
+    let mut out = CaseResult {
+        response: Response {
+            t_s: Vec::with_capacity(n),
+            y: Vec::with_capacity(n),
+        },
+        reference_um: Vec::with_capacity(n),
+        feedforward_v: Vec::with_capacity(n),
+        command_v: Vec::with_capacity(n),
+        max_abs_v: 0.0,
+        max_slew_v_per_s: 0.0,
+        limited_ticks: 0,
+    };
+    if c.pre_move_um != 0.0 {
+        let settle = (0.05 / h) as usize;
+        for _ in 0..settle {
+            run(-c.pre_move_um, false, &mut out);
+        }
+        for _ in 0..settle {
+            run(0.0, false, &mut out);
+        }
+    }
     for k in 0..n {
         let t = k as f64 * h;
-        let y = plant.read().measured_um;
-        let r = if t >= t_step_s { step_um } else { 0.0 };
-        let u = ctrl.step(r, y).command_v;
-        plant.write(u / plant_p.amplifier_gain, 0.0);
-        out.t_s.push(t);
-        out.y.push(y);
+        let r = if t >= c.t_step_s { c.step_um } else { 0.0 };
+        let y = run(r, true, &mut out);
+        out.response.t_s.push(t);
+        out.response.y.push(y);
     }
     Ok(out)
 }
@@ -63,4 +205,105 @@ pub fn metrics(r: &Response, t_step_s: f64) -> StepMetrics {
         y: r.y[i0..].to_vec(),
     };
     step_metrics_from(&after, r.y[i0.saturating_sub(1)], final_value, t_step_s)
+}
+
+/// One case of the design report's feedforward table.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct FeedforwardCaseReport {
+    pub mode: String,
+    /// "nominal", "gain +5 %", ..., "after -3 um", "after +3 um".
+    pub case: String,
+    pub feedforward: bool,
+    pub gain_scale: f64,
+    pub frequency_scale: f64,
+    /// The arm's excursion before the step (um; 0: the step starts from rest).
+    pub pre_move_um: f64,
+    /// Settling into +-5 % of the step around the setpoint, after the step (ms).
+    pub t5_ms: Option<f64>,
+    pub overshoot_pct: f64,
+    pub max_abs_v: f64,
+    pub max_slew_v_per_s: f64,
+    pub limited_ticks: usize,
+}
+
+/// The perturbations of issue #11: the nominal plant, its gain and modal frequencies off,
+/// and two other starting points on the hysteresis loop (after an excursion below, after one
+/// above).
+pub const FEEDFORWARD_CASES: [(&str, f64, f64, f64); 11] = [
+    ("nominal", 1.0, 1.0, 0.0),
+    ("gain +5 %", 1.05, 1.0, 0.0),
+    ("gain -5 %", 0.95, 1.0, 0.0),
+    ("modes +5 %", 1.0, 1.05, 0.0),
+    ("modes -5 %", 1.0, 0.95, 0.0),
+    ("gain +10 %", 1.10, 1.0, 0.0),
+    ("gain -10 %", 0.90, 1.0, 0.0),
+    ("after -3 um", 1.0, 1.0, 3.0),
+    ("after +3 um", 1.0, 1.0, -3.0),
+    // Feedback alone, for comparison.
+    ("nominal", 1.0, 1.0, 0.0),
+    ("gain +10 %", 1.10, 1.0, 0.0),
+];
+
+/// A 2.5 um step of one arm (a 5 um opening) with the daemon's defaults around it: sensor
+/// noise, the slew limit of `sim.ron`, the setpoint's rate limit, the card's one-tick delay.
+pub fn daemon_like_step(s: &DesignSetup, mode: Mode, feedforward: bool) -> StepCase {
+    StepCase {
+        feedforward_t5_s: feedforward.then_some(s.feedforward_t5_s),
+        hysteresis_compensation: true,
+        min_zero_damping: s.feedforward_min_zero_damping,
+        noise_rms_um: 0.002,
+        slew_v_per_s: 50_000.0,
+        max_speed_um_s: Some(10_000.0),
+        step_um: 2.5,
+        t_step_s: 0.01,
+        t_end_s: 0.06,
+        ..StepCase::new(mode)
+    }
+}
+
+/// Settling time (ms) into +-5 % of the step around the setpoint `target`, from `t_step_s`.
+pub fn t5_around_ms(r: &Response, t_step_s: f64, start: f64, target: f64) -> Option<f64> {
+    let band = 0.05 * (target - start).abs();
+    let i0 = r.t_s.iter().position(|&t| t >= t_step_s)?;
+    match (i0..r.y.len())
+        .rev()
+        .find(|&k| (r.y[k] - target).abs() > band)
+    {
+        None => Some(0.0),
+        Some(k) if k + 1 < r.y.len() => Some((r.t_s[k + 1] - t_step_s) * 1e3),
+        Some(_) => None,
+    }
+}
+
+pub fn feedforward_cases(s: &DesignSetup) -> Result<Vec<FeedforwardCaseReport>, DesignError> {
+    let mut out = Vec::new();
+    for mode in [Mode::HacLac, Mode::Rst] {
+        for (i, (case, gain_scale, frequency_scale, pre_move_um)) in
+            FEEDFORWARD_CASES.iter().enumerate()
+        {
+            let feedforward = i < 9;
+            let c = StepCase {
+                gain_scale: *gain_scale,
+                frequency_scale: *frequency_scale,
+                pre_move_um: *pre_move_um,
+                ..daemon_like_step(s, mode, feedforward)
+            };
+            let r = simulate_case(s, &c)?;
+            let peak = r.response.y.iter().copied().fold(f64::MIN, f64::max);
+            out.push(FeedforwardCaseReport {
+                mode: mode.name().to_string(),
+                case: case.to_string(),
+                feedforward,
+                gain_scale: *gain_scale,
+                frequency_scale: *frequency_scale,
+                pre_move_um: *pre_move_um,
+                t5_ms: t5_around_ms(&r.response, c.t_step_s, 0.0, c.step_um),
+                overshoot_pct: ((peak - c.step_um) / c.step_um * 100.0).max(0.0),
+                max_abs_v: r.max_abs_v,
+                max_slew_v_per_s: r.max_slew_v_per_s,
+                limited_ticks: r.limited_ticks,
+            });
+        }
+    }
+    Ok(out)
 }

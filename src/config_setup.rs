@@ -28,6 +28,8 @@ pub fn from_spec(c: &Spec) -> DesignSetup {
         rst_tc_s: k.rst.tc_ms * 1e-3,
         rst_tf_s: k.rst.tf_ms * 1e-3,
         rate_hz: c.loop_.rate_hz as f64,
+        feedforward_t5_s: k.feedforward.map_or(2.5e-3, |f| f.t5_ms * 1e-3),
+        feedforward_min_zero_damping: k.feedforward.map_or(0.03, |f| f.min_zero_damping),
     }
 }
 

@@ -33,6 +33,9 @@ pub struct DesignSetup {
     pub rst_tc_s: f64,
     pub rst_tf_s: f64,
     pub rate_hz: f64,
+    /// The feedforward's trajectory t5 (s) and its inverse's damping floor.
+    pub feedforward_t5_s: f64,
+    pub feedforward_min_zero_damping: f64,
 }
 
 impl Default for DesignSetup {
@@ -48,6 +51,8 @@ impl Default for DesignSetup {
             rst_tc_s: paper::RST_TC_S,
             rst_tf_s: 1.0e3,
             rate_hz: paper::SAMPLE_RATE_HZ,
+            feedforward_t5_s: 2.5e-3,
+            feedforward_min_zero_damping: 0.03,
         }
     }
 }
@@ -195,6 +200,9 @@ pub struct Report {
     pub rst: RstReport,
     pub discrete: DiscreteReport,
     pub hysteresis: Quadrilateral,
+    /// 5 um opening steps (2.5 um per arm) with and without the feedforward, on the nominal
+    /// and the perturbed nonlinear plant (`closed_loop::feedforward_cases`).
+    pub feedforward: Vec<crate::closed_loop::FeedforwardCaseReport>,
     pub paper: PublishedReport,
 }
 
@@ -430,6 +438,7 @@ pub fn report(s: &DesignSetup) -> Result<Report, DesignError> {
         rst: rst_continuous(s, &rst)?,
         discrete: discrete_report(s, &rst)?,
         hysteresis: identify_static(ColemanParams::paper(s.coleman), 100.0, 0.5),
+        feedforward: crate::closed_loop::feedforward_cases(s)?,
         paper: PublishedReport {
             hac_lac_gain_margin_db: paper::published::HAC_LAC_GAIN_MARGIN_DB,
             hac_lac_phase_margin_deg: paper::published::HAC_LAC_PHASE_MARGIN_DEG,

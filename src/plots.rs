@@ -1,6 +1,6 @@
 //! `microgrip-design plot --out DIR`: the paper's figures, computed from this code.
 
-use crate::closed_loop::simulate_step;
+use crate::closed_loop::{StepCase, daemon_like_step, simulate_case, simulate_step};
 use crate::design::{DesignSetup, hac_lac_loop};
 use crate::hysteresis::{fit_quadrilateral, stationary_loop};
 use crate::svg::{Plot, Series};
@@ -161,6 +161,47 @@ fn steps(s: &DesignSetup) -> Result<Plot, String> {
     })
 }
 
+/// 5 um opening steps with the feedforward beside feedback alone, nominal and perturbed
+/// (issue #11; next to Figs. 18 and 20).
+fn feedforward_steps(s: &DesignSetup) -> Result<Plot, String> {
+    let mut series = Vec::new();
+    for mode in [Mode::HacLac, Mode::Rst] {
+        for (name, ff, gain, freq) in [
+            ("feedback only", false, 1.0, 1.0),
+            ("feedforward", true, 1.0, 1.0),
+            ("feedforward, gain +10 %", true, 1.1, 1.0),
+            ("feedforward, modes -5 %", true, 1.0, 0.95),
+        ] {
+            let c = StepCase {
+                gain_scale: gain,
+                frequency_scale: freq,
+                ..daemon_like_step(s, mode, ff)
+            };
+            let r = simulate_case(s, &c).map_err(|e| e.to_string())?;
+            series.push(Series {
+                name: format!("{} {name}", mode.name()),
+                points: r
+                    .response
+                    .t_s
+                    .iter()
+                    .zip(&r.response.y)
+                    .step_by(2)
+                    .map(|(t, y)| ((t - c.t_step_s) * 1e3, *y))
+                    .filter(|(t, _)| *t >= -2.0 && *t <= 25.0)
+                    .collect(),
+                markers: false,
+            });
+        }
+    }
+    Ok(Plot {
+        title: "2.5 um per arm (5 um opening): feedforward vs feedback alone".into(),
+        x_label: "t after the step (ms)".into(),
+        y_label: "measured deflection (um)".into(),
+        log_x: false,
+        series,
+    })
+}
+
 /// The stationary 0.5 Hz +-100 V loop and its quadrilateral (Fig. 12).
 fn hysteresis(s: &DesignSetup) -> Plot {
     let (u, d, periods) = stationary_loop(ColemanParams::paper(s.coleman), 100.0, 4000, 1e-9, 2000);
@@ -199,6 +240,7 @@ pub fn write_all(s: &DesignSetup, dir: &Path) -> Result<(), String> {
         ("bode_phase.svg", phase),
         ("ppf_root_locus.svg", locus(s)),
         ("steps.svg", steps(s)?),
+        ("feedforward_steps.svg", feedforward_steps(s)?),
         ("hysteresis.svg", hysteresis(s)),
     ];
     for (name, plot) in figures {

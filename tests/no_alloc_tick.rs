@@ -42,6 +42,12 @@ fn allocations_over(ticks: u64) -> (usize, u64, u64) {
                 TickCommand::SetDeflections {
                     um: [d, d],
                     speed_um_s: 0.0,
+                    // Every other motion through the feedforward (sim.ron designs it).
+                    shaping: if token % 2 == 0 {
+                        microgrip_wire::Shaping::On
+                    } else {
+                        microgrip_wire::Shaping::Off
+                    },
                 }
             };
             let _ = ipc_end.commands.push(LinkCommand { token, command });

@@ -135,7 +135,7 @@ fn soak_under_command_flood_with_a_killed_client() {
             "replies that did not match the command: {err}"
         );
         assert_eq!(n("timeouts"), 0, "unanswered requests");
-        assert_eq!(n("errors"), 0);
+        assert_eq!(n("errors"), 0, "a client lost the daemon: {err}");
         assert_eq!(
             n("sent"),
             n("accepted") + n("rejected_as_expected"),

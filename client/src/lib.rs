@@ -179,10 +179,24 @@ impl Gripper {
         opening_um: f64,
         speed_um_s: f64,
     ) -> Result<Ack, ClientError> {
+        self.move_opening_shaped_um(opening_um, speed_um_s, Shaping::Default)
+    }
+
+    /// Like [`Gripper::move_opening_um`], choosing the two-degree-of-freedom path for this
+    /// motion: `On` (the planned trajectory and the feedforward; rejected with `BadShaping`
+    /// when the daemon's config has none), `Off` (feedback alone) or `Default` (the mode's
+    /// configured default). The choice holds until the next motion command or mode switch.
+    pub fn move_opening_shaped_um(
+        &mut self,
+        opening_um: f64,
+        speed_um_s: f64,
+        shaping: Shaping,
+    ) -> Result<Ack, ClientError> {
         self.command(Command {
             kind: CommandKind::SetOpening.code(),
             opening_um,
             speed_um_s,
+            shaping: shaping.code(),
             ..Command::default()
         })
     }

@@ -13,9 +13,12 @@ use microgrip_wire::{Command, CommandKind, Reason, Shaping};
 pub enum ValidCommand {
     /// Deflection setpoints per arm, inside the stroke, and the reference speed (um/s, finite,
     /// within the configured maximum; 0 = the maximum).
+    /// `shaping`: the feedforward for this motion (`Default`: the mode's configured default;
+    /// `On` only when the config has a feedforward).
     SetDeflections {
         um: [f64; 2],
         speed_um_s: f64,
+        shaping: Shaping,
     },
     SetMode(Mode),
     Stop,
@@ -27,6 +30,8 @@ pub enum ValidCommand {
 pub struct CommandLimits {
     pub gripper: GripperSpec,
     pub max_speed_um_s: f64,
+    /// The config has a feedforward path (`controller.feedforward`).
+    pub feedforward: bool,
 }
 
 impl CommandLimits {
@@ -34,6 +39,7 @@ impl CommandLimits {
         CommandLimits {
             gripper: s.gripper,
             max_speed_um_s: s.controller.max_speed_um_s,
+            feedforward: s.controller.arms[0].feedforward.is_some(),
         }
     }
 }
@@ -60,8 +66,9 @@ pub fn validate(c: &Command, p: &CommandLimits) -> Result<ValidCommand, Reason> 
         Ok(um)
     };
     let shaping = |code: u8| match Shaping::from_code(code) {
-        // The two-degree-of-freedom path is not available in this build.
-        Some(Shaping::Default) | Some(Shaping::Off) => Ok(()),
+        Some(s @ (Shaping::Default | Shaping::Off)) => Ok(s),
+        // The two-degree-of-freedom path exists only where the config designed it.
+        Some(Shaping::On) if p.feedforward => Ok(Shaping::On),
         _ => Err(Reason::BadShaping),
     };
     match CommandKind::from_code(c.kind) {
@@ -71,14 +78,22 @@ pub fn validate(c: &Command, p: &CommandLimits) -> Result<ValidCommand, Reason> 
             }
             let um = in_stroke(p.gripper.deflections_for(c.opening_um))?;
             let speed_um_s = speed(c.speed_um_s)?;
-            shaping(c.shaping)?;
-            Ok(ValidCommand::SetDeflections { um, speed_um_s })
+            let shaping = shaping(c.shaping)?;
+            Ok(ValidCommand::SetDeflections {
+                um,
+                speed_um_s,
+                shaping,
+            })
         }
         Some(CommandKind::SetDeflections) => {
             let um = in_stroke([c.left_um, c.right_um])?;
             let speed_um_s = speed(c.speed_um_s)?;
-            shaping(c.shaping)?;
-            Ok(ValidCommand::SetDeflections { um, speed_um_s })
+            let shaping = shaping(c.shaping)?;
+            Ok(ValidCommand::SetDeflections {
+                um,
+                speed_um_s,
+                shaping,
+            })
         }
         Some(CommandKind::SetMode) => Mode::from_code(c.mode)
             .map(ValidCommand::SetMode)
@@ -115,7 +130,8 @@ mod tests {
             validate(&c, &limits()),
             Ok(ValidCommand::SetDeflections {
                 um: [2.5, 2.5],
-                speed_um_s: 0.0
+                speed_um_s: 0.0,
+                shaping: Shaping::Default,
             })
         );
     }

@@ -134,6 +134,37 @@ pub struct ControllerConfig {
     pub rst: RstConfig,
     pub max_speed_um_s: f64,
     pub bumpless_fade_ms: f64,
+    /// The two-degree-of-freedom path (`control/src/feedforward.rs`): `None` (the default,
+    /// so that older configs still read), or `Some((..))`.
+    #[serde(default)]
+    pub feedforward: Option<FeedforwardConfig>,
+}
+
+/// A reference trajectory and an approximate inverse of the plant beside the unchanged loops.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FeedforwardConfig {
+    /// The trajectory's 5 % settling time (a sixth-order binomial filter).
+    pub t5_ms: f64,
+    /// The least damping ratio of the inverse's poles (the plant's antiresonance).
+    pub min_zero_damping: f64,
+    /// The hysteresis the feedforward compensates: `None`, or `Coleman(..)` (eq. 6 in piezo
+    /// volts).
+    pub hysteresis: HysteresisCompensationConfig,
+    /// Whether a motion command with the default shaping goes through the feedforward, per
+    /// mode (a command's `shaping: on/off` overrides it).
+    pub hac_lac: bool,
+    pub rst: bool,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub enum HysteresisCompensationConfig {
+    None,
+    Coleman {
+        a_um_v: f64,
+        b_um_v: f64,
+        alpha_per_v: f64,
+    },
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]

@@ -3,9 +3,12 @@
 
 use crate::schema::*;
 use core::fmt;
-use microgrip_control::arm::{ArmControllerParams, Mode};
+use microgrip_control::arm::{ArmControllerParams, ArmFeedforwardParams, Mode};
 use microgrip_control::bezout::{RstDesign, design_rst};
 use microgrip_control::check::{Checker, FieldError, quote, short};
+use microgrip_control::feedforward::{
+    BranchModelParams, Feedforward, FeedforwardParams, InvertedPlant,
+};
 use microgrip_control::loops;
 use microgrip_control::models::{Dynamics, HacParams, PpfParams, plant_tf};
 use microgrip_control::runtime::OutputLimits;
@@ -171,6 +174,25 @@ pub struct ControllerSpec {
     pub rst: RstDesign,
     pub arms: [ArmControllerParams; 2],
     pub max_speed_um_s: f64,
+    /// The modes whose motion commands go through the feedforward by default.
+    pub shaping_default: ShapingDefault,
+}
+
+/// Per mode: does a motion command with the default shaping use the feedforward?
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct ShapingDefault {
+    pub hac_lac: bool,
+    pub rst: bool,
+}
+
+impl ShapingDefault {
+    pub fn for_mode(&self, m: Mode) -> bool {
+        match m {
+            Mode::HacLac => self.hac_lac,
+            Mode::Rst => self.rst,
+            _ => false,
+        }
+    }
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -423,6 +445,16 @@ fn controller(
             ));
         }
     }
+    let feedforward = match &k.feedforward {
+        None => None,
+        Some(f) => Some(feedforward(
+            &c.sub("feedforward"),
+            f,
+            k.alpha0_um_v,
+            &dynamics,
+            tick_s,
+        )?),
+    };
     let arm_params = |i: usize| ArmControllerParams {
         tick_s,
         alpha0_um_v: k.alpha0_um_v,
@@ -431,6 +463,7 @@ fn controller(
         rst: rst.clone(),
         limits: gripper.arms[i].limits,
         bumpless_fade_s: k.bumpless_fade_ms * 1e-3,
+        feedforward: feedforward.as_ref().map(|f| f.arm.clone()),
     };
     Ok(ControllerSpec {
         start_mode,
@@ -442,6 +475,67 @@ fn controller(
         arms: [arm_params(0), arm_params(1)],
         rst,
         max_speed_um_s: k.max_speed_um_s,
+        shaping_default: feedforward.map(|f| f.default_on).unwrap_or_default(),
+    })
+}
+
+/// A validated feedforward: the arms' parameters and the modes that shape by default.
+struct FeedforwardSpec {
+    arm: ArmFeedforwardParams,
+    default_on: ShapingDefault,
+}
+
+fn feedforward(
+    c: &Checker,
+    f: &FeedforwardConfig,
+    alpha0_um_v: f64,
+    dynamics: &Dynamics,
+    tick_s: f64,
+) -> Result<FeedforwardSpec, FieldError> {
+    c.range("t5_ms", f.t5_ms, 0.5, 100.0, "ms")?;
+    c.range("min_zero_damping", f.min_zero_damping, 0.0, 0.99, "")?;
+    let hysteresis = match f.hysteresis {
+        HysteresisCompensationConfig::None => None,
+        HysteresisCompensationConfig::Coleman {
+            a_um_v,
+            b_um_v,
+            alpha_per_v,
+        } => {
+            let h = c.sub("hysteresis");
+            h.range("a_um_v", a_um_v, 1e-3, 100.0, "um/V")?;
+            h.range("b_um_v", b_um_v, 1e-4, 10.0, "um/V")?;
+            h.range("alpha_per_v", alpha_per_v, 1e-7, 1.0, "1/V")?;
+            Some(BranchModelParams {
+                a_um_v,
+                b_um_v,
+                alpha_per_v,
+            })
+        }
+    };
+    let arm = ArmFeedforwardParams {
+        params: FeedforwardParams {
+            tick_s,
+            t5_s: f.t5_ms * 1e-3,
+            delay_s: loops::runtime_delay_s(tick_s, 1),
+            alpha0_um_v,
+            min_zero_damping: f.min_zero_damping,
+            hysteresis,
+        },
+        dynamics: *dynamics,
+    };
+    // Designed once here, so that a config whose feedforward cannot be built (a trajectory too
+    // fast for the tick, a non-minimum-phase model) fails before the daemon starts.
+    Feedforward::new(
+        &arm.params,
+        &InvertedPlant::bare(alpha0_um_v, dynamics).map_err(|e| c.err("t5_ms", e.to_string()))?,
+    )
+    .map_err(|e| c.err("t5_ms", e.to_string()))?;
+    Ok(FeedforwardSpec {
+        arm,
+        default_on: ShapingDefault {
+            hac_lac: f.hac_lac,
+            rst: f.rst,
+        },
     })
 }
 

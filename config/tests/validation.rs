@@ -73,6 +73,22 @@ fn the_paper_values_in_sim_ron_are_those_of_paper_rs() {
         panic!("sim")
     };
     assert_eq!(p.arms[0].dynamics, Dynamics::paper(PlantVariant::Modal));
+    // The feedforward's hysteresis model: eq (6) with alpha per piezo volt (the x50 reading,
+    // docs/paper-conventions.md).
+    let h = c.controller.arms[0]
+        .feedforward
+        .as_ref()
+        .and_then(|f| f.params.hysteresis)
+        .expect("sim.ron compensates the hysteresis");
+    assert_eq!(
+        (h.a_um_v, h.b_um_v),
+        (paper::COLEMAN_A_UM_V, paper::COLEMAN_B_UM_V),
+        "eq (6)"
+    );
+    assert!(
+        (h.alpha_per_v - paper::COLEMAN_ALPHA_PER_V / paper::AMPLIFIER_GAIN).abs() < 1e-18,
+        "eq (6)"
+    );
 }
 
 #[test]
@@ -145,6 +161,17 @@ fn out_of_range_values_name_field_and_unit() {
             "dynamics: Paper(\"modal\"),\n            coleman",
             "dynamics: Paper(\"modall\"),\n            coleman",
             "backend.Sim.plant.dynamics",
+        ),
+        ("t5_ms: 2.5,", "t5_ms: 0.2,", "controller.feedforward.t5_ms"),
+        (
+            "min_zero_damping: 0.03,",
+            "min_zero_damping: 1.5,",
+            "controller.feedforward.min_zero_damping",
+        ),
+        (
+            "b_um_v: 0.0635,",
+            "b_um_v: -0.0635,",
+            "controller.feedforward.hysteresis.b_um_v",
         ),
         (
             "coleman: \"default\",",

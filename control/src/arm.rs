@@ -3,7 +3,8 @@
 
 use crate::bezout::RstDesign;
 use crate::error::{DesignError, require_positive};
-use crate::models::{HacParams, PpfParams};
+use crate::feedforward::{BranchModel, Feedforward, FeedforwardParams, InvertedPlant};
+use crate::models::{Dynamics, HacParams, PpfParams};
 use crate::runtime::{Hac, OutputLimits, Ppf, Rst};
 
 pub use microgrip_wire::Mode;
@@ -21,6 +22,16 @@ pub struct ArmControllerParams {
     /// Time constant with which the bumpless offset of the modes without integral action
     /// (open loop, PPF) fades out (s).
     pub bumpless_fade_s: f64,
+    /// The two-degree-of-freedom path (None: the modes track with their feedback alone).
+    pub feedforward: Option<ArmFeedforwardParams>,
+}
+
+/// The feedforward of HAC/LAC and RST (`feedforward.rs`), on the design model.
+#[derive(Clone, Debug)]
+pub struct ArmFeedforwardParams {
+    pub params: FeedforwardParams,
+    /// The controllers' design model of D(s) (the feedforward inverts it).
+    pub dynamics: Dynamics,
 }
 
 /// The command of one tick.
@@ -30,7 +41,40 @@ pub struct ArmCommand {
     pub command_v: f64,
     /// +1 limited high, -1 limited low, 0 free.
     pub limited: f64,
+    /// The reference the feedback tracked (um): the input, or the planned trajectory when
+    /// shaped.
+    pub reference_um: f64,
+    /// The feedforward part of the command before the limits (V; 0 when not shaped).
+    pub feedforward_v: f64,
+    /// True when the two-degree-of-freedom path shaped this tick.
+    pub shaped: bool,
 }
+
+/// The two-degree-of-freedom path of one arm: a feedforward per mode that has one, the RST
+/// acting on the error (T = R: the reference path is the feedforward's), and the hysteresis
+/// branch of the applied command.
+#[derive(Clone, Debug)]
+struct TwoDof {
+    /// The inverse of the bare plant behind the reference filter: the voltage the piezo
+    /// needs to follow the trajectory, whatever the loop.
+    feedforward: Feedforward,
+    /// The PPF's own response to the trajectory (HAC/LAC): subtracted from the feedforward
+    /// so that the positive feedback acts on the tracking error only, and the whole voltage
+    /// the piezo needs comes through the hysteresis-compensated inverse.
+    ppf_on_reference: Ppf,
+    /// Its output when the trajectory started (only its change since counts).
+    ppf_on_reference_start_v: f64,
+    rst_on_error: Rst,
+    branch: Option<BranchModel>,
+    /// The feedback's part of the command through a first-order low-pass (V), and the
+    /// low-pass's coefficient per tick.
+    feedback_smoothed_v: f64,
+    smoothing: f64,
+}
+
+/// Corner of the low-pass through which the feedback's part of the command reaches the
+/// hysteresis model (rad/s): below the modes and the PPF, above the HAC's crossover.
+pub const BRANCH_SMOOTHING_RAD_S: f64 = 500.0;
 
 #[derive(Clone, Debug)]
 pub struct ArmController {
@@ -46,6 +90,8 @@ pub struct ArmController {
     off_step_v: f64,
     last_v: f64,
     limited: f64,
+    two_dof: Option<Box<TwoDof>>,
+    shaping: bool,
 }
 
 impl ArmController {
@@ -62,6 +108,27 @@ impl ArmController {
                 reason: "g * alpha0 must be < 1 (static stability of the positive feedback)",
             });
         }
+        let two_dof = match &p.feedforward {
+            None => None,
+            Some(f) => {
+                let error_design = RstDesign {
+                    t: p.rst.r.clone(),
+                    ..p.rst.clone()
+                };
+                Some(Box::new(TwoDof {
+                    feedforward: Feedforward::new(
+                        &f.params,
+                        &InvertedPlant::bare(p.alpha0_um_v, &f.dynamics)?,
+                    )?,
+                    ppf_on_reference: Ppf::new(&p.ppf, p.tick_s)?,
+                    ppf_on_reference_start_v: 0.0,
+                    rst_on_error: Rst::new(&error_design, p.tick_s)?,
+                    branch: f.params.hysteresis.map(BranchModel::new).transpose()?,
+                    feedback_smoothed_v: 0.0,
+                    smoothing: 1.0 - (-BRANCH_SMOOTHING_RAD_S * p.tick_s).exp(),
+                }))
+            }
+        };
         Ok(ArmController {
             mode: Mode::Off,
             ppf,
@@ -76,7 +143,33 @@ impl ArmController {
             off_step_v: p.limits.max_step_v,
             last_v: 0.0,
             limited: 0.0,
+            two_dof,
+            shaping: false,
         })
+    }
+
+    /// True when this controller has a feedforward path (`feedforward` was configured).
+    pub fn has_feedforward(&self) -> bool {
+        self.two_dof.is_some()
+    }
+
+    /// True when the present mode tracks through the feedforward path.
+    pub fn is_shaped(&self) -> bool {
+        self.shaping && matches!(self.mode, Mode::HacLac | Mode::Rst) && self.two_dof.is_some()
+    }
+
+    /// Turns the two-degree-of-freedom path on or off, bumplessly (the feedback takes over the
+    /// present command, the trajectory starts at rest at `r_um`). Without a feedforward path,
+    /// on is refused (false).
+    pub fn set_shaping(&mut self, on: bool, r_um: f64, y_um: f64) -> bool {
+        if on && self.two_dof.is_none() {
+            return false;
+        }
+        if on != self.shaping {
+            self.shaping = on;
+            self.switch_mode(self.mode, r_um, y_um);
+        }
+        true
     }
 
     pub fn mode(&self) -> Mode {
@@ -91,9 +184,59 @@ impl ArmController {
         &self.limits
     }
 
-    /// One tick: reference `r_um` (already shaped), measurement `y_um`.
+    /// One tick: reference `r_um` (already rate-limited), measurement `y_um`.
     #[inline]
     pub fn step(&mut self, r_um: f64, y_um: f64) -> ArmCommand {
+        let shaped = self.is_shaped();
+        let out = if shaped {
+            self.step_shaped(r_um, y_um)
+        } else {
+            self.step_feedback(r_um, y_um)
+        };
+        if let Some(t) = &mut self.two_dof
+            && let Some(b) = &mut t.branch
+        {
+            // The branch the piezo is on, from the command applied, in every mode: the
+            // feedforward as it is, the feedback's part smoothed. A piezo with return-point
+            // memory wipes out the small closed loops that noise and ringing draw on the
+            // command; a bare Coleman model fed with them would ratchet instead.
+            t.feedback_smoothed_v +=
+                t.smoothing * (out.command_v - out.feedforward_v - t.feedback_smoothed_v);
+            b.update(out.feedforward_v + t.feedback_smoothed_v);
+        }
+        out
+    }
+
+    /// HAC/LAC or RST behind the feedforward: the feedback tracks the delayed trajectory and
+    /// the feedforward voltage is added outside the loop.
+    #[inline]
+    fn step_shaped(&mut self, r_um: f64, y_um: f64) -> ArmCommand {
+        let t = self.two_dof.as_mut().expect("is_shaped checked it");
+        let mut f = t.feedforward.step(r_um, t.branch.as_ref());
+        let raw = if self.mode == Mode::HacLac {
+            f.command_v -= t.ppf_on_reference.step(f.reference_um) - t.ppf_on_reference_start_v;
+            let k = self.ppf.step(y_um);
+            k + self.hac.step(f.reference_um - y_um, self.limited) + f.command_v
+        } else {
+            t.rst_on_error.output(f.reference_um, y_um) + f.command_v
+        };
+        let (u, limited) = self.limits.apply(raw, self.last_v);
+        if self.mode == Mode::Rst && limited == 0.0 {
+            t.rst_on_error.advance(f.reference_um, y_um);
+        }
+        self.last_v = u;
+        self.limited = limited;
+        ArmCommand {
+            command_v: u,
+            limited,
+            reference_um: f.reference_um,
+            feedforward_v: f.command_v,
+            shaped: true,
+        }
+    }
+
+    #[inline]
+    fn step_feedback(&mut self, r_um: f64, y_um: f64) -> ArmCommand {
         self.bias_v *= self.bias_decay;
         let raw = match self.mode {
             Mode::Off => {
@@ -117,6 +260,9 @@ impl ArmController {
         ArmCommand {
             command_v: u,
             limited,
+            reference_um: r_um,
+            feedforward_v: 0.0,
+            shaped: false,
         }
     }
 
@@ -138,6 +284,14 @@ impl ArmController {
             }
             Mode::Rst => self.rst.start_from(y_um, u),
         }
+        if let Some(t) = &mut self.two_dof {
+            // The trajectory starts at rest where the reference is; the feedback holds the
+            // present command, the feedforward adds only what moves from here.
+            t.feedforward.start_at(r_um);
+            t.ppf_on_reference.settle_at(r_um);
+            t.ppf_on_reference_start_v = t.ppf_on_reference.dc_gain() * r_um;
+            t.rst_on_error.start_from(y_um, u);
+        }
         self.mode = mode;
     }
 
@@ -157,6 +311,7 @@ impl ArmController {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::arm::ArmFeedforwardParams;
     use crate::bezout::design_rst;
     use crate::models::{PlantVariant, plant_tf};
     use crate::paper;
@@ -172,6 +327,7 @@ mod tests {
             rst,
             limits: OutputLimits::new(-100.0, 100.0, 2e5, 1.0 / paper::SAMPLE_RATE_HZ).unwrap(),
             bumpless_fade_s: 0.02,
+            feedforward: None,
         }
     }
 
@@ -204,11 +360,87 @@ mod tests {
         assert!(prev.abs() < 1e-9, "{prev}");
     }
 
+    fn with_feedforward() -> ArmControllerParams {
+        use crate::feedforward::{BranchModelParams, FeedforwardParams};
+        let tick_s = 1.0 / paper::SAMPLE_RATE_HZ;
+        ArmControllerParams {
+            feedforward: Some(ArmFeedforwardParams {
+                params: FeedforwardParams {
+                    tick_s,
+                    t5_s: 2.5e-3,
+                    delay_s: 1.5 * tick_s,
+                    alpha0_um_v: paper::ALPHA0_UM_V,
+                    min_zero_damping: 0.03,
+                    hysteresis: Some(BranchModelParams {
+                        a_um_v: paper::COLEMAN_A_UM_V,
+                        b_um_v: paper::COLEMAN_B_UM_V,
+                        alpha_per_v: paper::COLEMAN_ALPHA_PER_V / paper::AMPLIFIER_GAIN,
+                    }),
+                },
+                dynamics: PlantVariant::Modal.into(),
+            }),
+            ..params()
+        }
+    }
+
+    /// The feedforward is outside the loop: at a constant reference, the controller's answer
+    /// to whatever the measurement does is the same with and without it, in both modes that
+    /// have one (so the loop's transfer functions and margins are those of the design).
+    #[test]
+    fn the_loop_answers_the_measurement_alike_with_and_without_the_feedforward() {
+        for mode in [Mode::HacLac, Mode::Rst] {
+            let mut plain = ArmController::new(&with_feedforward()).unwrap();
+            let mut shaped = ArmController::new(&with_feedforward()).unwrap();
+            for c in [&mut plain, &mut shaped] {
+                c.switch_mode(mode, 1.0, 1.0);
+            }
+            assert!(shaped.set_shaping(true, 1.0, 1.0));
+            let mut worst: f64 = 0.0;
+            for k in 0..4000u64 {
+                // A disturbance-like measurement: steps and a chirp around the reference.
+                let t = k as f64 / paper::SAMPLE_RATE_HZ;
+                let y = 1.0 + 0.3 * ((k / 500) % 2) as f64 + 0.05 * (2000.0 * t * t).sin();
+                let (a, b) = (plain.step(1.0, y), shaped.step(1.0, y));
+                assert!(b.shaped && !a.shaped);
+                assert!(
+                    b.feedforward_v.abs() < 1e-12,
+                    "{mode}: no motion, no feedforward"
+                );
+                worst = worst.max((a.command_v - b.command_v).abs());
+            }
+            assert!(worst < 1e-9, "{mode}: the loop differs by {worst} V");
+        }
+    }
+
+    #[test]
+    fn shaping_needs_a_feedforward_and_switches_without_a_jump() {
+        let mut c = ArmController::new(&params()).unwrap();
+        assert!(!c.has_feedforward());
+        assert!(!c.set_shaping(true, 0.0, 0.0), "no feedforward configured");
+        let mut c = ArmController::new(&with_feedforward()).unwrap();
+        c.switch_mode(Mode::HacLac, 0.0, 0.0);
+        for _ in 0..2000 {
+            c.step(2.0, 0.06 * c.last_command_v());
+        }
+        let before = c.last_command_v();
+        assert!(c.set_shaping(true, 2.0, 0.06 * before));
+        let after = c.step(2.0, 0.06 * before).command_v;
+        assert!((after - before).abs() < 0.05, "{before} -> {after}");
+        assert!(c.set_shaping(false, 2.0, 0.06 * after));
+        let back = c.step(2.0, 0.06 * after).command_v;
+        assert!((back - after).abs() < 0.05, "{after} -> {back}");
+    }
+
     #[test]
     fn voltage_and_slew_limits_hold_in_every_mode() {
-        for mode in Mode::ALL {
-            let mut c = ArmController::new(&params()).unwrap();
+        for (mode, shaped) in Mode::ALL
+            .into_iter()
+            .map(|m| (m, false))
+            .chain([(Mode::HacLac, true), (Mode::Rst, true)])
+        {
+            let mut c = ArmController::new(&with_feedforward()).unwrap();
             c.switch_mode(mode, 0.0, 0.0);
+            c.set_shaping(shaped, 0.0, 0.0);
             let mut prev = 0.0;
             for k in 0..2000 {
                 // Huge reference steps and a wild measurement.

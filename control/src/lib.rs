@@ -14,6 +14,7 @@ pub mod arm;
 pub mod bezout;
 pub mod check;
 pub mod error;
+pub mod feedforward;
 pub mod loops;
 pub mod models;
 pub mod optimize;

@@ -190,3 +190,38 @@ fn stall_forever() -> ! {
         std::thread::sleep(std::time::Duration::from_secs(3600));
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::Pacer;
+
+    fn pacer_at(deadline: i64) -> Pacer {
+        Pacer {
+            period_ns: 50_000,
+            spin_ns: 0,
+            deadline,
+        }
+    }
+
+    #[test]
+    fn an_on_time_period_moves_one_deadline_on() {
+        let mut p = pacer_at(1_000_000);
+        assert_eq!(p.advance(1_010_000), 0);
+        assert_eq!(p.deadline, 1_050_000);
+        // Finishing exactly on the next deadline is still on time.
+        assert_eq!(p.advance(1_100_000), 0);
+        assert_eq!(p.deadline, 1_100_000);
+    }
+
+    #[test]
+    fn a_late_period_skips_whole_periods_past_the_finish() {
+        let mut p = pacer_at(1_000_000);
+        // Done 1 ns after the next deadline: that one is missed, the one after is next.
+        assert_eq!(p.advance(1_050_001), 1);
+        assert_eq!(p.deadline, 1_100_000);
+        // Done 3.5 periods late: three more missed, and the next deadline is in the future.
+        assert_eq!(p.advance(1_275_000), 3);
+        assert_eq!(p.deadline, 1_300_000);
+        assert!(p.deadline > 1_275_000);
+    }
+}

@@ -7,11 +7,11 @@
 #![allow(clippy::needless_range_loop)]
 
 use crate::backend::{Backend, IoOp};
-use microgrip_config::{GripperSpec, SafetySpec, Spec};
+use microgrip_config::{GripperSpec, SafetySpec, ShapingDefault, Spec};
 use microgrip_control::arm::{ArmController, Mode};
 use microgrip_control::error::DesignError;
 use microgrip_control::runtime::RateLimiter;
-use microgrip_wire::{Arm, ArmSample, Fault, FaultCode, TelemetrySample, arm_flags};
+use microgrip_wire::{Arm, ArmSample, Fault, FaultCode, Shaping, TelemetrySample, arm_flags};
 
 /// A command as the control thread applies it (validated for range by the IPC thread).
 pub use microgrip_config::command::ValidCommand as TickCommand;
@@ -54,6 +54,7 @@ pub struct Tick<B: Backend> {
     max_speed_um_s: f64,
     tick_s: f64,
     shutting_down: bool,
+    shaping_default: ShapingDefault,
 }
 
 impl<B: Backend> Tick<B> {
@@ -92,9 +93,12 @@ impl<B: Backend> Tick<B> {
             max_speed_um_s: spec.controller.max_speed_um_s,
             tick_s: spec.tick_s(),
             shutting_down: false,
+            shaping_default: spec.controller.shaping_default,
         };
+        let start = spec.controller.start_mode;
         for c in &mut t.ctrl {
-            c.switch_mode(spec.controller.start_mode, 0.0, 0.0);
+            c.switch_mode(start, 0.0, 0.0);
+            c.set_shaping(spec.controller.shaping_default.for_mode(start), 0.0, 0.0);
         }
         Ok(t)
     }
@@ -132,6 +136,9 @@ impl<B: Backend> Tick<B> {
                 self.shaper[i].reset_to(y);
             }
             self.ctrl[i].switch_mode(mode, self.shaper[i].value(), y);
+            // A new mode starts with its configured shaping for the next motion.
+            let shaped = self.shaping_default.for_mode(mode);
+            self.ctrl[i].set_shaping(shaped, self.shaper[i].value(), y);
         }
     }
 
@@ -159,14 +166,27 @@ impl<B: Backend> Tick<B> {
                 self.set_mode(m);
                 Ok(())
             }
-            TickCommand::SetDeflections { um, speed_um_s } => {
+            TickCommand::SetDeflections {
+                um,
+                speed_um_s,
+                shaping,
+            } => {
                 let speed = if speed_um_s > 0.0 {
                     speed_um_s
                 } else {
                     self.max_speed_um_s
                 };
-                for sh in &mut self.shaper {
-                    sh.set_rate(speed, self.tick_s);
+                let shaped = match shaping {
+                    Shaping::On => true,
+                    Shaping::Off => false,
+                    Shaping::Default => self.shaping_default.for_mode(self.mode()),
+                };
+                for i in 0..2 {
+                    self.shaper[i].set_rate(speed, self.tick_s);
+                    // Bumpless: the trajectory starts where the reference is now. The IPC
+                    // thread admits `On` only when the config has a feedforward.
+                    let r = self.shaper[i].value();
+                    self.ctrl[i].set_shaping(shaped, r, self.last_y_um[i]);
                 }
                 self.setpoint_um = um;
                 Ok(())
@@ -264,13 +284,15 @@ impl<B: Backend> Tick<B> {
         }
         let mut reference = [0.0; 2];
         let mut command = [0.0; 2];
+        let mut feedforward = [0.0; 2];
         let mut flags = [0u32; 2];
         for i in 0..2 {
             let r = self.shaper[i].step(self.setpoint_um[i]);
             let cmd = self.ctrl[i].step(r, self.last_y_um[i]);
             self.pending_dac_v[i] = self.gripper.arms[i].dac_v(cmd.command_v);
-            reference[i] = r;
+            reference[i] = cmd.reference_um;
             command[i] = cmd.command_v;
+            feedforward[i] = cmd.feedforward_v;
             // Held at a limit for too long: the loop cannot do what it is asked (an
             // unreachable setpoint, a plant that left its model): park.
             if cmd.limited != 0.0 && self.ctrl[i].mode() != Mode::Off {
@@ -287,14 +309,15 @@ impl<B: Backend> Tick<B> {
                 arm_flags::LIMITED_LOW
             } else {
                 0
-            } | if held[i] { arm_flags::SAMPLE_HELD } else { 0 };
+            } | if held[i] { arm_flags::SAMPLE_HELD } else { 0 }
+                | if cmd.shaped { arm_flags::SHAPED } else { 0 };
         }
         let arm = |i: usize| ArmSample {
             setpoint_um: self.setpoint_um[i],
             reference_um: reference[i],
             measured_um: self.last_y_um[i],
             command_v: command[i],
-            feedforward_v: 0.0,
+            feedforward_v: feedforward[i],
             adc_v: self.last_adc_v[i],
             dac_v: self.pending_dac_v[i],
             flags: flags[i],
@@ -306,7 +329,7 @@ impl<B: Backend> Tick<B> {
             tick: self.tick,
             time_ns: woke_ns as u64,
             mode: self.ctrl[0].mode() as u8,
-            shaping: 0,
+            shaping: self.ctrl[0].is_shaped() as u8,
             fault_arm,
             _pad0: 0,
             fault_code,

@@ -34,6 +34,7 @@ fn the_run_away_sequence_stays_in_the_envelope_or_faults_in_every_mode() {
             if t.apply(TickCommand::SetDeflections {
                 um: d,
                 speed_um_s: 0.0,
+                shaping: microgrip_wire::Shaping::Default,
             })
             .is_err()
             {
@@ -115,6 +116,7 @@ fn a_measured_deflection_beyond_the_stroke_faults_with_the_arm() {
         t.apply(TickCommand::SetDeflections {
             um: [1.9, 0.0],
             speed_um_s: 0.0,
+            shaping: microgrip_wire::Shaping::Default,
         })
         .unwrap();
         let mut fault = None;
@@ -141,6 +143,7 @@ fn a_command_held_at_its_limit_faults_as_saturated() {
     t.apply(TickCommand::SetDeflections {
         um: [6.0, 0.0],
         speed_um_s: 0.0,
+        shaping: microgrip_wire::Shaping::Default,
     })
     .unwrap();
     let mut at = None;

@@ -62,6 +62,7 @@ fn settled_tick(bad: Result<f64, IoError>, from: u64) -> Tick<Faulty> {
     t.apply(TickCommand::SetDeflections {
         um: [2.5, 2.5],
         speed_um_s: 0.0,
+        shaping: microgrip_wire::Shaping::Default,
     })
     .unwrap();
     t
@@ -77,7 +78,8 @@ fn ramps_down_after(t: &mut Tick<Faulty>, want: Fault) {
     assert_eq!(
         t.apply(TickCommand::SetDeflections {
             um: [1.0, 1.0],
-            speed_um_s: 0.0
+            speed_um_s: 0.0,
+            shaping: microgrip_wire::Shaping::Default,
         }),
         Err(TickRefusal::Faulted)
     );
@@ -269,6 +271,7 @@ fn a_lost_ipc_thread_ramps_the_outputs_down_and_ends_the_loop() {
     t.apply(TickCommand::SetDeflections {
         um: [2.5, 2.5],
         speed_um_s: 0.0,
+        shaping: microgrip_wire::Shaping::Default,
     })
     .unwrap();
     let shared = SharedStats::default();

@@ -112,6 +112,7 @@ fn run(spec: &microgrip_config::Spec) -> Result<(), String> {
         t.apply(TickCommand::SetDeflections {
             um,
             speed_um_s: 0.0,
+            shaping: microgrip_wire::Shaping::Default,
         })
         .map_err(|e| format!("set deflections {um:?}: {e:?}"))?;
         for n in 0..2000 {

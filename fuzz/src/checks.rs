@@ -27,7 +27,7 @@ pub fn command(data: &[u8]) {
     let p = limits();
     match validate(&c, p) {
         Err(reason) => assert!(!reason.text().is_empty()),
-        Ok(ValidCommand::SetDeflections { um, speed_um_s }) => {
+        Ok(ValidCommand::SetDeflections { um, speed_um_s, .. }) => {
             assert!(
                 speed_um_s.is_finite() && (0.0..=p.max_speed_um_s).contains(&speed_um_s),
                 "speed {speed_um_s}: {c:?}"

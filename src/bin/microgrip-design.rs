@@ -224,6 +224,26 @@ fn print_table(r: &Report) {
         h.alpha_e_um_v,
         h.stroke_um
     );
+    println!(
+        "\n5 um opening steps on the nonlinear plant (noise, slew limit, one-tick delay): feedforward against feedback alone [paper: HAC/LAC 11.5 ms model, 13 ms rig; RST ~11 ms]"
+    );
+    for c in &r.feedforward {
+        println!(
+            "  {:<8} {:<13} {:<12} t5% {:>6} ms  overshoot {:5.1} %  |u| <= {:5.1} V  slew <= {:6.0} V/s  limited {} ticks",
+            c.mode,
+            if c.feedforward {
+                "feedforward"
+            } else {
+                "feedback only"
+            },
+            c.case,
+            opt(c.t5_ms, 2),
+            c.overshoot_pct,
+            c.max_abs_v,
+            c.max_slew_v_per_s,
+            c.limited_ticks
+        );
+    }
 }
 
 fn identify(

@@ -128,7 +128,10 @@ fn main() {
                 rejected_ok += 1
             }
             (Err(ClientError::Timeout), _) => timeouts += 1,
-            (Err(ClientError::DaemonGone(_)), _) | (Err(ClientError::DaemonNotRunning(_)), _) => {
+            (Err(e @ ClientError::DaemonGone(_)), _)
+            | (Err(e @ ClientError::DaemonNotRunning(_)), _) => {
+                // Said with its detail: the soak's report shows why the client stopped.
+                eprintln!("soak-client: after {sent} commands: {e}");
                 errors += 1;
                 break;
             }

@@ -359,7 +359,9 @@ impl Reason {
             Reason::BadSpeed => "speed must be > 0 and at most the configured maximum".into(),
             Reason::Busy => "the command queue to the control loop is full".into(),
             Reason::ShuttingDown => "the daemon is shutting down".into(),
-            Reason::BadShaping => "unknown shaping value".into(),
+            Reason::BadShaping => {
+                "unknown shaping value, or shaping on without a configured feedforward".into()
+            }
             Reason::Unknown(c) => format!("unknown reason code {c} (a newer daemon?)"),
         }
     }

@@ -9,7 +9,7 @@
 
 use clap::{CommandFactory, Parser, Subcommand};
 use microgrip_client::wire::{Lifecycle, mode_name, rt_flags};
-use microgrip_client::{ArmSample, ClientError, Gripper, Mode, State};
+use microgrip_client::{ArmSample, ClientError, Gripper, Mode, Shaping, State};
 use serde::Serialize;
 use std::io::Write;
 use std::process::ExitCode;
@@ -45,6 +45,9 @@ enum Cmd {
         /// Reference speed per arm (um/s; default: the configured maximum).
         #[arg(long, value_parser = positive, allow_negative_numbers = true)]
         speed: Option<f64>,
+        /// The feedforward for this motion: on, off, or default (the mode's configured one).
+        #[arg(long, value_parser = parse_shaping, default_value = "default")]
+        shaping: Shaping,
         /// Then wait until the opening is within this tolerance (um) for 10 ms.
         #[arg(long, value_parser = positive, value_name = "TOL_UM", allow_negative_numbers = true)]
         wait: Option<f64>,
@@ -114,6 +117,13 @@ fn positive(s: &str) -> Result<f64, String> {
 
 fn parse_mode(s: &str) -> Result<Mode, String> {
     s.parse::<Mode>()
+}
+
+fn parse_shaping(s: &str) -> Result<Shaping, String> {
+    Shaping::from_name(s).ok_or_else(|| {
+        let names: Vec<&str> = Shaping::ALL.iter().map(|k| k.name()).collect();
+        format!("unknown shaping {s:?} (expected one of {names:?})")
+    })
 }
 
 #[derive(Serialize)]
@@ -351,10 +361,11 @@ fn run(cli: Cli) -> Result<(), Failure> {
         Cmd::Open {
             opening_um,
             speed,
+            shaping,
             wait,
             timeout,
         } => {
-            accepted(g.move_opening_um(opening_um, speed.unwrap_or(0.0))?);
+            accepted(g.move_opening_shaped_um(opening_um, speed.unwrap_or(0.0), shaping)?);
             if let Some(tol) = wait {
                 let s = g.wait_settled(tol, Duration::from_secs_f64(timeout))?;
                 println!(
