@@ -211,7 +211,8 @@ pub fn metrics(r: &Response, t_step_s: f64) -> StepMetrics {
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct FeedforwardCaseReport {
     pub mode: String,
-    /// "nominal", "gain +5 %", ..., "after -3 um", "after +3 um".
+    /// "nominal", "gain +5 %", ..., "after 106 um" (an excursion to that opening and back,
+    /// which the step continues), "after 94 um" (one the step reverses).
     pub case: String,
     pub feedforward: bool,
     pub gain_scale: f64,
@@ -227,8 +228,8 @@ pub struct FeedforwardCaseReport {
 }
 
 /// The perturbations of issue #11: the nominal plant, its gain and modal frequencies off,
-/// and two other starting points on the hysteresis loop (after an excursion below, after one
-/// above).
+/// and two other starting points on the hysteresis loop (an excursion to 106 um and back, and
+/// one to 94 um and back, for a 100 um rest gap).
 pub const FEEDFORWARD_CASES: [(&str, f64, f64, f64); 11] = [
     ("nominal", 1.0, 1.0, 0.0),
     ("gain +5 %", 1.05, 1.0, 0.0),
@@ -237,8 +238,8 @@ pub const FEEDFORWARD_CASES: [(&str, f64, f64, f64); 11] = [
     ("modes -5 %", 1.0, 0.95, 0.0),
     ("gain +10 %", 1.10, 1.0, 0.0),
     ("gain -10 %", 0.90, 1.0, 0.0),
-    ("after -3 um", 1.0, 1.0, 3.0),
-    ("after +3 um", 1.0, 1.0, -3.0),
+    ("after 106 um", 1.0, 1.0, 3.0),
+    ("after 94 um", 1.0, 1.0, -3.0),
     // Feedback alone, for comparison.
     ("nominal", 1.0, 1.0, 0.0),
     ("gain +10 %", 1.10, 1.0, 0.0),

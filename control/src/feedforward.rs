@@ -33,6 +33,8 @@ use crate::sos::Biquad;
 pub const REFERENCE_ORDER: usize = 6;
 /// Second-order sections of the feedforward filter, at most (10 poles for `R / G_d`).
 pub const MAX_SECTIONS: usize = 5;
+/// Where the trajectory counts as arrived (um): ~40 tau after a 5 um step.
+const ARRIVED_UM: f64 = 1e-9;
 /// Longest delay of the loop's reference (ticks).
 const DELAY_CAPACITY: usize = 4;
 
@@ -306,6 +308,11 @@ impl Feedforward {
         let mut w = setpoint_um;
         for s in &mut self.reference {
             w = s.step(w);
+        }
+        // The trajectory arrives exactly: within 1e-9 um it is the setpoint (clients wait for
+        // the reference to reach the setpoint; the binomial filter only approaches it).
+        if (w - setpoint_um).abs() <= ARRIVED_UM {
+            w = setpoint_um;
         }
         let mut v = setpoint_um * self.inverse_gain;
         for s in &mut self.inverse[..self.sections] {

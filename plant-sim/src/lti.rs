@@ -24,9 +24,17 @@ impl<const N: usize> DiscreteLti<N> {
     pub fn from_discrete(sys: &StateSpace, c_true: &[f64], c_meas: &[f64], upper: usize) -> Self {
         assert_eq!(sys.order(), N, "state count");
         assert!(upper <= N);
+        // The block is zero in exact arithmetic (D feeds F, never the reverse); the matrix
+        // exponential of some realizations leaves round-off there (4e-18 for a frequency-scaled
+        // rational D), which the step then skips.
+        let scale = sys.a.iter().fold(0.0f64, |m, v| m.max(v.abs()));
         for i in 0..upper {
             for j in upper..N {
-                assert_eq!(sys.a[(i, j)], 0.0, "A must be block lower-triangular");
+                assert!(
+                    sys.a[(i, j)].abs() <= 1e-12 * scale,
+                    "A must be block lower-triangular: a[{i}][{j}] = {}",
+                    sys.a[(i, j)]
+                );
             }
         }
         let mut me = DiscreteLti {

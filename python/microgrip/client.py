@@ -300,10 +300,22 @@ class Gripper:
                 raise Timeout("no reply")
             time.sleep(0.0001)
 
-    def set_opening_um(self, opening_um: float, speed_um_s: float = 0.0) -> Ack:
-        """Symmetric grip: both arms move to (rest gap - opening) / 2 (speed 0: the maximum)."""
+    def set_opening_um(
+        self, opening_um: float, speed_um_s: float = 0.0, shaping: "wire.Shaping" = wire.Shaping.DEFAULT
+    ) -> Ack:
+        """Symmetric grip: both arms move to (rest gap - opening) / 2 (speed 0: the maximum).
+
+        `shaping`: ON takes the two-degree-of-freedom path for this motion (Rejected with
+        BAD_SHAPING when the daemon's config has no feedforward), OFF feedback alone,
+        DEFAULT the mode's configured default (Rust: `move_opening_shaped_um`).
+        """
         return self._command(
-            wire.Command(kind=wire.CommandKind.SetOpening, opening_um=opening_um, speed_um_s=speed_um_s)
+            wire.Command(
+                kind=wire.CommandKind.SetOpening,
+                opening_um=opening_um,
+                speed_um_s=speed_um_s,
+                shaping=int(shaping),
+            )
         )
 
     def set_deflections_um(self, left_um: float, right_um: float, speed_um_s: float = 0.0) -> Ack:

@@ -64,6 +64,16 @@ class AgainstTheDaemon(unittest.TestCase):
         self.assertIsNone(s.sample.fault())
         self.assertEqual(s.wire_version, wire.WIRE_VERSION)
 
+    def test_a_shaped_step_goes_through_the_feedforward(self):
+        g = self.g
+        g.set_mode(microgrip.Mode.RST)
+        g.set_opening_um(100.0)
+        g.wait_settled(0.05, 2.0)
+        g.set_opening_um(95.0, shaping=wire.Shaping.ON)
+        s = g.wait_settled(0.05, 2.0)
+        self.assertLess(abs(s.sample.opening_um - 95.0), 0.05)
+        self.assertEqual(s.sample.shaping, 1)
+
     def test_bad_commands_are_rejected_with_their_reason(self):
         g = self.g
         for call, reason in [
