@@ -31,8 +31,8 @@ use crate::sos::Biquad;
 
 /// Order of the reference filter: the plant's relative degree, so that `R / G` is proper.
 pub const REFERENCE_ORDER: usize = 6;
-/// Second-order sections of the feedforward filter, at most (`R / G` needs 4: 8 poles; one
-/// more for an identified model with an extra mode).
+/// Second-order sections of the feedforward filter, at most (`R / G` needs 4 for a plant of
+/// 8 poles and 2 zeros, the form every `Dynamics` has; one spare).
 pub const MAX_SECTIONS: usize = 5;
 /// Where the trajectory counts as arrived (um): ~40 tau after a 5 um step.
 const ARRIVED_UM: f64 = 1e-9;
