@@ -72,27 +72,20 @@ pub fn validate(c: &Command, p: &CommandLimits) -> Result<ValidCommand, Reason> 
         _ => Err(Reason::BadShaping),
     };
     match CommandKind::from_code(c.kind) {
-        Some(CommandKind::SetOpening) => {
-            if !c.opening_um.is_finite() {
-                return Err(Reason::NotFinite);
-            }
-            let um = in_stroke(p.gripper.deflections_for(c.opening_um))?;
-            let speed_um_s = speed(c.speed_um_s)?;
-            let shaping = shaping(c.shaping)?;
+        Some(kind @ (CommandKind::SetOpening | CommandKind::SetDeflections)) => {
+            // An opening is a symmetric pair of deflections; both then pass the same checks.
+            let um = if kind == CommandKind::SetOpening {
+                if !c.opening_um.is_finite() {
+                    return Err(Reason::NotFinite);
+                }
+                p.gripper.deflections_for(c.opening_um)
+            } else {
+                [c.left_um, c.right_um]
+            };
             Ok(ValidCommand::SetDeflections {
-                um,
-                speed_um_s,
-                shaping,
-            })
-        }
-        Some(CommandKind::SetDeflections) => {
-            let um = in_stroke([c.left_um, c.right_um])?;
-            let speed_um_s = speed(c.speed_um_s)?;
-            let shaping = shaping(c.shaping)?;
-            Ok(ValidCommand::SetDeflections {
-                um,
-                speed_um_s,
-                shaping,
+                um: in_stroke(um)?,
+                speed_um_s: speed(c.speed_um_s)?,
+                shaping: shaping(c.shaping)?,
             })
         }
         Some(CommandKind::SetMode) => Mode::from_code(c.mode)

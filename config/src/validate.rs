@@ -593,27 +593,23 @@ fn check_loops(
         if !l.holds(loops::MIN_PPF_GAIN_MARGIN_DB, -180.0) {
             return Err(("ppf", format!("the PPF loop is {}", verdict(&l, None))));
         }
-        let l = loops::check_hac_lac(a, dynamics, ppf, hac, tick_s, tau_s);
-        if !l.holds(loops::MIN_GAIN_MARGIN_DB, loops::MIN_PHASE_MARGIN_DEG) {
-            return Err((
-                "hac",
-                format!(
-                    "the HAC/LAC loop is {}",
-                    verdict(&l, Some(loops::MIN_PHASE_MARGIN_DEG))
-                ),
-            ));
-        }
+        // The tracking loops: the design margins, or the field at fault and the verdict.
+        let tracking = |field: &'static str, name: &str, l: &loops::LoopCheck| {
+            if l.holds(loops::MIN_GAIN_MARGIN_DB, loops::MIN_PHASE_MARGIN_DEG) {
+                Ok(())
+            } else {
+                let v = verdict(l, Some(loops::MIN_PHASE_MARGIN_DEG));
+                Err((field, format!("the {name} loop is {v}")))
+            }
+        };
+        tracking(
+            "hac",
+            "HAC/LAC",
+            &loops::check_hac_lac(a, dynamics, ppf, hac, tick_s, tau_s),
+        )?;
         let l = loops::check_rst(a, dynamics, rst, tick_s, tau_s)
             .map_err(|e| ("rst", e.to_string()))?;
-        if !l.holds(loops::MIN_GAIN_MARGIN_DB, loops::MIN_PHASE_MARGIN_DEG) {
-            return Err((
-                "rst",
-                format!(
-                    "the RST loop is {}",
-                    verdict(&l, Some(loops::MIN_PHASE_MARGIN_DEG))
-                ),
-            ));
-        }
+        tracking("rst", "RST", &l)?;
     }
     Ok(())
 }
