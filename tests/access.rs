@@ -401,24 +401,8 @@ fn a_foreign_or_damaged_segment_is_refused_within_a_bound_never_a_hang() {
         &["--inject-ipc-prefix", &prefix, "--run-ticks", "100"],
     );
     let mut child = c.spawn().unwrap();
-    let status = loop {
-        if let Some(st) = child.try_wait().unwrap() {
-            break st;
-        }
-        assert!(
-            t.elapsed() < Duration::from_secs(30),
-            "hung on a damaged segment"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    };
-    let mut err = String::new();
-    use std::io::Read;
-    child
-        .stderr
-        .take()
-        .unwrap()
-        .read_to_string(&mut err)
-        .unwrap();
+    // Bounded, never a hang: 30 s covers the 10 s set-up bound with room.
+    let (status, err) = common::wait_child_exit(&mut child, Duration::from_secs(30));
     eprintln!("damaged segment: exit {status} after {:?}", t.elapsed());
     assert_eq!(status.code(), Some(1), "{err}");
     assert!(err.contains("did not finish within"), "{err}");

@@ -107,24 +107,33 @@ impl Daemon {
 
     /// Waits for the exit; returns the status and the stderr.
     pub fn wait_exit(&mut self, timeout: Duration) -> (std::process::ExitStatus, String) {
-        let start = Instant::now();
-        let status = loop {
-            if let Some(s) = self.child.try_wait().unwrap() {
-                break s;
-            }
-            assert!(
-                start.elapsed() < timeout,
-                "microgripd did not exit within {timeout:?}"
-            );
-            std::thread::sleep(Duration::from_millis(10));
-        };
-        let mut err = String::new();
-        if let Some(mut e) = self.child.stderr.take() {
-            use std::io::Read;
-            let _ = e.read_to_string(&mut err);
-        }
-        (status, err)
+        wait_child_exit(&mut self.child, timeout)
     }
+}
+
+/// Waits for `child` to exit (failing the test after `timeout`: a hang); returns the status and
+/// its stderr (when piped).
+pub fn wait_child_exit(
+    child: &mut std::process::Child,
+    timeout: Duration,
+) -> (std::process::ExitStatus, String) {
+    let start = Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        assert!(
+            start.elapsed() < timeout,
+            "microgripd did not exit within {timeout:?}"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    let mut err = String::new();
+    if let Some(mut e) = child.stderr.take() {
+        use std::io::Read;
+        let _ = e.read_to_string(&mut err);
+    }
+    (status, err)
 }
 
 impl Drop for Daemon {
