@@ -230,19 +230,19 @@ pub struct FeedforwardCaseReport {
 /// The perturbations of issue #11: the nominal plant, its gain and modal frequencies off,
 /// and two other starting points on the hysteresis loop (an excursion to 106 um and back, and
 /// one to 94 um and back, for a 100 um rest gap).
-pub const FEEDFORWARD_CASES: [(&str, f64, f64, f64); 11] = [
-    ("nominal", 1.0, 1.0, 0.0),
-    ("gain +5 %", 1.05, 1.0, 0.0),
-    ("gain -5 %", 0.95, 1.0, 0.0),
-    ("modes +5 %", 1.0, 1.05, 0.0),
-    ("modes -5 %", 1.0, 0.95, 0.0),
-    ("gain +10 %", 1.10, 1.0, 0.0),
-    ("gain -10 %", 0.90, 1.0, 0.0),
-    ("after 106 um", 1.0, 1.0, 3.0),
-    ("after 94 um", 1.0, 1.0, -3.0),
+pub const FEEDFORWARD_CASES: [(&str, bool, f64, f64, f64); 11] = [
+    ("nominal", true, 1.0, 1.0, 0.0),
+    ("gain +5 %", true, 1.05, 1.0, 0.0),
+    ("gain -5 %", true, 0.95, 1.0, 0.0),
+    ("modes +5 %", true, 1.0, 1.05, 0.0),
+    ("modes -5 %", true, 1.0, 0.95, 0.0),
+    ("gain +10 %", true, 1.10, 1.0, 0.0),
+    ("gain -10 %", true, 0.90, 1.0, 0.0),
+    ("after 106 um", true, 1.0, 1.0, 3.0),
+    ("after 94 um", true, 1.0, 1.0, -3.0),
     // Feedback alone, for comparison.
-    ("nominal", 1.0, 1.0, 0.0),
-    ("gain +10 %", 1.10, 1.0, 0.0),
+    ("nominal", false, 1.0, 1.0, 0.0),
+    ("gain +10 %", false, 1.10, 1.0, 0.0),
 ];
 
 /// A 2.5 um step of one arm (a 5 um opening) with the daemon's defaults around it: sensor
@@ -262,44 +262,28 @@ pub fn daemon_like_step(s: &DesignSetup, mode: Mode, feedforward: bool) -> StepC
     }
 }
 
-/// Settling time (ms) into +-5 % of the step around the setpoint `target`, from `t_step_s`.
-pub fn t5_around_ms(r: &Response, t_step_s: f64, start: f64, target: f64) -> Option<f64> {
-    let band = 0.05 * (target - start).abs();
-    let i0 = r.t_s.iter().position(|&t| t >= t_step_s)?;
-    match (i0..r.y.len())
-        .rev()
-        .find(|&k| (r.y[k] - target).abs() > band)
-    {
-        None => Some(0.0),
-        Some(k) if k + 1 < r.y.len() => Some((r.t_s[k + 1] - t_step_s) * 1e3),
-        Some(_) => None,
-    }
-}
-
 pub fn feedforward_cases(s: &DesignSetup) -> Result<Vec<FeedforwardCaseReport>, DesignError> {
     let mut out = Vec::new();
     for mode in [Mode::HacLac, Mode::Rst] {
-        for (i, (case, gain_scale, frequency_scale, pre_move_um)) in
-            FEEDFORWARD_CASES.iter().enumerate()
-        {
-            let feedforward = i < 9;
+        for &(case, feedforward, gain_scale, frequency_scale, pre_move_um) in &FEEDFORWARD_CASES {
             let c = StepCase {
-                gain_scale: *gain_scale,
-                frequency_scale: *frequency_scale,
-                pre_move_um: *pre_move_um,
+                gain_scale,
+                frequency_scale,
+                pre_move_um,
                 ..daemon_like_step(s, mode, feedforward)
             };
             let r = simulate_case(s, &c)?;
-            let peak = r.response.y.iter().copied().fold(f64::MIN, f64::max);
+            // Around the setpoint (not the final value): what a user waiting for it sees.
+            let m = step_metrics_from(&r.response, 0.0, c.step_um, c.t_step_s);
             out.push(FeedforwardCaseReport {
                 mode: mode.name().to_string(),
                 case: case.to_string(),
                 feedforward,
-                gain_scale: *gain_scale,
-                frequency_scale: *frequency_scale,
-                pre_move_um: *pre_move_um,
-                t5_ms: t5_around_ms(&r.response, c.t_step_s, 0.0, c.step_um),
-                overshoot_pct: ((peak - c.step_um) / c.step_um * 100.0).max(0.0),
+                gain_scale,
+                frequency_scale,
+                pre_move_um,
+                t5_ms: m.t5_s.map(|t| t * 1e3),
+                overshoot_pct: m.overshoot_pct,
                 max_abs_v: r.max_abs_v,
                 max_slew_v_per_s: r.max_slew_v_per_s,
                 limited_ticks: r.limited_ticks,
