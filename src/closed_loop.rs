@@ -1,11 +1,12 @@
 //! Closed-loop simulation of the runtime controllers on the full nonlinear simulated arm
 //! (the same objects the daemon steps), for step responses (Figs. 18 and 20).
 
-use crate::design::DesignSetup;
+use crate::design::{DesignSetup, FeedforwardDesign};
 use microgrip_control::analysis::{Response, StepMetrics, step_metrics_from};
 use microgrip_control::arm::{ArmController, ArmControllerParams, ArmFeedforwardParams, Mode};
 use microgrip_control::error::DesignError;
-use microgrip_control::feedforward::{BranchModelParams, FeedforwardParams};
+use microgrip_control::feedforward::FeedforwardParams;
+use microgrip_control::hysteresis::HysteresisParams;
 use microgrip_control::loops::runtime_delay_s;
 use microgrip_control::runtime::{OutputLimits, RateLimiter};
 use microgrip_plant_sim::arm::{ArmPlant, ArmPlantParams};
@@ -37,17 +38,16 @@ pub fn simulate_step(
 #[derive(Clone, Debug)]
 pub struct StepCase {
     pub mode: Mode,
-    /// The feedforward's reference filter t5 (s); None: feedback alone.
-    pub feedforward_t5_s: Option<f64>,
+    /// The mode's feedforward; None: feedback alone.
+    pub feedforward: Option<FeedforwardDesign>,
     /// Compensate the hysteresis branch in the feedforward.
     pub hysteresis_compensation: bool,
-    /// The least damping of the feedforward's poles (`FeedforwardParams::min_zero_damping`).
-    pub min_zero_damping: f64,
     /// The plant's static gain and modal frequencies against the controller's model.
     pub gain_scale: f64,
     pub frequency_scale: f64,
-    /// Sensor noise (um rms).
+    /// Sensor noise (um rms) and its generator's seed.
     pub noise_rms_um: f64,
+    pub noise_seed: u64,
     /// The slew limit of the command (V/s).
     pub slew_v_per_s: f64,
     /// The setpoint's rate limit (um/s, the daemon's `max_speed_um_s`); None: a bare step.
@@ -66,12 +66,12 @@ impl StepCase {
     pub fn new(mode: Mode) -> StepCase {
         StepCase {
             mode,
-            feedforward_t5_s: None,
+            feedforward: None,
             hysteresis_compensation: false,
-            min_zero_damping: 0.5,
             gain_scale: 1.0,
             frequency_scale: 1.0,
             noise_rms_um: 0.0,
+            noise_seed: 1,
             slew_v_per_s: 1.0e6,
             max_speed_um_s: None,
             pre_move_um: 0.0,
@@ -105,23 +105,30 @@ pub fn simulate_case(s: &DesignSetup, c: &StepCase) -> Result<CaseResult, Design
     plant_p.coleman = ColemanParams::paper(s.coleman);
     plant_p.gain_scale = c.gain_scale;
     plant_p.sensor.noise_rms_um = c.noise_rms_um;
+    plant_p.sensor.seed = c.noise_seed;
     plant_p.creep_gain = 0.0;
     let mut plant = ArmPlant::new(plant_p);
     let coleman = ColemanParams::paper(s.coleman);
-    let feedforward = c.feedforward_t5_s.map(|t5_s| ArmFeedforwardParams {
-        params: FeedforwardParams {
+    let feedforward = c.feedforward.map(|f| {
+        let params = FeedforwardParams {
             tick_s: h,
-            t5_s,
+            t5_s: f.t5_s,
             delay_s: runtime_delay_s(h, 1),
             alpha0_um_v: s.alpha0_um_v,
-            min_zero_damping: c.min_zero_damping,
-            hysteresis: c.hysteresis_compensation.then_some(BranchModelParams {
+            min_zero_damping: f.min_zero_damping,
+            min_mode_damping: f.min_mode_damping,
+            tracking: f.tracking,
+        };
+        ArmFeedforwardParams {
+            hac_lac: params.clone(),
+            rst: params,
+            dynamics: s.dynamics,
+            hysteresis: c.hysteresis_compensation.then_some(HysteresisParams {
                 a_um_v: coleman.a_um_v,
                 b_um_v: coleman.b_um_v,
                 alpha_per_v: coleman.alpha_per_v,
             }),
-        },
-        dynamics: s.dynamics,
+        }
     });
     let mut ctrl = ArmController::new(&ArmControllerParams {
         tick_s: h,
@@ -134,21 +141,34 @@ pub fn simulate_case(s: &DesignSetup, c: &StepCase) -> Result<CaseResult, Design
         feedforward,
     })?;
     ctrl.switch_mode(c.mode, 0.0, 0.0);
-    ctrl.set_shaping(c.feedforward_t5_s.is_some(), 0.0, 0.0);
+    // As in the daemon, the step's own command turns shaping on (bumplessly, at the step's
+    // tick): the pre-move and the rest before the step are feedback alone.
+    let shaped = c.feedforward.is_some();
     let mut shaper = match c.max_speed_um_s {
         Some(v) => Some(RateLimiter::new(0.0, v, h)?),
         None => None,
     };
-    // The card's one-tick exchange: a tick's command reaches the piezo at the next tick.
+    // The card's one-tick exchange, as the daemon's backends do it: each tick writes the last
+    // tick's command, then reads (the sim backend's `exchange`).
     let mut pending_v = 0.0;
+    let mut last_y = 0.0;
     let mut run = |r: f64, record: bool, out: &mut CaseResult| {
+        if shaped && record && r != 0.0 && !ctrl.is_shaped() {
+            let at = shaper.as_ref().map_or(0.0, |s| s.value());
+            ctrl.set_shaping(true, at, last_y);
+            // The daemon's speed for a shaped move (`ArmController::move_speed_um_s`).
+            if let (Some(s), Some(v)) = (&mut shaper, c.max_speed_um_s) {
+                s.set_rate(ctrl.move_speed_um_s(r - at, v), h);
+            }
+        }
         let r = match &mut shaper {
             Some(s) => s.step(r),
             None => r,
         };
-        let y = plant.read().measured_um;
         plant.write(pending_v / plant_p.amplifier_gain, 0.0);
+        let y = plant.read().measured_um;
         let cmd = ctrl.step(r, y);
+        last_y = y;
         if record {
             out.max_abs_v = out.max_abs_v.max(cmd.command_v.abs());
             out.max_slew_v_per_s = out
@@ -215,6 +235,8 @@ pub struct FeedforwardCaseReport {
     /// which the step continues), "after 94 um" (one the step reverses).
     pub case: String,
     pub feedforward: bool,
+    /// "inverse" or "reference-model" (None: feedback alone).
+    pub tracking: Option<String>,
     pub gain_scale: f64,
     pub frequency_scale: f64,
     /// The arm's excursion before the step (um; 0: the step starts from rest).
@@ -249,9 +271,8 @@ pub const FEEDFORWARD_CASES: [(&str, bool, f64, f64, f64); 11] = [
 /// noise, the slew limit of `sim.ron`, the setpoint's rate limit, the card's one-tick delay.
 pub fn daemon_like_step(s: &DesignSetup, mode: Mode, feedforward: bool) -> StepCase {
     StepCase {
-        feedforward_t5_s: feedforward.then_some(s.feedforward_t5_s),
+        feedforward: feedforward.then_some(s.feedforward(mode)),
         hysteresis_compensation: true,
-        min_zero_damping: s.feedforward_min_zero_damping,
         noise_rms_um: 0.002,
         slew_v_per_s: 50_000.0,
         max_speed_um_s: Some(10_000.0),
@@ -262,14 +283,27 @@ pub fn daemon_like_step(s: &DesignSetup, mode: Mode, feedforward: bool) -> StepC
     }
 }
 
+/// Every case of [`FEEDFORWARD_CASES`] in both modes with each mode's feedforward, then the
+/// RST's alternative (issue #11): the two-degree-of-freedom RST's reference model
+/// (`DesignSetup::rst_reference_model`) on the same cases.
 pub fn feedforward_cases(s: &DesignSetup) -> Result<Vec<FeedforwardCaseReport>, DesignError> {
     let mut out = Vec::new();
-    for mode in [Mode::HacLac, Mode::Rst] {
+    let runs = [
+        (Mode::HacLac, s.feedforward_hac_lac),
+        (Mode::Rst, s.feedforward_rst),
+        (Mode::Rst, s.rst_reference_model),
+    ];
+    for (i, &(mode, design)) in runs.iter().enumerate() {
         for &(case, feedforward, gain_scale, frequency_scale, pre_move_um) in &FEEDFORWARD_CASES {
+            // Feedback alone once per mode, not again beside the reference model.
+            if i == 2 && !feedforward {
+                continue;
+            }
             let c = StepCase {
                 gain_scale,
                 frequency_scale,
                 pre_move_um,
+                feedforward: feedforward.then_some(design),
                 ..daemon_like_step(s, mode, feedforward)
             };
             let r = simulate_case(s, &c)?;
@@ -279,6 +313,7 @@ pub fn feedforward_cases(s: &DesignSetup) -> Result<Vec<FeedforwardCaseReport>, 
                 mode: mode.name().to_string(),
                 case: case.to_string(),
                 feedforward,
+                tracking: feedforward.then(|| design.tracking.name().to_string()),
                 gain_scale,
                 frequency_scale,
                 pre_move_um,

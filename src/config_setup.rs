@@ -1,7 +1,10 @@
 //! The design setup taken from a microgripd RON config (`microgrip-design --config FILE`).
 
-use crate::design::DesignSetup;
-use microgrip_config::{BackendSpec, Config, DynamicsConfig, Spec};
+use crate::design::{DesignSetup, FeedforwardDesign};
+use microgrip_config::{
+    BackendSpec, Config, DynamicsConfig, FeedforwardModeConfig, Spec, TrackingConfig,
+};
+use microgrip_control::feedforward::Tracking;
 use microgrip_plant_sim::coleman::ColemanReading;
 
 /// The design setup of a config: the controllers' design model and parameters (the simulated
@@ -13,6 +16,16 @@ pub fn from_spec(c: &Spec) -> DesignSetup {
             sim.plant.coleman.parse().unwrap_or_default()
         }
         _ => ColemanReading::default(),
+    };
+    let defaults = DesignSetup::default();
+    let design = |m: &FeedforwardModeConfig| FeedforwardDesign {
+        tracking: match m.tracking {
+            TrackingConfig::Inverse => Tracking::Inverse,
+            TrackingConfig::ReferenceModel => Tracking::ReferenceModel,
+        },
+        t5_s: m.t5_ms * 1e-3,
+        min_zero_damping: m.min_zero_damping,
+        min_mode_damping: m.min_mode_damping,
     };
     DesignSetup {
         dynamics: c.controller.dynamics,
@@ -28,8 +41,13 @@ pub fn from_spec(c: &Spec) -> DesignSetup {
         rst_tc_s: k.rst.tc_ms * 1e-3,
         rst_tf_s: k.rst.tf_ms * 1e-3,
         rate_hz: c.loop_.rate_hz as f64,
-        feedforward_t5_s: k.feedforward.map_or(2.5e-3, |f| f.t5_ms * 1e-3),
-        feedforward_min_zero_damping: k.feedforward.map_or(0.03, |f| f.min_zero_damping),
+        feedforward_hac_lac: k
+            .feedforward
+            .map_or(defaults.feedforward_hac_lac, |f| design(&f.hac_lac)),
+        feedforward_rst: k
+            .feedforward
+            .map_or(defaults.feedforward_rst, |f| design(&f.rst)),
+        rst_reference_model: defaults.rst_reference_model,
     }
 }
 

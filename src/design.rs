@@ -7,8 +7,10 @@ use microgrip_control::analysis::{
     Margins, Mode as PoleMode, Response, continuation_of, is_stable_continuous, is_stable_discrete,
     margins, oscillatory_modes, step_metrics, step_response,
 };
+use microgrip_control::arm::Mode;
 use microgrip_control::bezout::{RstDesign, design_rst};
 use microgrip_control::error::DesignError;
+use microgrip_control::feedforward::Tracking;
 use microgrip_control::models::{
     Dynamics, HacParams, PlantVariant, PpfParams, damped_plant_ss, filter_tf,
     hac_lac_closed_loop_ss, plant_ss, plant_tf,
@@ -33,9 +35,11 @@ pub struct DesignSetup {
     pub rst_tc_s: f64,
     pub rst_tf_s: f64,
     pub rate_hz: f64,
-    /// The feedforward's trajectory t5 (s) and its inverse's damping floor.
-    pub feedforward_t5_s: f64,
-    pub feedforward_min_zero_damping: f64,
+    /// Each mode's feedforward (`sim.ron`'s `controller.feedforward`).
+    pub feedforward_hac_lac: FeedforwardDesign,
+    pub feedforward_rst: FeedforwardDesign,
+    /// The RST's alternative compared in the report: its reference model.
+    pub rst_reference_model: FeedforwardDesign,
 }
 
 impl Default for DesignSetup {
@@ -51,13 +55,49 @@ impl Default for DesignSetup {
             rst_tc_s: paper::RST_TC_S,
             rst_tf_s: 1.0e3,
             rate_hz: paper::SAMPLE_RATE_HZ,
-            feedforward_t5_s: 2.5e-3,
-            feedforward_min_zero_damping: 0.03,
+            feedforward_hac_lac: FeedforwardDesign::exact_inverse(2.5e-3),
+            feedforward_rst: FeedforwardDesign {
+                min_zero_damping: 0.035,
+                min_mode_damping: 0.03,
+                ..FeedforwardDesign::exact_inverse(2.5e-3)
+            },
+            rst_reference_model: FeedforwardDesign {
+                tracking: Tracking::ReferenceModel,
+                ..FeedforwardDesign::exact_inverse(4.0e-3)
+            },
+        }
+    }
+}
+
+/// One mode's feedforward: its form, trajectory t5 and damping floors.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FeedforwardDesign {
+    pub tracking: Tracking,
+    pub t5_s: f64,
+    pub min_zero_damping: f64,
+    pub min_mode_damping: f64,
+}
+
+impl FeedforwardDesign {
+    pub fn exact_inverse(t5_s: f64) -> Self {
+        FeedforwardDesign {
+            tracking: Tracking::Inverse,
+            t5_s,
+            min_zero_damping: 0.0,
+            min_mode_damping: 0.0,
         }
     }
 }
 
 impl DesignSetup {
+    /// The feedforward of `mode` (HAC/LAC's for the modes without one).
+    pub fn feedforward(&self, mode: Mode) -> FeedforwardDesign {
+        match mode {
+            Mode::Rst => self.feedforward_rst,
+            _ => self.feedforward_hac_lac,
+        }
+    }
+
     pub fn tick_s(&self) -> f64 {
         1.0 / self.rate_hz
     }

@@ -3,8 +3,10 @@
 //! noise, nominal and with its gain or modal frequencies off the controller's model.
 //! `cargo test --release --test feedforward -- --nocapture` prints every case (BENCHMARKS.md).
 //!
-//! What is asserted is what holds; the cases that miss issue #11's targets are printed and
-//! listed in BENCHMARKS.md, and the feedforward stays off by default until they hold.
+//! Issue #11's targets are asserted where they hold: every case in RST (whose feedforward is on
+//! by default), every case but two in HAC/LAC (gain -5 % and -10 %, which miss by about 5 %:
+//! asserted within their measured reach, printed, and listed in BENCHMARKS.md; HAC/LAC shapes
+//! only when asked). The RST's alternative, its reference model, is measured beside them.
 
 mod common;
 
@@ -26,6 +28,16 @@ struct Step {
 }
 
 fn daemon(tag: &str, gain_scale: f64, frequency_scale: f64) -> Daemon {
+    daemon_with(tag, gain_scale, frequency_scale, &[])
+}
+
+/// The RST's feedforward replaced by its reference model (`sim.ron`'s `rst` block).
+const RST_REFERENCE_MODEL: (&str, &str) = (
+    "tracking: Inverse,\n                t5_ms: 2.5,\n                min_zero_damping: 0.035,",
+    "tracking: ReferenceModel,\n                t5_ms: 4.0,\n                min_zero_damping: 0.035,",
+);
+
+fn daemon_with(tag: &str, gain_scale: f64, frequency_scale: f64, more: &[(&str, &str)]) -> Daemon {
     let name = unique_name(tag);
     let gain = format!("gain_scale: {gain_scale},");
     let modes = format!("frequency_scale: {frequency_scale},");
@@ -33,6 +45,7 @@ fn daemon(tag: &str, gain_scale: f64, frequency_scale: f64) -> Daemon {
         ("gain_scale: 1.0,", gain.as_str()),
         ("frequency_scale: 1.0,", modes.as_str()),
     ];
+    edits.extend_from_slice(more);
     if gain_scale < 1.0 {
         // Validation refuses a plant that cannot reach the +-6 um stroke inside +-100 V
         // (gain_scale 0.9 reaches 5.74 um): a narrower stroke for it, both arms.
@@ -138,16 +151,13 @@ fn the_nominal_step_settles_in_under_3_ms_and_feedback_alone_does_not() {
         assert!(ff.max_feedforward_v > 10.0, "{}", ff.max_feedforward_v);
         meets(mode, "nominal", &ff, 3.0, 5.0);
         assert_eq!(ff.limited_ticks, 0, "no voltage or slew limit reached");
-        // From another point of the loop, with the history a user makes (this step, out to
-        // 106 um, back to 100): the RST meets the target; HAC/LAC does not (its feedforward's
-        // branch model has no return-point memory, BENCHMARKS.md), it beats the paper.
+        // From other points of the hysteresis loop, with the history a user makes (this
+        // step, out to 106 um and back to 100, which the step continues; then out to 94 um and
+        // back, which it reverses): the feedforward's hysteresis model has the piezo's
+        // return-point memory and follows the branch.
         let ff = step(&d, mode, Shaping::On, Some(106.0));
         print("after 106 um", mode, &ff);
-        if mode == Mode::Rst {
-            meets(mode, "after 106 um", &ff, 3.0, 5.0);
-        } else {
-            assert!(ff.t5_ms < 11.5, "{}: t5 {:.2} ms", mode.name(), ff.t5_ms);
-        }
+        meets(mode, "after 106 um", &ff, 3.0, 5.0);
         // The same start, feedback alone: the paper's ~10 ms.
         let fb = step(&d, mode, Shaping::Off, Some(106.0));
         print("after 106 um, feedback alone", mode, &fb);
@@ -158,31 +168,29 @@ fn the_nominal_step_settles_in_under_3_ms_and_feedback_alone_does_not() {
             fb.t5_ms
         );
         assert_eq!(fb.max_feedforward_v, 0.0);
-        // After an excursion that the step reverses: printed; issue #11's 3 ms is not met
-        // here (BENCHMARKS.md), the paper's 11.5 ms is.
         let rev = step(&d, mode, Shaping::On, Some(94.0));
         print("after 94 um (reversal)", mode, &rev);
-        assert!(rev.t5_ms < 11.5, "{}: t5 {:.2} ms", mode.name(), rev.t5_ms);
+        meets(mode, "after 94 um", &rev, 3.0, 5.0);
         assert_eq!(rev.limited_ticks, 0);
     }
 }
 
 #[test]
-fn perturbed_plants_meet_the_targets_in_rst_and_beat_the_papers_time_in_hac_lac() {
-    // (gain, modes, RST target t5 ms, RST target overshoot %): issue #11's targets, which the
-    // RST with the feedforward meets. HAC/LAC misses some (its integral loop corrects a gain
-    // error of the feedforward slowly: with the gain 10 % high it is slower than feedback
-    // alone on the same plant); for it the test asserts the paper model's 11.5 ms and prints
-    // the figure. Each step on a fresh daemon, from rest.
+fn perturbed_plants_meet_the_targets_in_rst_and_all_but_two_in_hac_lac() {
+    // (case, gain, modes, t5 ms, overshoot %): issue #11's targets (it sets no overshoot for
+    // +-10 %; 12 % here). Then HAC/LAC's own bound where it misses: with the gain low its PPF
+    // amplifies the feedforward's error by 1 / (1 - g alpha) = 1.4 and its integral loop
+    // (218 rad/s) takes it out in 5.2-5.4 ms (-5 %) and 8.3-8.4 ms (-10 %). Each step on a
+    // fresh daemon, from rest.
     let cases = [
-        ("gain +5 %", 1.05, 1.0, 5.0, 6.0),
-        ("gain -5 %", 0.95, 1.0, 5.0, 6.0),
-        ("modes +5 %", 1.0, 1.05, 5.0, 6.0),
-        ("modes -5 %", 1.0, 0.95, 5.0, 6.0),
-        ("gain +10 %", 1.10, 1.0, 8.0, 10.0),
-        ("gain -10 %", 0.90, 1.0, 8.0, 10.0),
+        ("gain +5 %", 1.05, 1.0, 5.0, 6.0, None),
+        ("gain -5 %", 0.95, 1.0, 5.0, 6.0, Some(6.0)),
+        ("modes +5 %", 1.0, 1.05, 5.0, 6.0, None),
+        ("modes -5 %", 1.0, 0.95, 5.0, 6.0, None),
+        ("gain +10 %", 1.10, 1.0, 8.0, 12.0, None),
+        ("gain -10 %", 0.90, 1.0, 8.0, 12.0, Some(9.0)),
     ];
-    for (case, gain, modes, t5_max_ms, overshoot_max_pct) in cases {
+    for (case, gain, modes, t5_max_ms, overshoot_max_pct, hac_lac_reach_ms) in cases {
         let rst = step(
             &daemon("ff-perturbed", gain, modes),
             Mode::Rst,
@@ -199,29 +207,74 @@ fn perturbed_plants_meet_the_targets_in_rst_and_beat_the_papers_time_in_hac_lac(
             None,
         );
         print(case, Mode::HacLac, &hac);
-        assert!(hac.t5_ms < 11.5, "HAC/LAC {case}: t5 {:.2} ms", hac.t5_ms);
+        meets(
+            Mode::HacLac,
+            case,
+            &hac,
+            hac_lac_reach_ms.unwrap_or(t5_max_ms),
+            overshoot_max_pct,
+        );
         assert_eq!(hac.limited_ticks, 0, "HAC/LAC {case}");
+    }
+}
+
+/// The RST's alternative (issue #11): its reference model, the tracking of the
+/// two-degree-of-freedom RST (T = A_c A_o / B(0) behind a reference model), which never
+/// inverts the plant's zeros. Slower than the inverse (its trajectory carries the
+/// antiresonance, so a 2.5 ms one would overshoot by 12 %: `microgrip-design report`), and as
+/// robust without damping floors.
+#[test]
+fn the_rst_reference_model_tracks_without_inverting_the_zeros() {
+    for (case, gain, modes) in [
+        ("nominal", 1.0, 1.0),
+        ("gain +10 %", 1.10, 1.0),
+        ("modes +5 %", 1.0, 1.05),
+    ] {
+        let d = daemon_with("ff-refmodel", gain, modes, &[RST_REFERENCE_MODEL]);
+        let s = step(&d, Mode::Rst, Shaping::On, None);
+        print(&format!("reference model, {case}"), Mode::Rst, &s);
+        assert!(s.all_shaped && s.max_feedforward_v > 10.0);
+        // Its own trajectory settles in 4 ms; the paper's loop alone takes ~10 ms.
+        meets(Mode::Rst, case, &s, 5.0, 5.0);
+        assert_eq!(s.limited_ticks, 0);
     }
 }
 
 #[test]
 fn shaping_on_is_the_default_only_where_configured_and_refused_without_a_feedforward() {
-    // The shipped default: feedforward designed, off by default in both modes.
+    // The shipped default: on in RST, off in HAC/LAC.
     let d = daemon("ff-default", 1.0, 1.0);
-    let s = step(&d, Mode::HacLac, Shaping::Default, None);
-    assert!(
-        !s.all_shaped && s.max_feedforward_v == 0.0,
-        "off by default"
-    );
-    drop(d);
-    // Default on in RST only.
-    let name = unique_name("ff-on");
-    let cfg = sim_config("ff-on", &[("rst: false,", "rst: true,")]);
-    let d = Daemon::spawn(&name, daemon_command(&name, Some(&cfg)));
     let s = step(&d, Mode::Rst, Shaping::Default, None);
     assert!(s.all_shaped, "RST shapes by default");
     let s = step(&d, Mode::HacLac, Shaping::Default, None);
-    assert!(!s.all_shaped, "HAC/LAC does not");
+    assert!(
+        !s.all_shaped && s.max_feedforward_v == 0.0,
+        "HAC/LAC does not"
+    );
+    // A command's own shaping overrides the default, both ways.
+    let s = step(&d, Mode::Rst, Shaping::Off, None);
+    assert!(
+        !s.all_shaped && s.max_feedforward_v == 0.0,
+        "off when asked"
+    );
+    drop(d);
+    // The other way round in the config: on in HAC/LAC only.
+    let name = unique_name("ff-on");
+    let cfg = sim_config(
+        "ff-on",
+        &[
+            ("by_default: false,", "by_default: true,"),
+            (
+                "min_mode_damping: 0.03,\n                by_default: true,",
+                "min_mode_damping: 0.03,\n                by_default: false,",
+            ),
+        ],
+    );
+    let d = Daemon::spawn(&name, daemon_command(&name, Some(&cfg)));
+    let s = step(&d, Mode::HacLac, Shaping::Default, None);
+    assert!(s.all_shaped, "HAC/LAC shapes by default");
+    let s = step(&d, Mode::Rst, Shaping::Default, None);
+    assert!(!s.all_shaped, "RST does not");
     drop(d);
     // No feedforward in the config: `on` is refused with its reason, the loop goes on.
     let name = unique_name("ff-none");

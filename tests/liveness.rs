@@ -81,7 +81,13 @@ fn the_documented_bound_is_what_a_client_waits() {
     g.state().unwrap();
     d.signal(libc::SIGSTOP);
     let t = Instant::now();
-    let r = g.next_state(Duration::from_secs(5));
+    // A state published just before the stop took effect may still be unread: skip those.
+    let r = loop {
+        match g.next_state(Duration::from_secs(5)) {
+            Ok(_) if t.elapsed() < Duration::from_secs(5) => continue,
+            other => break other,
+        }
+    };
     let took = t.elapsed();
     d.signal(libc::SIGCONT);
     assert!(matches!(r, Err(ClientError::DaemonGone(_))), "{r:?}");

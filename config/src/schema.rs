@@ -140,21 +140,40 @@ pub struct ControllerConfig {
     pub feedforward: Option<FeedforwardConfig>,
 }
 
-/// A reference trajectory and an approximate inverse of the plant beside the unchanged loops.
+/// A reference trajectory and an approximate inverse of the plant beside the unchanged loops,
+/// per mode.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct FeedforwardConfig {
-    /// The trajectory's 5 % settling time (a sixth-order binomial filter).
-    pub t5_ms: f64,
-    /// The least damping ratio of the inverse's poles (the plant's antiresonance).
-    pub min_zero_damping: f64,
-    /// The hysteresis the feedforward compensates: `None`, or `Coleman(..)` (eq. 6 in piezo
-    /// volts).
+    /// The hysteresis both modes' feedforwards compensate: `None`, or `Coleman(..)` (eq. 6 in
+    /// piezo volts, with return-point memory).
     pub hysteresis: HysteresisCompensationConfig,
-    /// Whether a motion command with the default shaping goes through the feedforward, per
+    pub hac_lac: FeedforwardModeConfig,
+    pub rst: FeedforwardModeConfig,
+}
+
+/// One mode's feedforward.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FeedforwardModeConfig {
+    /// `Inverse` (the whole plant inverted behind a binomial trajectory) or `ReferenceModel`
+    /// (the two-degree-of-freedom RST's: the plant's zeros kept in the trajectory).
+    pub tracking: TrackingConfig,
+    /// The trajectory's 5 % settling time.
+    pub t5_ms: f64,
+    /// The least damping ratio of the inverse's poles (the plant's zeros: its antiresonance).
+    pub min_zero_damping: f64,
+    /// The least damping ratio of the inverse's zeros (the plant's lightly damped modes).
+    pub min_mode_damping: f64,
+    /// Whether a motion command with the default shaping goes through the feedforward in this
     /// mode (a command's `shaping: on/off` overrides it).
-    pub hac_lac: bool,
-    pub rst: bool,
+    pub by_default: bool,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub enum TrackingConfig {
+    Inverse,
+    ReferenceModel,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]

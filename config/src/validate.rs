@@ -6,9 +6,8 @@ use core::fmt;
 use microgrip_control::arm::{ArmControllerParams, ArmFeedforwardParams, Mode};
 use microgrip_control::bezout::{RstDesign, design_rst};
 use microgrip_control::check::{Checker, FieldError, quote, short};
-use microgrip_control::feedforward::{
-    BranchModelParams, Feedforward, FeedforwardParams, InvertedPlant,
-};
+use microgrip_control::feedforward::{Feedforward, FeedforwardParams, InvertedPlant, Tracking};
+use microgrip_control::hysteresis::HysteresisParams;
 use microgrip_control::loops;
 use microgrip_control::models::{Dynamics, HacParams, PpfParams, plant_tf};
 use microgrip_control::runtime::OutputLimits;
@@ -492,8 +491,6 @@ fn feedforward(
     dynamics: &Dynamics,
     tick_s: f64,
 ) -> Result<FeedforwardSpec, FieldError> {
-    c.range("t5_ms", f.t5_ms, 0.5, 100.0, "ms")?;
-    c.range("min_zero_damping", f.min_zero_damping, 0.0, 0.99, "")?;
     let hysteresis = match f.hysteresis {
         HysteresisCompensationConfig::None => None,
         HysteresisCompensationConfig::Coleman {
@@ -505,36 +502,50 @@ fn feedforward(
             h.range("a_um_v", a_um_v, 1e-3, 100.0, "um/V")?;
             h.range("b_um_v", b_um_v, 1e-4, 10.0, "um/V")?;
             h.range("alpha_per_v", alpha_per_v, 1e-7, 1.0, "1/V")?;
-            Some(BranchModelParams {
+            Some(HysteresisParams {
                 a_um_v,
                 b_um_v,
                 alpha_per_v,
             })
         }
     };
+    let plant =
+        InvertedPlant::bare(alpha0_um_v, dynamics).map_err(|e| c.err("hac_lac", e.to_string()))?;
+    // Each mode's feedforward is designed here once, so that a config whose feedforward
+    // cannot be built (a trajectory too fast for the tick, a non-minimum-phase model) fails
+    // before the daemon starts.
+    let mode =
+        |name: &'static str, m: &FeedforwardModeConfig| -> Result<FeedforwardParams, FieldError> {
+            let c = c.sub(name);
+            c.range("t5_ms", m.t5_ms, 0.5, 100.0, "ms")?;
+            c.range("min_zero_damping", m.min_zero_damping, 0.0, 0.99, "")?;
+            c.range("min_mode_damping", m.min_mode_damping, 0.0, 0.99, "")?;
+            let params = FeedforwardParams {
+                tick_s,
+                t5_s: m.t5_ms * 1e-3,
+                delay_s: loops::runtime_delay_s(tick_s, 1),
+                alpha0_um_v,
+                min_zero_damping: m.min_zero_damping,
+                min_mode_damping: m.min_mode_damping,
+                tracking: match m.tracking {
+                    TrackingConfig::Inverse => Tracking::Inverse,
+                    TrackingConfig::ReferenceModel => Tracking::ReferenceModel,
+                },
+            };
+            Feedforward::new(&params, &plant).map_err(|e| c.err("t5_ms", e.to_string()))?;
+            Ok(params)
+        };
     let arm = ArmFeedforwardParams {
-        params: FeedforwardParams {
-            tick_s,
-            t5_s: f.t5_ms * 1e-3,
-            delay_s: loops::runtime_delay_s(tick_s, 1),
-            alpha0_um_v,
-            min_zero_damping: f.min_zero_damping,
-            hysteresis,
-        },
+        hac_lac: mode("hac_lac", &f.hac_lac)?,
+        rst: mode("rst", &f.rst)?,
         dynamics: *dynamics,
+        hysteresis,
     };
-    // Designed once here, so that a config whose feedforward cannot be built (a trajectory too
-    // fast for the tick, a non-minimum-phase model) fails before the daemon starts.
-    Feedforward::new(
-        &arm.params,
-        &InvertedPlant::bare(alpha0_um_v, dynamics).map_err(|e| c.err("t5_ms", e.to_string()))?,
-    )
-    .map_err(|e| c.err("t5_ms", e.to_string()))?;
     Ok(FeedforwardSpec {
         arm,
         default_on: ShapingDefault {
-            hac_lac: f.hac_lac,
-            rst: f.rst,
+            hac_lac: f.hac_lac.by_default,
+            rst: f.rst.by_default,
         },
     })
 }
@@ -617,6 +628,76 @@ fn check_loops(
 /// The simulated plant is known: the controllers must hold it too, not only their design
 /// model (a `gain_scale` of 2 doubles the loop gain). Its static-gain range is the
 /// quadrilateral of its own hysteresis on the major loop, times `gain_scale`.
+/// The feedforward is open loop: on a plant whose gain is off the model's, a shaped move
+/// overshoots by about that error times the move, and the loop takes it back only afterwards.
+/// On the simulated plant (whose truth is known) every full-stroke shaped move, in each mode
+/// with a feedforward, must stay inside the stroke's envelope (stroke plus
+/// `safety.stroke_margin_um`, where the stroke fault parks the arm): simulated here, noise-free,
+/// with the daemon's rate limit and one-tick exchange. A plant the feedforward does not fit is
+/// refused, naming the mode, the arm and how far it went.
+fn check_shaped_moves_on_the_simulated_plant(
+    c: &Checker,
+    sim: &microgrip_plant_sim::config::PlantModelConfig,
+    plant: &microgrip_plant_sim::gripper::GripperPlantParams,
+    gripper: &GripperSpec,
+    ctl: &ControllerSpec,
+    safety: &SafetySpec,
+) -> Result<(), FieldError> {
+    use microgrip_control::arm::ArmController;
+    use microgrip_control::runtime::RateLimiter;
+    use microgrip_plant_sim::arm::ArmPlant;
+    if ctl.arms[0].feedforward.is_none() {
+        return Ok(());
+    }
+    for (i, name) in ["left", "right"].iter().enumerate() {
+        let stroke = &gripper.arms[i];
+        let (lo, hi) = (
+            stroke.min_deflection_um - safety.stroke_margin_um,
+            stroke.max_deflection_um + safety.stroke_margin_um,
+        );
+        for (mode, field) in [(Mode::HacLac, "hac_lac"), (Mode::Rst, "rst")] {
+            let p = &ctl.arms[i];
+            let err = |e: microgrip_control::error::DesignError| c.err(field, e.to_string());
+            let mut ctrl = ArmController::new(p).map_err(err)?;
+            let mut arm = plant.arms[i];
+            arm.sensor.noise_rms_um = 0.0;
+            let mut arm = ArmPlant::new(arm);
+            let mut shaper = RateLimiter::new(0.0, ctl.max_speed_um_s, p.tick_s).map_err(err)?;
+            ctrl.switch_mode(mode, 0.0, 0.0);
+            let (mut pending_v, mut y) = (0.0, 0.0);
+            let (mut lowest, mut highest) = (0.0f64, 0.0f64);
+            let settle = (0.03 / p.tick_s).ceil() as usize;
+            for target in [
+                stroke.max_deflection_um,
+                stroke.min_deflection_um,
+                stroke.max_deflection_um,
+            ] {
+                ctrl.set_shaping(true, shaper.value(), y);
+                let speed = ctrl.move_speed_um_s(target - shaper.value(), ctl.max_speed_um_s);
+                shaper.set_rate(speed, p.tick_s);
+                for _ in 0..settle {
+                    arm.write(stroke.dac_v(pending_v), 0.0);
+                    y = stroke.deflection_um(arm.read().adc_v);
+                    let r = shaper.step(target);
+                    pending_v = ctrl.step(r, y).command_v;
+                    (lowest, highest) = (lowest.min(y), highest.max(y));
+                }
+            }
+            if lowest < lo || highest > hi {
+                return Err(c.err(
+                    field,
+                    format!(
+                        "on the simulated plant (gain_scale {}, frequency_scale {}) a shaped full-stroke move of the {name} arm reaches {lowest:.3} to {highest:.3} um, outside the stroke's envelope {lo} to {hi} um (gripper.{name}.min/max_deflection_um and safety.stroke_margin_um): the feedforward does not fit this plant",
+                        short(sim.gain_scale),
+                        short(sim.frequency_scale)
+                    ),
+                ));
+            }
+        }
+    }
+    Ok(())
+}
+
 fn check_loops_on_the_simulated_plant(
     c: &Checker,
     sim: &microgrip_plant_sim::config::PlantModelConfig,
@@ -923,6 +1004,14 @@ impl Config {
                 &gripper,
                 &controller,
                 tick_s,
+            )?;
+            check_shaped_moves_on_the_simulated_plant(
+                &top.sub("controller.feedforward"),
+                &sim.plant,
+                plant,
+                &gripper,
+                &controller,
+                &safety,
             )?;
         }
         check_gripper_name(&self.ipc.name).map_err(|p| top.err("ipc.name", p))?;

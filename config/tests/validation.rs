@@ -78,7 +78,7 @@ fn the_paper_values_in_sim_ron_are_those_of_paper_rs() {
     let h = c.controller.arms[0]
         .feedforward
         .as_ref()
-        .and_then(|f| f.params.hysteresis)
+        .and_then(|f| f.hysteresis)
         .expect("sim.ron compensates the hysteresis");
     assert_eq!(
         (h.a_um_v, h.b_um_v),
@@ -162,11 +162,26 @@ fn out_of_range_values_name_field_and_unit() {
             "dynamics: Paper(\"modall\"),\n            coleman",
             "backend.Sim.plant.dynamics",
         ),
-        ("t5_ms: 2.5,", "t5_ms: 0.2,", "controller.feedforward.t5_ms"),
         (
-            "min_zero_damping: 0.03,",
-            "min_zero_damping: 1.5,",
-            "controller.feedforward.min_zero_damping",
+            "t5_ms: 2.5,",
+            "t5_ms: 0.2,",
+            "controller.feedforward.hac_lac.t5_ms",
+        ),
+        (
+            "tracking: Inverse,",
+            "tracking: Invert,",
+            // A parse error names the field and its line and column.
+            "tracking",
+        ),
+        (
+            "min_zero_damping: 0.035,",
+            "min_zero_damping: -0.1,",
+            "controller.feedforward.rst.min_zero_damping",
+        ),
+        (
+            "min_mode_damping: 0.03,",
+            "min_mode_damping: 1.5,",
+            "controller.feedforward.rst.min_mode_damping",
         ),
         (
             "b_um_v: 0.0635,",
@@ -440,11 +455,39 @@ fn controllers_must_hold_the_simulated_plant_not_only_their_model() {
             && e.contains("gain_scale 2"),
         "{e}"
     );
-    // Twice the frequencies with twice the gain: the PPF holds, HAC/LAC lacks phase margin.
+    // 1.5 times the gain at twice the frequencies: the loops hold it. The feedforward, open
+    // loop, does not: a shaped full-stroke move overshoots past the stroke fault's envelope.
     let text = EMBEDDED_SIM_RON
         .replacen("gain_scale: 1.0,", "gain_scale: 1.5,", 1)
         .replacen("frequency_scale: 1.0,", "frequency_scale: 2.0,", 1);
-    assert!(Config::from_ron(&text, "test.ron").is_ok());
+    let e = Config::from_ron(&text, "test.ron").unwrap_err().to_string();
+    assert!(
+        e.contains("field `controller.feedforward.")
+            && e.contains("gain_scale 1.5")
+            && e.contains("outside the stroke's envelope"),
+        "{e}"
+    );
+    assert!(Config::from_ron(&without_feedforward(&text), "test.ron").is_ok());
+    // The issue #11 perturbations fit: +-10 % gain, +-5 % modes.
+    for (gain, modes) in [(1.1, 1.0), (0.95, 1.0), (1.0, 1.05), (1.0, 0.95)] {
+        let text = EMBEDDED_SIM_RON
+            .replacen("gain_scale: 1.0,", &format!("gain_scale: {gain},"), 1)
+            .replacen(
+                "frequency_scale: 1.0,",
+                &format!("frequency_scale: {modes},"),
+                1,
+            );
+        if let Err(e) = Config::from_ron(&text, "test.ron") {
+            panic!("gain {gain}, modes {modes}: {e}");
+        }
+    }
+}
+
+/// `text` with its `controller.feedforward` removed (so `None`).
+fn without_feedforward(text: &str) -> String {
+    let start = text.find("        feedforward: Some((").unwrap();
+    let end = start + text[start..].find("        )),\n").unwrap() + "        )),\n".len();
+    format!("{}{}", &text[..start], &text[end..])
 }
 
 #[test]

@@ -3,7 +3,8 @@
 
 use crate::bezout::RstDesign;
 use crate::error::{DesignError, require_positive};
-use crate::feedforward::{BranchModel, Feedforward, FeedforwardParams, InvertedPlant};
+use crate::feedforward::{Feedforward, FeedforwardParams, InvertedPlant};
+use crate::hysteresis::{Hysteresis, HysteresisParams};
 use crate::models::{Dynamics, HacParams, PpfParams};
 use crate::runtime::{Hac, OutputLimits, Ppf, Rst};
 
@@ -26,12 +27,15 @@ pub struct ArmControllerParams {
     pub feedforward: Option<ArmFeedforwardParams>,
 }
 
-/// The feedforward of HAC/LAC and RST (`feedforward.rs`), on the design model.
+/// The feedforwards of HAC/LAC and RST (`feedforward.rs`), on the design model.
 #[derive(Clone, Debug)]
 pub struct ArmFeedforwardParams {
-    pub params: FeedforwardParams,
-    /// The controllers' design model of D(s) (the feedforward inverts it).
+    pub hac_lac: FeedforwardParams,
+    pub rst: FeedforwardParams,
+    /// The controllers' design model of D(s) (the feedforwards invert it).
     pub dynamics: Dynamics,
+    /// The hysteresis both compensate (None: the linear inverse alone).
+    pub hysteresis: Option<HysteresisParams>,
 }
 
 /// The command of one tick.
@@ -55,9 +59,12 @@ pub struct ArmCommand {
 /// branch of the applied command.
 #[derive(Clone, Debug)]
 struct TwoDof {
-    /// The inverse of the bare plant behind the reference filter: the voltage the piezo
-    /// needs to follow the trajectory, whatever the loop.
-    feedforward: Feedforward,
+    /// Per mode, the reference filter and the inverse of the bare plant: the voltage the piezo
+    /// needs to follow the trajectory, whatever the loop. Their damping floors differ: the PPF
+    /// damps the modes an exact inverse excites when they are off the model, the RST does
+    /// not (BENCHMARKS.md).
+    hac_lac: Feedforward,
+    rst: Feedforward,
     /// The PPF's own response to the trajectory (HAC/LAC): subtracted from the feedforward
     /// so that the positive feedback acts on the tracking error only, and the whole voltage
     /// the piezo needs comes through the hysteresis-compensated inverse.
@@ -65,16 +72,12 @@ struct TwoDof {
     /// Its output when the trajectory started (only its change since counts).
     ppf_on_reference_start_v: f64,
     rst_on_error: Rst,
-    branch: Option<BranchModel>,
-    /// The feedback's part of the command through a first-order low-pass (V), and the
-    /// low-pass's coefficient per tick.
-    feedback_smoothed_v: f64,
-    smoothing: f64,
+    /// The piezo's hysteresis, driven by the command applied: where on which branch it is.
+    branch: Option<Hysteresis>,
 }
 
-/// Corner of the low-pass through which the feedback's part of the command reaches the
-/// hysteresis model (rad/s): below the modes and the PPF, above the HAC's crossover.
-pub const BRANCH_SMOOTHING_RAD_S: f64 = 500.0;
+/// The share of the slew limit a shaped move's feedforward may use.
+pub const SHAPED_SLEW_FRACTION: f64 = 0.7;
 
 #[derive(Clone, Debug)]
 pub struct ArmController {
@@ -92,6 +95,7 @@ pub struct ArmController {
     limited: f64,
     two_dof: Option<Box<TwoDof>>,
     shaping: bool,
+    slew_v_per_s: f64,
 }
 
 impl ArmController {
@@ -115,17 +119,20 @@ impl ArmController {
                     t: p.rst.r.clone(),
                     ..p.rst.clone()
                 };
+                let plant = InvertedPlant::bare(p.alpha0_um_v, &f.dynamics)?;
                 Some(Box::new(TwoDof {
-                    feedforward: Feedforward::new(
-                        &f.params,
-                        &InvertedPlant::bare(p.alpha0_um_v, &f.dynamics)?,
-                    )?,
+                    hac_lac: Feedforward::new(&f.hac_lac, &plant)?,
+                    rst: Feedforward::new(&f.rst, &plant)?,
                     ppf_on_reference: Ppf::new(&p.ppf, p.tick_s)?,
                     ppf_on_reference_start_v: 0.0,
                     rst_on_error: Rst::new(&error_design, p.tick_s)?,
-                    branch: f.params.hysteresis.map(BranchModel::new).transpose()?,
-                    feedback_smoothed_v: 0.0,
-                    smoothing: 1.0 - (-BRANCH_SMOOTHING_RAD_S * p.tick_s).exp(),
+                    branch: match f.hysteresis {
+                        Some(h) => {
+                            h.validate()?;
+                            Some(Hysteresis::new(h))
+                        }
+                        None => None,
+                    },
                 }))
             }
         };
@@ -145,7 +152,28 @@ impl ArmController {
             limited: 0.0,
             two_dof,
             shaping: false,
+            slew_v_per_s: p.limits.max_step_v / p.tick_s,
         })
+    }
+
+    /// The speed (um/s) a move of `move_um` gets in the present mode: `requested_um_s`, or
+    /// less when shaped, so that the feedforward's voltage moves at most
+    /// [`SHAPED_SLEW_FRACTION`] of the slew limit (`Feedforward::speed_within_slew_um_s`):
+    /// the rest is the feedback's.
+    pub fn move_speed_um_s(&self, move_um: f64, requested_um_s: f64) -> f64 {
+        let (Some(t), true) = (&self.two_dof, self.is_shaped()) else {
+            return requested_um_s;
+        };
+        let f = if self.mode == Mode::HacLac {
+            &t.hac_lac
+        } else {
+            &t.rst
+        };
+        f.speed_within_slew_um_s(
+            move_um,
+            requested_um_s,
+            SHAPED_SLEW_FRACTION * self.slew_v_per_s,
+        )
     }
 
     /// True when this controller has a feedforward path (`feedforward` was configured).
@@ -196,13 +224,10 @@ impl ArmController {
         if let Some(t) = &mut self.two_dof
             && let Some(b) = &mut t.branch
         {
-            // The branch the piezo is on, from the command applied, in every mode: the
-            // feedforward as it is, the feedback's part smoothed. A piezo with return-point
-            // memory wipes out the small closed loops that noise and ringing draw on the
-            // command; a bare Coleman model fed with them would ratchet instead.
-            t.feedback_smoothed_v +=
-                t.smoothing * (out.command_v - out.feedforward_v - t.feedback_smoothed_v);
-            b.update(out.feedforward_v + t.feedback_smoothed_v);
+            // The branch the piezo is on, from the command applied, in every mode (so that it
+            // is known when shaping starts). The model has the piezo's return-point memory:
+            // the small loops that noise and ringing draw on the command close in both.
+            b.step(out.command_v);
         }
         out
     }
@@ -212,13 +237,17 @@ impl ArmController {
     #[inline]
     fn step_shaped(&mut self, r_um: f64, y_um: f64) -> ArmCommand {
         let t = self.two_dof.as_mut().expect("is_shaped checked it");
-        let mut f = t.feedforward.step(r_um, t.branch.as_ref());
-        let raw = if self.mode == Mode::HacLac {
+        let (f, raw) = if self.mode == Mode::HacLac {
+            let mut f = t.hac_lac.step(r_um, t.branch.as_ref());
             f.command_v -= t.ppf_on_reference.step(f.reference_um) - t.ppf_on_reference_start_v;
             let k = self.ppf.step(y_um);
-            k + self.hac.step(f.reference_um - y_um, self.limited) + f.command_v
+            (
+                f,
+                k + self.hac.step(f.reference_um - y_um, self.limited) + f.command_v,
+            )
         } else {
-            t.rst_on_error.output(f.reference_um, y_um) + f.command_v
+            let f = t.rst.step(r_um, t.branch.as_ref());
+            (f, t.rst_on_error.output(f.reference_um, y_um) + f.command_v)
         };
         let (u, limited) = self.limits.apply(raw, self.last_v);
         if self.mode == Mode::Rst && limited == 0.0 {
@@ -287,7 +316,8 @@ impl ArmController {
         if let Some(t) = &mut self.two_dof {
             // The trajectory starts at rest where the reference is; the feedback holds the
             // present command, the feedforward adds only what moves from here.
-            t.feedforward.start_at(r_um);
+            t.hac_lac.start_at(r_um);
+            t.rst.start_at(r_um);
             t.ppf_on_reference.settle_at(r_um);
             t.ppf_on_reference_start_v = t.ppf_on_reference.dc_gain() * r_um;
             t.rst_on_error.start_from(y_um, u);
@@ -361,23 +391,35 @@ mod tests {
     }
 
     fn with_feedforward() -> ArmControllerParams {
-        use crate::feedforward::{BranchModelParams, FeedforwardParams};
+        use crate::feedforward::{FeedforwardParams, Tracking};
+        use crate::hysteresis::HysteresisParams;
         let tick_s = 1.0 / paper::SAMPLE_RATE_HZ;
         ArmControllerParams {
             feedforward: Some(ArmFeedforwardParams {
-                params: FeedforwardParams {
+                hac_lac: FeedforwardParams {
                     tick_s,
                     t5_s: 2.5e-3,
                     delay_s: 1.5 * tick_s,
                     alpha0_um_v: paper::ALPHA0_UM_V,
-                    min_zero_damping: 0.03,
-                    hysteresis: Some(BranchModelParams {
-                        a_um_v: paper::COLEMAN_A_UM_V,
-                        b_um_v: paper::COLEMAN_B_UM_V,
-                        alpha_per_v: paper::COLEMAN_ALPHA_PER_V / paper::AMPLIFIER_GAIN,
-                    }),
+                    min_zero_damping: 0.0,
+                    min_mode_damping: 0.0,
+                    tracking: Tracking::Inverse,
+                },
+                rst: FeedforwardParams {
+                    tick_s,
+                    t5_s: 2.5e-3,
+                    delay_s: 1.5 * tick_s,
+                    alpha0_um_v: paper::ALPHA0_UM_V,
+                    min_zero_damping: 0.035,
+                    min_mode_damping: 0.03,
+                    tracking: Tracking::Inverse,
                 },
                 dynamics: PlantVariant::Modal.into(),
+                hysteresis: Some(HysteresisParams {
+                    a_um_v: paper::COLEMAN_A_UM_V,
+                    b_um_v: paper::COLEMAN_B_UM_V,
+                    alpha_per_v: paper::COLEMAN_ALPHA_PER_V / paper::AMPLIFIER_GAIN,
+                }),
             }),
             ..params()
         }

@@ -7,44 +7,73 @@
 //! - The feedforward voltage is `R(s) / G(s)` applied to the same setpoint, where `G = alpha0 D
 //!   F` is the nominal bare plant: the voltage the piezo needs to follow `w`, whatever the loop
 //!   (`arm.rs` removes the PPF's own response to `w` in HAC/LAC). `G` has relative degree 6 (D:
-//!   4 poles, 2 zeros; F: 4 poles), so `R / G` is proper. Its poles are R's and G's zeros;
-//!   G's zeros (D's antiresonance, zeta 0.019 at 1685 rad/s) are lightly damped, and an exact
-//!   inverse rings with that damping for tens of milliseconds as soon as the modes are a few
-//!   percent off the model: they get at least `min_zero_damping`, and the inverse is
-//!   approximate there. The design refuses a non-minimum-phase plant.
+//!   4 poles, 2 zeros; F: 4 poles), so `R / G` is proper. Its poles are R's and G's zeros,
+//!   its zeros G's poles.
+//! - Two damping floors make the inverse approximate where the plant is lightly damped. G's
+//!   zeros (D's antiresonance, zeta 0.019 at 1685 rad/s) become poles of the inverse, which
+//!   rings with their damping for tens of milliseconds, and G's first mode (zeta 0.0197 at
+//!   1597 rad/s) sits 5 % below: with the modes 5 % up, that mode is where the inverse rings.
+//!   The poles get at least `min_zero_damping` and the zeros at least `min_mode_damping`.
+//!   Each floor costs the nominal plant a small ringing of its own (the plant's zero and the
+//!   inverse's pole no longer cancel exactly), so they are chosen together by the design
+//!   tool's perturbed cases. The design refuses a non-minimum-phase plant.
 //! - The loop tracks `w` delayed by the runtime's delay (the card's one-tick exchange plus the
 //!   zero-order hold's half tick), so that with a perfect model the measurement follows the
 //!   delayed `w` and the feedback sees no error: it corrects only what the model misses.
 //! - The hysteresis: the linear inverse assumes the static gain `alpha0`; the piezo's gain is
-//!   that of the Coleman branch it is on (eq. 6), 0.0635 um/V at rest and up to ~0.08 um/V far
-//!   along a branch. A Coleman model driven by the applied command (`BranchModel`) tracks the
-//!   branch, and each feedforward increment is scaled by `alpha0 / slope` of the branch in the
-//!   direction the trajectory moves.
+//!   the slope of the branch it is on (eq. 6 with return-point memory, `hysteresis.rs`): 0.0635
+//!   um/V at rest, up to ~0.08 um/V far along a branch, less right after a reversal, and bent
+//!   toward the reversal point a minor loop closes onto. A copy of that model, driven by the
+//!   command applied, knows the branch; each increment of the linear inverse is divided by
+//!   the slope in the increment's own direction (times `alpha0`): an incremental inverse of
+//!   the hysteresis.
 //!
 //! The feedforward is outside the loop: the loop's transfer functions, hence its margins, do not
 //! change. Everything here is built through `Result`; `step` allocates nothing.
 
 use crate::Complex;
 use crate::error::{DesignError, require_positive};
+use crate::hysteresis::Hysteresis;
 use crate::models::{Dynamics, plant_ss};
 use crate::sos::Biquad;
 
-/// Order of the reference filter: the plant's relative degree, so that `R / G` is proper.
-pub const REFERENCE_ORDER: usize = 6;
 /// Second-order sections of the feedforward filter, at most (`R / G` needs 4 for a plant of
 /// 8 poles and 2 zeros, the form every `Dynamics` has; one spare).
 pub const MAX_SECTIONS: usize = 5;
 /// Where the trajectory counts as arrived (um): ~40 tau after a 5 um step.
 const ARRIVED_UM: f64 = 1e-9;
+/// Windows of the voltage-rise table: every length from 1 to 64 ticks, then doubling to 2^15
+/// ticks (1.6 s at 20 kHz; longer ones take the last, the largest).
+const RISE_EXACT: usize = 64;
+const RISE_TABLE: usize = RISE_EXACT + 9;
+
+/// The window length (ticks) of entry `i` of the voltage-rise table.
+fn rise_window_ticks(i: usize) -> usize {
+    if i < RISE_EXACT {
+        i + 1
+    } else {
+        RISE_EXACT << (i + 1 - RISE_EXACT)
+    }
+}
+
+/// The first entry whose window is at least `ticks` long (the last one beyond).
+fn rise_window_index(ticks: f64) -> usize {
+    if ticks <= RISE_EXACT as f64 {
+        (ticks as usize).max(1) - 1
+    } else {
+        let doublings = (ticks / RISE_EXACT as f64).log2().ceil() as usize;
+        (RISE_EXACT - 1 + doublings).min(RISE_TABLE - 1)
+    }
+}
 /// Longest delay of the loop's reference (ticks).
 const DELAY_CAPACITY: usize = 4;
 
-/// The 5 % settling time of `1 / (s + 1)^6` (in units of tau): the solution of
-/// `P(6, x) = 0.95` for the regularized lower incomplete gamma function.
-pub fn binomial_t5_per_tau() -> f64 {
+/// The 5 % settling time of `1 / (s + 1)^n` (in units of tau): the solution of
+/// `P(n, x) = 0.95` for the regularized lower incomplete gamma function.
+pub fn binomial_t5_per_tau(order: usize) -> f64 {
     let cdf = |x: f64| {
         let (mut term, mut sum) = (1.0, 1.0);
-        for i in 1..REFERENCE_ORDER {
+        for i in 1..order {
             term *= x / i as f64;
             sum += term;
         }
@@ -78,62 +107,6 @@ impl InvertedPlant {
     }
 }
 
-/// The Coleman parameters (eq. 6, piezo volts) of the hysteresis the feedforward compensates.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct BranchModelParams {
-    pub a_um_v: f64,
-    pub b_um_v: f64,
-    pub alpha_per_v: f64,
-}
-
-/// Tracks the Coleman branch of the applied command: `d delta / dU = alpha sgn(dU) (a U -
-/// delta) + b`. Per tick the input moves by at most the slew limit (2.5 V at 50 kV/s), where
-/// `x = alpha |dU|` is below 1e-3: the exact update's `exp(-x) - 1` to third order leaves
-/// `x^4 / 24` times `|a U - delta - c|` (~3300 um), 3e-11 um per tick, without a libm call.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct BranchModel {
-    p: BranchModelParams,
-    u_v: f64,
-    delta_um: f64,
-}
-
-impl BranchModel {
-    pub fn new(p: BranchModelParams) -> Result<Self, DesignError> {
-        require_positive("hysteresis.a_um_v", p.a_um_v)?;
-        require_positive("hysteresis.b_um_v", p.b_um_v)?;
-        require_positive("hysteresis.alpha_per_v", p.alpha_per_v)?;
-        Ok(BranchModel {
-            p,
-            u_v: 0.0,
-            delta_um: 0.0,
-        })
-    }
-
-    /// Moves the model's input to `u1_v` (the command applied this tick).
-    #[inline(always)]
-    pub fn update(&mut self, u1_v: f64) {
-        let du = u1_v - self.u_v;
-        let p = &self.p;
-        let c = if du >= 0.0 { 1.0 } else { -1.0 } * (p.b_um_v - p.a_um_v) / p.alpha_per_v;
-        let x = -p.alpha_per_v * du.abs();
-        let w0 = self.delta_um - p.a_um_v * self.u_v - c;
-        self.delta_um += p.a_um_v * du + w0 * (x * (1.0 + x * (0.5 + x * (1.0 / 6.0))));
-        self.u_v = u1_v;
-    }
-
-    /// The branch's slope (um/V) for a move in the direction of `sign` (> 0 up).
-    #[inline(always)]
-    pub fn slope_um_v(&self, sign: f64) -> f64 {
-        let p = &self.p;
-        let s = if sign >= 0.0 { 1.0 } else { -1.0 };
-        p.alpha_per_v * s * (p.a_um_v * self.u_v - self.delta_um) + p.b_um_v
-    }
-
-    pub fn output_um(&self) -> f64 {
-        self.delta_um
-    }
-}
-
 /// Everything a feedforward is built from.
 #[derive(Clone, Debug)]
 pub struct FeedforwardParams {
@@ -144,10 +117,36 @@ pub struct FeedforwardParams {
     pub delay_s: f64,
     /// The nominal static gain the linear inverse assumes (um/V).
     pub alpha0_um_v: f64,
-    /// The least damping ratio of the inverse's poles (the plant's zeros).
+    /// The least damping ratio of the inverse's poles (the plant's zeros, its antiresonance).
     pub min_zero_damping: f64,
-    /// Hysteresis compensation (None: the linear inverse alone).
-    pub hysteresis: Option<BranchModelParams>,
+    /// The least damping ratio of the inverse's zeros (the plant's lightly damped poles, its
+    /// modes).
+    pub min_mode_damping: f64,
+    pub tracking: Tracking,
+}
+
+/// How the reference path treats the plant's zeros (D's antiresonance).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Tracking {
+    /// The trajectory is a binomial `M` of the relative degree; the feedforward inverts the
+    /// whole plant, zeros included (its poles are their roots, damped at least
+    /// `min_zero_damping`): the output follows `M`.
+    Inverse,
+    /// The two-degree-of-freedom RST's reference model: the output follows `M B / B(0)`, `M` a
+    /// binomial of the plant's order and `B` the plant's zeros, which are never inverted. The
+    /// feedforward `M A / B(0)` has no lightly damped pole; the trajectory carries the
+    /// antiresonance. With the RST on the error this is exactly the RST with `T = A_c A_o /
+    /// B(0)` behind `M` (tracking set by `M` and `B`, not by the regulation poles).
+    ReferenceModel,
+}
+
+impl Tracking {
+    pub fn name(self) -> &'static str {
+        match self {
+            Tracking::Inverse => "inverse",
+            Tracking::ReferenceModel => "reference-model",
+        }
+    }
 }
 
 /// What one tick of the feedforward gives the loop.
@@ -162,20 +161,44 @@ pub struct FeedforwardOut {
 /// One arm's reference filter and feedforward; allocation-free `step`.
 #[derive(Clone, Copy, Debug)]
 pub struct Feedforward {
-    reference: [Biquad; REFERENCE_ORDER / 2],
+    reference: [Biquad; MAX_SECTIONS],
+    reference_sections: usize,
     inverse: [Biquad; MAX_SECTIONS],
-    sections: usize,
+    inverse_sections: usize,
     inverse_gain: f64,
+    /// The linear inverse's largest rise of its unit step response (V/um) over each window of
+    /// `rise_window_ticks`, nondecreasing: what a move's speed is planned from.
+    window_rise_v_per_um: [f64; RISE_TABLE],
+    tick_s: f64,
     /// Trajectory samples, newest at `head`.
     history: [f64; DELAY_CAPACITY],
     head: usize,
     delay_whole: usize,
     delay_frac: f64,
     alpha0_um_v: f64,
-    /// +1 while the trajectory moves up (or last moved up), -1 down.
-    direction: f64,
     linear_prev_v: f64,
     command_v: f64,
+}
+
+/// The 5 % settling time (s) of `sections`' unit step response, simulated for `horizon_s`,
+/// interpolated between ticks (from the last tick outside the band).
+fn step_t5_s(sections: &mut [Biquad], tick_s: f64, horizon_s: f64) -> f64 {
+    let n = (horizon_s / tick_s).ceil() as usize;
+    let (mut last_out, mut prev, mut exit_frac) = (0usize, 0.0, 0.0);
+    for k in 1..=n {
+        let mut y = 1.0;
+        for s in sections.iter_mut() {
+            y = s.step(y);
+        }
+        if (y - 1.0f64).abs() > 0.05 {
+            last_out = k;
+        } else if last_out == k - 1 {
+            let edge = if prev > 1.0 { 1.05 } else { 0.95 };
+            exit_frac = ((edge - prev) / (y - prev)).clamp(0.0, 1.0);
+        }
+        prev = y;
+    }
+    (last_out as f64 - 1.0 + exit_frac) * tick_s
 }
 
 /// Groups roots into real polynomials of degree 1 or 2 (ascending, unit static gain): complex
@@ -218,7 +241,7 @@ fn real_factors(
 }
 
 impl Feedforward {
-    /// Designs the feedforward that inverts `plant` behind a sixth-order reference filter.
+    /// Designs the feedforward of `tracking` for `plant` (the module's comment).
     pub fn new(p: &FeedforwardParams, plant: &InvertedPlant) -> Result<Self, DesignError> {
         require_positive("tick_s", p.tick_s)?;
         require_positive("feedforward.t5_ms", p.t5_s)?;
@@ -237,7 +260,106 @@ impl Feedforward {
                 reason: "must be finite and positive",
             });
         }
-        let tau = p.t5_s / binomial_t5_per_tau();
+        for (name, value) in [
+            ("feedforward.min_zero_damping", p.min_zero_damping),
+            ("feedforward.min_mode_damping", p.min_mode_damping),
+        ] {
+            if !(0.0..1.0).contains(&value) {
+                return Err(DesignError::InvalidParameter {
+                    name,
+                    value,
+                    reason: "must be in [0, 1)",
+                });
+            }
+        }
+        // The feedforward's numerator: the plant's poles, its modes damped at least
+        // `min_mode_damping`. The plant's zeros: the inverse's poles (damped at least
+        // `min_zero_damping`), or the trajectory's zeros (a zero does not ring).
+        let modes = real_factors(&plant.poles, "plant pole", p.min_mode_damping)?;
+        let zeros = real_factors(
+            &plant.zeros,
+            "plant zero",
+            match p.tracking {
+                Tracking::Inverse => p.min_zero_damping,
+                Tracking::ReferenceModel => 0.0,
+            },
+        )?;
+        // Binomial sections (tau s + 1)^2: the relative degree's worth for the inverse, the
+        // whole order for the reference model (so that P / M is proper).
+        let binomial_sections = match p.tracking {
+            Tracking::Inverse => (plant.poles.len().saturating_sub(plant.zeros.len())).div_ceil(2),
+            Tracking::ReferenceModel => plant.poles.len().div_ceil(2),
+        };
+        let (reference_sections, inverse_sections) = match p.tracking {
+            Tracking::Inverse => (
+                binomial_sections,
+                modes.len().max(zeros.len() + binomial_sections),
+            ),
+            Tracking::ReferenceModel => (
+                zeros.len().max(binomial_sections),
+                modes.len().max(binomial_sections),
+            ),
+        };
+        if plant.zeros.len() >= plant.poles.len()
+            || reference_sections > MAX_SECTIONS
+            || inverse_sections > MAX_SECTIONS
+        {
+            return Err(DesignError::TooManyStates {
+                needed: 2 * reference_sections.max(inverse_sections),
+                max: 2 * MAX_SECTIONS,
+            });
+        }
+        let unit = [1.0, 0.0, 0.0];
+        let at = |v: &[[f64; 3]], i: usize| v.get(i).copied().unwrap_or(unit);
+        let build =
+            |tau: f64| -> Result<([Biquad; MAX_SECTIONS], [Biquad; MAX_SECTIONS]), DesignError> {
+                let binomial = vec![[1.0, 2.0 * tau, tau * tau]; binomial_sections];
+                let mut reference = [Biquad::new(unit, unit)?; MAX_SECTIONS];
+                let mut inverse = reference;
+                // The inverse's denominators: the plant's zeros then the binomial (Inverse), the
+                // binomial alone (ReferenceModel); the trajectory's numerators: none, or the
+                // plant's zeros.
+                let inverse_dens: Vec<[f64; 3]> = match p.tracking {
+                    Tracking::Inverse => zeros.iter().chain(&binomial).copied().collect(),
+                    Tracking::ReferenceModel => binomial.clone(),
+                };
+                for i in 0..reference_sections {
+                    let num = match p.tracking {
+                        Tracking::Inverse => unit,
+                        Tracking::ReferenceModel => at(&zeros, i),
+                    };
+                    reference[i] = Biquad::tustin(num, at(&binomial, i), p.tick_s, None)?;
+                }
+                for i in 0..inverse_sections {
+                    inverse[i] =
+                        Biquad::tustin(at(&modes, i), at(&inverse_dens, i), p.tick_s, None)?;
+                }
+                Ok((reference, inverse))
+            };
+        // tau such that the trajectory settles in t5: the binomial's own quantile, refined by
+        // bisection on the discrete trajectory itself (the reference model's zeros move it).
+        let guess = p.t5_s / binomial_t5_per_tau(2 * binomial_sections);
+        let tau = match p.tracking {
+            Tracking::Inverse => guess,
+            Tracking::ReferenceModel => {
+                let (mut lo, mut hi) = (0.25 * guess, 4.0 * guess);
+                for _ in 0..40 {
+                    let mid = 0.5 * (lo + hi);
+                    let (mut reference, _) = build(mid)?;
+                    if step_t5_s(
+                        &mut reference[..reference_sections],
+                        p.tick_s,
+                        40.0 * p.t5_s,
+                    ) < p.t5_s
+                    {
+                        lo = mid
+                    } else {
+                        hi = mid
+                    }
+                }
+                0.5 * (lo + hi)
+            }
+        };
         // Tustin maps the poles faithfully only well below Nyquist.
         if 1.0 / tau > 0.25 * std::f64::consts::PI / p.tick_s {
             return Err(DesignError::InvalidParameter {
@@ -246,56 +368,56 @@ impl Feedforward {
                 reason: "too fast for the tick: the reference filter's poles must stay below a quarter of Nyquist",
             });
         }
-        let section = [1.0, 2.0 * tau, tau * tau];
-        let reference = [Biquad::tustin([1.0, 0.0, 0.0], section, p.tick_s, None)?; 3];
-        // R / G: numerators from G's poles, denominators from G's zeros and R's poles.
-        let nums = real_factors(&plant.poles, "plant pole", p.min_zero_damping)?;
-        // The plant's zeros become the feedforward's poles, damped to `min_zero_damping`
-        // (the module's comment); its lightly damped poles, the feedforward's zeros, get the
-        // same floor so that the pair stays matched.
-        if !(0.0..1.0).contains(&p.min_zero_damping) {
-            return Err(DesignError::InvalidParameter {
-                name: "feedforward.min_zero_damping",
-                value: p.min_zero_damping,
-                reason: "must be in [0, 1)",
-            });
-        }
-        let mut dens = real_factors(&plant.zeros, "plant zero", p.min_zero_damping)?;
-        let relative_degree = plant.poles.len() as isize - plant.zeros.len() as isize;
-        if relative_degree > REFERENCE_ORDER as isize {
-            return Err(DesignError::Improper {
-                num_degree: plant.poles.len(),
-                den_degree: plant.zeros.len() + REFERENCE_ORDER,
-            });
-        }
-        dens.extend(std::iter::repeat_n(section, REFERENCE_ORDER / 2));
-        if nums.len() > MAX_SECTIONS || dens.len() > MAX_SECTIONS {
-            return Err(DesignError::TooManyStates {
-                needed: 2 * nums.len().max(dens.len()),
-                max: 2 * MAX_SECTIONS,
-            });
-        }
-        // Pair the factors section by section; a side with fewer factors gets unit ones.
-        let sections = nums.len().max(dens.len());
-        let unit = [1.0, 0.0, 0.0];
-        let mut inverse = [Biquad::new(unit, unit)?; MAX_SECTIONS];
-        for i in 0..sections {
-            let n = nums.get(i).copied().unwrap_or(unit);
-            let d = dens.get(i).copied().unwrap_or(unit);
-            inverse[i] = Biquad::tustin(n, d, p.tick_s, None)?;
-        }
+        let (reference, inverse) = build(tau)?;
+        // The voltage rate of a move (the module's comment): a ramp at v um/s for N ticks moves
+        // the linear inverse's voltage at v (s_k - s_(k-N)), s its unit step response (V/um).
+        // Its largest N-tick rise, for N a power of two (and every N below: the envelope).
+        let window_rise_v_per_um = {
+            let n = (40.0 * p.t5_s / p.tick_s).ceil() as usize;
+            let mut sections = inverse;
+            let step: Vec<f64> = (0..n)
+                .map(|_| {
+                    let mut v = 1.0 / plant.dc_gain;
+                    for s in &mut sections[..inverse_sections] {
+                        v = s.step(v);
+                    }
+                    v
+                })
+                .collect();
+            let mut table = [0.0; RISE_TABLE];
+            let mut envelope: f64 = 0.0;
+            for (i, w) in table.iter_mut().enumerate() {
+                let ticks = rise_window_ticks(i);
+                let at = |k: usize| {
+                    if k < step.len() {
+                        step[k]
+                    } else {
+                        step[step.len() - 1]
+                    }
+                };
+                let before = |k: usize| if k >= ticks { at(k - ticks) } else { 0.0 };
+                let rise = (0..step.len() + ticks)
+                    .map(|k| (at(k) - before(k)).abs())
+                    .fold(0.0, f64::max);
+                envelope = envelope.max(rise);
+                *w = envelope;
+            }
+            table
+        };
         let delay_ticks = p.delay_s / p.tick_s;
         Ok(Feedforward {
             reference,
+            reference_sections,
             inverse,
-            sections,
+            inverse_sections,
             inverse_gain: 1.0 / plant.dc_gain,
+            window_rise_v_per_um,
+            tick_s: p.tick_s,
             history: [0.0; DELAY_CAPACITY],
             head: 0,
             delay_whole: delay_ticks.floor() as usize,
             delay_frac: delay_ticks - delay_ticks.floor(),
             alpha0_um_v: p.alpha0_um_v,
-            direction: 1.0,
             linear_prev_v: 0.0,
             command_v: 0.0,
         })
@@ -305,9 +427,9 @@ impl Feedforward {
     /// voltage out. `branch`: the hysteresis model that the caller drives with the applied
     /// command (None: the linear inverse alone).
     #[inline]
-    pub fn step(&mut self, setpoint_um: f64, branch: Option<&BranchModel>) -> FeedforwardOut {
+    pub fn step(&mut self, setpoint_um: f64, branch: Option<&Hysteresis>) -> FeedforwardOut {
         let mut w = setpoint_um;
-        for s in &mut self.reference {
+        for s in &mut self.reference[..self.reference_sections] {
             w = s.step(w);
         }
         // The trajectory arrives exactly: within 1e-9 um it is the setpoint (clients wait for
@@ -316,22 +438,17 @@ impl Feedforward {
             w = setpoint_um;
         }
         let mut v = setpoint_um * self.inverse_gain;
-        for s in &mut self.inverse[..self.sections] {
+        for s in &mut self.inverse[..self.inverse_sections] {
             v = s.step(v);
         }
         let dv = v - self.linear_prev_v;
         self.linear_prev_v = v;
-        // The direction the trajectory moves (kept while it rests): the branch the piezo
-        // climbs. Not the increment's own sign: the inverse rings where the modes are, and
-        // scaling the up and down swings of a ringing by different slopes would rectify it
-        // into a drift.
-        let heading = setpoint_um - w;
-        if heading.abs() > 1e-9 {
-            self.direction = heading.signum();
-        }
         self.command_v += match branch {
-            // The branch's slope in the direction of travel, against the nominal gain.
-            Some(b) => dv * self.alpha0_um_v / b.slope_um_v(self.direction),
+            // The inverse of the hysteresis, increment by increment: the linear inverse asks
+            // for `alpha0 dv` of deflection, which the branch the piezo takes in that direction
+            // gives with `dv alpha0 / slope` volts. A ringing's reversals are the plant's too:
+            // its minor loops take the reversal's slope, and close (return-point memory).
+            Some(b) => dv * self.alpha0_um_v / b.slope_um_v(dv),
             None => dv,
         };
         self.head = (self.head + 1) % DELAY_CAPACITY;
@@ -348,18 +465,50 @@ impl Feedforward {
     /// Starts the trajectory at rest at `setpoint_um`, with no feedforward voltage yet (the
     /// feedback holds the present command; the feedforward adds only what moves from here).
     pub fn start_at(&mut self, setpoint_um: f64) {
-        for s in &mut self.reference {
+        for s in &mut self.reference[..self.reference_sections] {
             s.settle_at(setpoint_um);
         }
         let v = setpoint_um * self.inverse_gain;
         let mut x = v;
-        for s in &mut self.inverse[..self.sections] {
+        for s in &mut self.inverse[..self.inverse_sections] {
             s.settle_at(x);
             x *= s.dc_gain();
         }
         self.linear_prev_v = x;
         self.command_v = 0.0;
         self.history = [setpoint_um; DELAY_CAPACITY];
+    }
+
+    /// The largest speed (um/s, at most `requested_um_s`) for a move of `move_um` at which
+    /// the linear inverse's voltage moves no faster than `slew_v_per_s`. A ramp of N ticks at
+    /// v um/s moves it at up to `v rise(N)` V/s (`window_rise_v_per_um`, N rounded up to the
+    /// next window of the table: never less); a short move at full speed is nearly a step, which the
+    /// trajectory's smoothing spreads, a long one needs a slower ramp. Bisection on the speed;
+    /// bounded work, no allocation (the daemon plans a move in its tick).
+    pub fn speed_within_slew_um_s(
+        &self,
+        move_um: f64,
+        requested_um_s: f64,
+        slew_v_per_s: f64,
+    ) -> f64 {
+        let s = move_um.abs();
+        let rate = |v: f64| {
+            let ticks = (s / (v * self.tick_s)).ceil().max(1.0);
+            v * self.window_rise_v_per_um[rise_window_index(ticks)]
+        };
+        if s == 0.0 || rate(requested_um_s) <= slew_v_per_s {
+            return requested_um_s;
+        }
+        let (mut lo, mut hi) = (0.0, requested_um_s);
+        for _ in 0..40 {
+            let mid = 0.5 * (lo + hi);
+            if rate(mid) <= slew_v_per_s {
+                lo = mid
+            } else {
+                hi = mid
+            }
+        }
+        lo.max(1e-3)
     }
 
     /// The feedforward voltage of the last step (V).
@@ -381,7 +530,8 @@ mod tests {
             delay_s: 0.0,
             alpha0_um_v: paper::ALPHA0_UM_V,
             min_zero_damping: 0.0,
-            hysteresis: None,
+            min_mode_damping: 0.0,
+            tracking: Tracking::Inverse,
         }
     }
 
@@ -391,13 +541,13 @@ mod tests {
 
     #[test]
     fn the_binomial_t5_is_the_erlang_quantile() {
-        // Independent reference: the 95 % quantile of an Erlang(6, 1) distribution,
-        // 10.513 (tables of the chi-square distribution: chi2_0.95(12) / 2 = 21.026 / 2).
-        assert!(
-            (binomial_t5_per_tau() - 10.513).abs() < 2e-3,
-            "{}",
-            binomial_t5_per_tau()
-        );
+        // Independent reference: the 95 % quantiles of Erlang(6, 1) and Erlang(8, 1), from
+        // tables of the chi-square distribution: chi2_0.95(12) / 2 = 21.026 / 2 and
+        // chi2_0.95(16) / 2 = 26.296 / 2.
+        for (order, quantile) in [(6, 10.513), (8, 13.148)] {
+            let t = binomial_t5_per_tau(order);
+            assert!((t - quantile).abs() < 2e-3, "order {order}: {t}");
+        }
     }
 
     #[test]
@@ -419,6 +569,7 @@ mod tests {
         for (floor, tolerance_um) in [(0.0, 0.01), (0.03, 0.05)] {
             let p = FeedforwardParams {
                 min_zero_damping: floor,
+                min_mode_damping: floor,
                 ..params(2.5)
             };
             let mut ff = Feedforward::new(&p, &bare()).unwrap();
@@ -449,6 +600,36 @@ mod tests {
         }
     }
 
+    /// A small step keeps its speed; a long move is slowed so that the inverse's voltage stays
+    /// within the slew given: checked by running the move through the feedforward.
+    #[test]
+    fn a_long_move_is_slowed_to_what_the_slew_limit_allows() {
+        let p = params(2.5);
+        let ff = Feedforward::new(&p, &bare()).unwrap();
+        let slew_v_per_s = 35_000.0;
+        assert_eq!(
+            ff.speed_within_slew_um_s(2.5, 10_000.0, slew_v_per_s),
+            10_000.0
+        );
+        let speed = ff.speed_within_slew_um_s(-12.0, 10_000.0, slew_v_per_s);
+        assert!(speed < 5_000.0, "{speed}");
+        for (move_um, speed_um_s) in [(2.5, 10_000.0), (-12.0, speed)] {
+            let mut ff = ff;
+            let mut shaper = crate::runtime::RateLimiter::new(0.0, speed_um_s, p.tick_s).unwrap();
+            let mut prev = ff.step(0.0, None).command_v;
+            let mut steepest: f64 = 0.0;
+            for _ in 0..400 {
+                let v = ff.step(shaper.step(move_um), None).command_v;
+                steepest = steepest.max((v - prev).abs() / p.tick_s);
+                prev = v;
+            }
+            assert!(
+                steepest <= slew_v_per_s,
+                "{move_um} um at {speed_um_s} um/s: {steepest} V/s"
+            );
+        }
+    }
+
     #[test]
     fn a_non_minimum_phase_plant_is_refused() {
         let mut g = bare();
@@ -466,42 +647,5 @@ mod tests {
     #[test]
     fn a_trajectory_too_fast_for_the_tick_is_refused() {
         assert!(Feedforward::new(&params(0.1), &bare()).is_err());
-    }
-
-    #[test]
-    fn the_branch_model_follows_the_exact_coleman_update() {
-        let p = BranchModelParams {
-            a_um_v: paper::COLEMAN_A_UM_V,
-            b_um_v: paper::COLEMAN_B_UM_V,
-            alpha_per_v: paper::COLEMAN_ALPHA_PER_V / paper::AMPLIFIER_GAIN,
-        };
-        let mut m = BranchModel::new(p).unwrap();
-        // Independent reference: the closed form with exp, one large monotone move.
-        let exact = |u0: f64, d0: f64, u1: f64| {
-            let s = (u1 - u0).signum();
-            let c = s * (p.b_um_v - p.a_um_v) / p.alpha_per_v;
-            p.a_um_v * u1 + c + (d0 - p.a_um_v * u0 - c) * (-p.alpha_per_v * (u1 - u0).abs()).exp()
-        };
-        for k in 1..=40 {
-            m.update(2.5 * k as f64);
-        }
-        let up = exact(0.0, 0.0, 100.0);
-        assert!(
-            (m.output_um() - up).abs() < 1e-8,
-            "{} vs {up}",
-            m.output_um()
-        );
-        for k in 1..=40 {
-            m.update(100.0 - 2.5 * k as f64);
-        }
-        let down = exact(100.0, up, 0.0);
-        assert!(
-            (m.output_um() - down).abs() < 1e-8,
-            "{} vs {down}",
-            m.output_um()
-        );
-        // At rest the slope is b; after the ascent, the branch down from the tip is steeper.
-        assert!((BranchModel::new(p).unwrap().slope_um_v(1.0) - p.b_um_v).abs() < 1e-12);
-        assert!(down > 0.0, "remanence after the loop");
     }
 }

@@ -15,6 +15,7 @@ pub mod bezout;
 pub mod check;
 pub mod error;
 pub mod feedforward;
+pub mod hysteresis;
 pub mod loops;
 pub mod models;
 pub mod optimize;

@@ -182,11 +182,13 @@ impl<B: Backend> Tick<B> {
                     Shaping::Default => self.shaping_default.for_mode(self.mode()),
                 };
                 for i in 0..2 {
-                    self.shaper[i].set_rate(speed, self.tick_s);
                     // Bumpless: the trajectory starts where the reference is now. The IPC
                     // thread admits `On` only when the config has a feedforward.
                     let r = self.shaper[i].value();
                     self.ctrl[i].set_shaping(shaped, r, self.last_y_um[i]);
+                    // A shaped move no faster than its feedforward can follow the slew limit.
+                    let speed = self.ctrl[i].move_speed_um_s(um[i] - r, speed);
+                    self.shaper[i].set_rate(speed, self.tick_s);
                 }
                 self.setpoint_um = um;
                 Ok(())

@@ -147,7 +147,7 @@ impl ArmPlant {
         }
         let c_meas: Vec<f64> = (0..8).map(|j| sys.c[(0, j)]).collect();
         ArmPlant {
-            coleman: Hysteresis::new(p.coleman),
+            coleman: Hysteresis::new(p.coleman.into()),
             creep_um: 0.0,
             creep_decay: (-p.tick_s / p.creep_tau_s).exp(),
             lti: DiscreteLti::from_discrete(&sysd, &c_true, &c_meas, d.order()),

@@ -229,12 +229,12 @@ fn print_table(r: &Report) {
     );
     for c in &r.feedforward {
         println!(
-            "  {:<8} {:<13} {:<12} t5% {:>6} ms  overshoot {:5.1} %  |u| <= {:5.1} V  slew <= {:6.0} V/s  limited {} ticks",
+            "  {:<8} {:<15} {:<12} t5% {:>6} ms  overshoot {:5.1} %  |u| <= {:5.1} V  slew <= {:6.0} V/s  limited {} ticks",
             c.mode,
-            if c.feedforward {
-                "feedforward"
-            } else {
-                "feedback only"
+            match c.tracking.as_deref() {
+                Some("inverse") => "feedforward",
+                Some(_) => "reference model",
+                None => "feedback only",
             },
             c.case,
             opt(c.t5_ms, 2),

@@ -342,7 +342,11 @@ pub fn opening_step_t5_ms(g: &mut Gripper, mode: microgrip_client::Mode) -> f64 
     g.wait_settled(0.02, Duration::from_secs(5)).unwrap();
     let sub = g.telemetry().unwrap();
     std::thread::sleep(Duration::from_millis(20));
-    let ack = g.set_opening_um(95.0).unwrap();
+    // The feedback loop's own step (the design report's closed loop): not shaped, whatever
+    // the mode's default.
+    let ack = g
+        .move_opening_shaped_um(95.0, 0.0, microgrip_client::Shaping::Off)
+        .unwrap();
     let end = ack.effective_tick + 2000; // 100 ms
     let samples = collect(&sub, Duration::from_secs(5), |s| {
         s.last().is_some_and(|l| l.tick >= end)

@@ -1,0 +1,288 @@
+//! A piezo's static hysteresis: eq (6)'s branches, with return-point memory. The simulated
+//! plant is this model (`plant-sim/src/hysteresis.rs`), and the feedforward inverts it
+//! (`feedforward.rs`, through [`Hysteresis::slope_um_v`]).
+//!
+//! Eq (6) alone is not physical under repeated minor loops. With a = 0.9998 um/V sixteen times
+//! steeper than b = 0.0635 um/V, every small cycle of U at a high voltage moves delta toward
+//! a U: a 10 V cycle at 85 V ratchets delta up by ~0.2 um per cycle, far past the major loop
+//! (`plant-sim/src/coleman.rs`'s tests show the exact update and a fine ODE integration agree
+//! on it: the drift is the model's, not the integrator's). A real piezoceramic's minor loops close and its
+//! deflection stays inside the major loop (return-point memory and wiping out, the Preisach
+//! properties).
+//!
+//! So the plant follows eq (6) on every branch, and remembers its reversal points: a branch
+//! that starts at a reversal and heads back toward the previous reversal is corrected, by a
+//! term in (U - U_start)^2, to arrive exactly there (the minor loop closes; the slope right
+//! after the reversal, the piezo's reversible response, stays eq (6)'s); reaching it wipes both
+//! reversals out and continues on the enclosing branch, which passes through that point. The
+//! first branch from rest, and any branch with nothing to close onto, is eq (6) unchanged.
+//! Exact in the U domain like the bare model (rate-independent, any monotone subdivision of a
+//! step gives the same result).
+//!
+//! The plant starts at rest (0 V, 0 um, no memory): its first excursion is eq (6)'s virgin
+//! curve, as before. The virgin curve overshoots eq (6)'s stationary loop (by ~1.2 um at 100 V),
+//! and with return-point memory the first large loop keeps that offset, where the bare model
+//! would relax toward the stationary loop over ~10 periods; the quadrilateral of the 0.5 Hz
+//! +-100 V loop still gives alpha0 0.0641 and alphaE 0.0133 um/V (the paper: 0.0640, 0.0122).
+//! A conditioned start (the stationary loop plus a decaying demagnetization) was tried: it is
+//! symmetric, but its initial curve is 20 % shallower than alpha0, and the paper's 5 um step
+//! then settled in 15 ms where the paper's model says 11.5 ms (and its rig 13 ms).
+
+use crate::error::{DesignError, require_positive};
+
+/// Eq (6)'s parameters, in piezo volts: `d delta / dU = alpha sgn(dU) (a U - delta) + b`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HysteresisParams {
+    pub a_um_v: f64,
+    pub b_um_v: f64,
+    pub alpha_per_v: f64,
+}
+
+impl HysteresisParams {
+    pub fn validate(&self) -> Result<(), DesignError> {
+        require_positive("hysteresis.a_um_v", self.a_um_v)?;
+        require_positive("hysteresis.b_um_v", self.b_um_v)?;
+        require_positive("hysteresis.alpha_per_v", self.alpha_per_v)?;
+        Ok(())
+    }
+}
+
+/// `exp(x) - 1` for `x <= 0`. A tick's move (at most 2.5 V at 50 kV/s, `x = -alpha |dU|` above
+/// -1e-3) takes the third-order expansion, whose error `x^4 / 24` times `|a U - delta - c|`
+/// (~3300 um) is 1e-10 um, without a libm call; larger moves take `exp_m1`.
+#[inline(always)]
+fn exp_m1_nonpositive(x: f64) -> f64 {
+    if x > -1e-3 {
+        x * (1.0 + x * (0.5 + x * (1.0 / 6.0)))
+    } else {
+        x.exp_m1()
+    }
+}
+
+/// Reversal points remembered. A decaying oscillation nests its reversals; with a 16-bit DAC
+/// behind a x50 amplifier (15 mV steps), a loop from 100 V decays to one DAC step in about 80
+/// half-cycles. On overflow the outermost pair is forgotten.
+pub const DEPTH: usize = 128;
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Point {
+    u: f64,
+    d: f64,
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Hysteresis {
+    p: HysteresisParams,
+    u: f64,
+    d: f64,
+    /// Direction of the current branch: +1, -1, or 0 before the first move.
+    sigma: f64,
+    /// The current branch's closure: its miss (um) at the bound; delta = eq (6) + k x^2.
+    k: f64,
+    /// The current branch's start and 1/span (1/V), for the closure term's x.
+    start_u: f64,
+    inv_span: f64,
+    /// (b - a) / alpha of eq (6) (um), computed once.
+    c_up: f64,
+    stack: [Point; DEPTH],
+    n: usize,
+}
+
+impl Hysteresis {
+    pub fn new(p: HysteresisParams) -> Self {
+        Hysteresis {
+            p,
+            u: 0.0,
+            d: 0.0,
+            sigma: 0.0,
+            k: 0.0,
+            start_u: 0.0,
+            inv_span: 1.0,
+            c_up: (p.b_um_v - p.a_um_v) / p.alpha_per_v,
+            stack: [Point { u: 0.0, d: 0.0 }; DEPTH],
+            n: 0,
+        }
+    }
+
+    pub fn output_um(&self) -> f64 {
+        self.d
+    }
+
+    pub fn input_v(&self) -> f64 {
+        self.u
+    }
+
+    /// The slope (um/V) of the branch that a move from here in the direction of `sign` (> 0
+    /// up) follows: the current branch's, closure included, if it continues it; eq (6)'s at a
+    /// reversal otherwise (the closure term starts flat).
+    #[inline]
+    pub fn slope_um_v(&self, sign: f64) -> f64 {
+        let p = &self.p;
+        let s = if sign >= 0.0 { 1.0 } else { -1.0 };
+        if s == self.sigma {
+            let x0 = (self.u - self.start_u) * self.inv_span;
+            let on_branch = self.d - self.k * x0 * x0;
+            p.alpha_per_v * s * (p.a_um_v * self.u - on_branch)
+                + p.b_um_v
+                + 2.0 * self.k * x0 * self.inv_span
+        } else {
+            p.alpha_per_v * s * (p.a_um_v * self.u - self.d) + p.b_um_v
+        }
+    }
+
+    /// Reversal points remembered now.
+    pub fn memory(&self) -> usize {
+        self.n
+    }
+
+    /// `c = sigma (b - a) / alpha` of eq (6)'s branch in direction `sigma`.
+    #[inline(always)]
+    fn c(&self, sigma: f64) -> f64 {
+        sigma * self.c_up
+    }
+
+    /// Eq (6)'s branch from `from` in direction `sigma`, evaluated at `u` (closed form).
+    fn branch_at(&self, from: Point, sigma: f64, u: f64) -> f64 {
+        let (a, c) = (self.p.a_um_v, self.c(sigma));
+        a * u + c + (from.d - a * from.u - c) * (-self.p.alpha_per_v * (u - from.u).abs()).exp()
+    }
+
+    /// Sets the closure of the branch that starts at the top of the stack (or at rest) in
+    /// direction `sigma`: it must arrive at the reversal below it.
+    fn close_branch(&mut self, sigma: f64) {
+        self.sigma = sigma;
+        if self.n >= 2 {
+            let (start, bound) = (self.stack[self.n - 1], self.stack[self.n - 2]);
+            let miss = bound.d - self.branch_at(start, sigma, bound.u);
+            self.k = miss;
+            self.inv_span = 1.0 / (bound.u - start.u);
+            self.start_u = start.u;
+        } else {
+            self.k = 0.0;
+            self.start_u = self.u;
+            self.inv_span = 1.0;
+        }
+    }
+
+    /// Moves the input to `u1` (linearly: any monotone path gives the same result) and returns
+    /// the deflection.
+    #[inline]
+    pub fn step(&mut self, u1: f64) -> f64 {
+        loop {
+            let du = u1 - self.u;
+            if du == 0.0 {
+                return self.d;
+            }
+            let s = du.signum();
+            if s != self.sigma {
+                // A reversal at the current point (the first move from rest is not one).
+                if self.sigma != 0.0 {
+                    if self.n == DEPTH {
+                        self.stack.copy_within(2.., 0);
+                        self.n -= 2;
+                    }
+                    self.stack[self.n] = Point {
+                        u: self.u,
+                        d: self.d,
+                    };
+                    self.n += 1;
+                }
+                self.close_branch(s);
+            }
+            // At or past the reversal this branch closes onto: the minor loop is wiped out.
+            if self.n >= 2 {
+                let bound = self.stack[self.n - 2];
+                if (u1 - bound.u) * s >= 0.0 {
+                    self.u = bound.u;
+                    self.d = bound.d;
+                    self.n -= 2;
+                    self.close_branch(s);
+                    continue;
+                }
+            }
+            let p = &self.p;
+            let c = self.c(s);
+            // Eq (6)'s exact increment along the branch (expm1: |c| is ~3300 um), plus the
+            // closure term's.
+            // The closure term is miss * x^2, x the way along the branch (0 at its start, 1 at
+            // its bound): eq (6)'s slope right after the reversal is kept.
+            let (x0, x1) = (
+                (self.u - self.start_u) * self.inv_span,
+                (u1 - self.start_u) * self.inv_span,
+            );
+            let on_branch = self.d - self.k * x0 * x0;
+            let w0 = on_branch - p.a_um_v * self.u - c;
+            self.d += p.a_um_v * du
+                + w0 * exp_m1_nonpositive(-p.alpha_per_v * du.abs())
+                + self.k * (x1 * x1 - x0 * x0);
+            self.u = u1;
+            return self.d;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::paper;
+
+    fn params() -> HysteresisParams {
+        HysteresisParams {
+            a_um_v: paper::COLEMAN_A_UM_V,
+            b_um_v: paper::COLEMAN_B_UM_V,
+            alpha_per_v: paper::COLEMAN_ALPHA_PER_V / paper::AMPLIFIER_GAIN,
+        }
+    }
+
+    /// Independent reference: the first branch from rest is eq (6)'s closed form.
+    #[test]
+    fn the_first_branch_is_eq_6_in_closed_form() {
+        let p = params();
+        let mut h = Hysteresis::new(p);
+        for k in 1..=40 {
+            h.step(2.5 * k as f64);
+        }
+        let c = (p.b_um_v - p.a_um_v) / p.alpha_per_v;
+        let exact = p.a_um_v * 100.0 + c - c * (-p.alpha_per_v * 100.0).exp();
+        assert!(
+            (h.output_um() - exact).abs() < 1e-8,
+            "{} vs {exact}",
+            h.output_um()
+        );
+        assert!((Hysteresis::new(p).slope_um_v(1.0) - p.b_um_v).abs() < 1e-15);
+    }
+
+    /// The slope the feedforward divides by is the model's own: a small move's finite
+    /// difference, on a first branch, at a reversal, and on a branch that closes a minor loop
+    /// (where the closure term adds to eq (6)'s slope).
+    #[test]
+    fn the_slope_is_the_finite_difference_of_a_small_move() {
+        let p = params();
+        let check = |h: &Hysteresis, what: &str| {
+            for sign in [1.0, -1.0] {
+                let du = 1e-4 * sign;
+                let mut next = h.clone();
+                let d0 = next.output_um();
+                next.step(next.input_v() + du);
+                let fd = (next.output_um() - d0) / du;
+                let slope = h.slope_um_v(sign);
+                assert!(
+                    (fd - slope).abs() < 1e-6 * slope.abs(),
+                    "{what}, sign {sign}: slope {slope} vs finite difference {fd}"
+                );
+            }
+        };
+        let mut h = Hysteresis::new(p);
+        for u in [0.0, 20.0, 40.0, 60.0] {
+            h.step(u);
+        }
+        check(&h, "first branch");
+        // Far along a branch, continuing is steeper than reversing (0.079 against 0.048).
+        assert!(h.slope_um_v(1.0) > 1.5 * h.slope_um_v(-1.0));
+        // Down to 20 V, then up again to 50 V: this branch closes onto the 60 V reversal.
+        h.step(20.0);
+        check(&h, "reversal at 20 V");
+        h.step(50.0);
+        check(&h, "closing branch");
+    }
+}
