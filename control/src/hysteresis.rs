@@ -75,13 +75,18 @@ pub struct Hysteresis {
     p: HysteresisParams,
     u: f64,
     d: f64,
+    /// The eq (6) part of delta on the current branch: `d = e + k2 (u - start_u)^2`.
+    e: f64,
     /// Direction of the current branch: +1, -1, or 0 before the first move.
     sigma: f64,
-    /// The current branch's closure: its miss (um) at the bound; delta = eq (6) + k x^2.
-    k: f64,
-    /// The current branch's start and 1/span (1/V), for the closure term's x.
+    /// `c = sigma (b - a) / alpha` of eq (6)'s branch, and `-alpha sigma`, for this branch.
+    c: f64,
+    neg_alpha_sigma: f64,
+    /// The closure: `k2 = miss / span^2` (um/V^2), from the branch's start at `start_u`.
+    k2: f64,
     start_u: f64,
-    inv_span: f64,
+    /// The reversal the branch closes onto (+-infinity in its direction when none).
+    bound_u: f64,
     /// (b - a) / alpha of eq (6) (um), computed once.
     c_up: f64,
     stack: [Point; DEPTH],
@@ -94,10 +99,13 @@ impl Hysteresis {
             p,
             u: 0.0,
             d: 0.0,
+            e: 0.0,
             sigma: 0.0,
-            k: 0.0,
+            c: 0.0,
+            neg_alpha_sigma: 0.0,
+            k2: 0.0,
             start_u: 0.0,
-            inv_span: 1.0,
+            bound_u: f64::INFINITY,
             c_up: (p.b_um_v - p.a_um_v) / p.alpha_per_v,
             stack: [Point { u: 0.0, d: 0.0 }; DEPTH],
             n: 0,
@@ -120,11 +128,9 @@ impl Hysteresis {
         let p = &self.p;
         let s = if sign >= 0.0 { 1.0 } else { -1.0 };
         if s == self.sigma {
-            let x0 = (self.u - self.start_u) * self.inv_span;
-            let on_branch = self.d - self.k * x0 * x0;
-            p.alpha_per_v * s * (p.a_um_v * self.u - on_branch)
+            p.alpha_per_v * s * (p.a_um_v * self.u - self.e)
                 + p.b_um_v
-                + 2.0 * self.k * x0 * self.inv_span
+                + 2.0 * self.k2 * (self.u - self.start_u)
         } else {
             p.alpha_per_v * s * (p.a_um_v * self.u - self.d) + p.b_um_v
         }
@@ -135,39 +141,65 @@ impl Hysteresis {
         self.n
     }
 
-    /// `c = sigma (b - a) / alpha` of eq (6)'s branch in direction `sigma`.
-    #[inline(always)]
-    fn c(&self, sigma: f64) -> f64 {
-        sigma * self.c_up
-    }
-
     /// Eq (6)'s branch from `from` in direction `sigma`, evaluated at `u` (closed form).
     fn branch_at(&self, from: Point, sigma: f64, u: f64) -> f64 {
-        let (a, c) = (self.p.a_um_v, self.c(sigma));
+        let (a, c) = (self.p.a_um_v, sigma * self.c_up);
         a * u + c + (from.d - a * from.u - c) * (-self.p.alpha_per_v * (u - from.u).abs()).exp()
     }
 
-    /// Sets the closure of the branch that starts at the top of the stack (or at rest) in
+    /// Starts the branch from the current point, at the top of the stack (or at rest), in
     /// direction `sigma`: it must arrive at the reversal below it.
     fn close_branch(&mut self, sigma: f64) {
         self.sigma = sigma;
+        self.c = sigma * self.c_up;
+        self.neg_alpha_sigma = -self.p.alpha_per_v * sigma;
         if self.n >= 2 {
             let (start, bound) = (self.stack[self.n - 1], self.stack[self.n - 2]);
             let miss = bound.d - self.branch_at(start, sigma, bound.u);
-            self.k = miss;
-            self.inv_span = 1.0 / (bound.u - start.u);
+            let span = bound.u - start.u;
+            self.k2 = miss / (span * span);
             self.start_u = start.u;
+            self.bound_u = bound.u;
         } else {
-            self.k = 0.0;
+            self.k2 = 0.0;
             self.start_u = self.u;
-            self.inv_span = 1.0;
+            self.bound_u = f64::INFINITY * sigma;
         }
+        let x = self.u - self.start_u;
+        self.e = self.d - self.k2 * x * x;
+    }
+
+    /// Along the current branch to `u1` (which it does not pass the bound of).
+    #[inline(always)]
+    fn advance(&mut self, u1: f64, du: f64) {
+        let a = self.p.a_um_v;
+        // Eq (6)'s exact increment along the branch (|c| is ~3300 um: the expm1 form), then
+        // the closure term, `miss x^2` with x the way along the branch (0 at its start, 1 at
+        // its bound): eq (6)'s slope right after the reversal is kept.
+        let w0 = self.e - a * self.u - self.c;
+        self.e += a * du + w0 * exp_m1_nonpositive(self.neg_alpha_sigma * du);
+        let x = u1 - self.start_u;
+        self.d = self.e + self.k2 * x * x;
+        self.u = u1;
     }
 
     /// Moves the input to `u1` (linearly: any monotone path gives the same result) and returns
-    /// the deflection.
-    #[inline]
+    /// the deflection. A move that continues the branch without reaching its bound, the
+    /// common case tick to tick, is straight-line arithmetic; reversals and wiping out take
+    /// `step_turning`.
+    #[inline(always)]
     pub fn step(&mut self, u1: f64) -> f64 {
+        let du = u1 - self.u;
+        if du * self.sigma > 0.0 && (u1 - self.bound_u) * self.sigma < 0.0 {
+            self.advance(u1, du);
+            self.d
+        } else {
+            self.step_turning(u1)
+        }
+    }
+
+    #[inline(never)]
+    fn step_turning(&mut self, u1: f64) -> f64 {
         loop {
             let du = u1 - self.u;
             if du == 0.0 {
@@ -189,33 +221,17 @@ impl Hysteresis {
                 }
                 self.close_branch(s);
             }
-            // At or past the reversal this branch closes onto: the minor loop is wiped out.
-            if self.n >= 2 {
+            // At or past the reversal this branch closes onto: the minor loop is wiped out,
+            // and the move continues on the enclosing branch, which passes through that point.
+            if (u1 - self.bound_u) * s >= 0.0 {
                 let bound = self.stack[self.n - 2];
-                if (u1 - bound.u) * s >= 0.0 {
-                    self.u = bound.u;
-                    self.d = bound.d;
-                    self.n -= 2;
-                    self.close_branch(s);
-                    continue;
-                }
+                self.u = bound.u;
+                self.d = bound.d;
+                self.n -= 2;
+                self.close_branch(s);
+                continue;
             }
-            let p = &self.p;
-            let c = self.c(s);
-            // Eq (6)'s exact increment along the branch (expm1: |c| is ~3300 um), plus the
-            // closure term's.
-            // The closure term is miss * x^2, x the way along the branch (0 at its start, 1 at
-            // its bound): eq (6)'s slope right after the reversal is kept.
-            let (x0, x1) = (
-                (self.u - self.start_u) * self.inv_span,
-                (u1 - self.start_u) * self.inv_span,
-            );
-            let on_branch = self.d - self.k * x0 * x0;
-            let w0 = on_branch - p.a_um_v * self.u - c;
-            self.d += p.a_um_v * du
-                + w0 * exp_m1_nonpositive(-p.alpha_per_v * du.abs())
-                + self.k * (x1 * x1 - x0 * x0);
-            self.u = u1;
+            self.advance(u1, du);
             return self.d;
         }
     }
