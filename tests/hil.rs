@@ -199,11 +199,16 @@ fn the_opening_step_settles_on_the_card_like_the_design_report() {
     let d = hil_daemon("hil-step", &card);
     let mut g = d.client();
     let r = report(&DesignSetup::default()).unwrap();
-    for (mode, design) in [
+    let mut feedback_t5 = [0.0; 2];
+    for (i, (mode, design)) in [
         (Mode::HacLac, r.discrete.hac_lac.closed_loop.t5_ms.unwrap()),
         (Mode::Rst, r.discrete.rst.closed_loop.t5_ms.unwrap()),
-    ] {
+    ]
+    .into_iter()
+    .enumerate()
+    {
         let t5 = common::opening_step_t5_ms(&mut g, mode);
+        feedback_t5[i] = t5;
         eprintln!(
             "HIL {} 5 um opening step: t5 {t5:.2} ms (design, discrete: {design:.2} ms)",
             mode.name()
@@ -212,6 +217,19 @@ fn the_opening_step_settles_on_the_card_like_the_design_report() {
             (t5 - design).abs() <= 0.2 * design,
             "{}: t5 {t5:.2} ms vs design {design:.2} ms",
             mode.name()
+        );
+    }
+    // Shaped (issue #11), when asked (`hil.ron` leaves it off by default), through libcomedi
+    // and the emulated card: measured and printed, not asserted. The card's clock runs free of
+    // the host's, and on this machine its shaped steps took 6.6-22 ms (RST) and 12-34 ms
+    // (HAC/LAC) where the simulated plant takes 2.7 ms (BENCHMARKS.md). What is asserted is
+    // what a shaped move must never do on hardware: fault, or leave the stroke.
+    for mode in [Mode::Rst, Mode::HacLac] {
+        let t5 = common::opening_step_t5_ms_shaped(&mut g, mode, microgrip_client::Shaping::On);
+        eprintln!(
+            "HIL {} 5 um opening step, shaped: t5 {t5:.2} ms (feedback alone {:.2} ms)",
+            mode.name(),
+            feedback_t5[if mode == Mode::HacLac { 0 } else { 1 }]
         );
     }
     let s = g.state().unwrap();

@@ -448,7 +448,7 @@ impl Feedforward {
             // for `alpha0 dv` of deflection, which the branch the piezo takes in that direction
             // gives with `dv alpha0 / slope` volts. A ringing's reversals are the plant's too:
             // its minor loops take the reversal's slope, and close (return-point memory).
-            Some(b) => dv * self.alpha0_um_v / b.slope_um_v(dv),
+            Some(b) => dv * self.alpha0_um_v / b.bounded_slope_um_v(dv),
             None => dv,
         };
         self.head = (self.head + 1) % DELAY_CAPACITY;

@@ -136,6 +136,18 @@ impl Hysteresis {
         }
     }
 
+    /// [`Self::slope_um_v`] bounded to [b / 2, 2 b], for dividing by. The closure term bends a
+    /// short minor branch that must meet a reversal point off eq (6)'s curve steeply: flat, or
+    /// even backwards (a random walk of the command finds slopes from -0.007 to 0.13 um/V with
+    /// the paper's values, b = 0.0635; the test below). An inverse dividing by those would ask
+    /// for huge or reversed voltages. Eq (6)'s own slopes over the +-100 V loop, 0.035 to
+    /// 0.092 um/V, are inside the bounds.
+    #[inline]
+    pub fn bounded_slope_um_v(&self, sign: f64) -> f64 {
+        let b = self.p.b_um_v;
+        self.slope_um_v(sign).clamp(0.5 * b, 2.0 * b)
+    }
+
     /// Reversal points remembered now.
     pub fn memory(&self) -> usize {
         self.n
@@ -300,5 +312,38 @@ mod tests {
         check(&h, "reversal at 20 V");
         h.step(50.0);
         check(&h, "closing branch");
+    }
+
+    /// A command that wanders (moves, dither, small and large reversals) takes the model to
+    /// minor branches whose slope is flat or backwards; the bounded slope stays physical.
+    #[test]
+    fn a_wandering_command_finds_slopes_that_the_bounded_slope_excludes() {
+        let p = params();
+        let mut h = Hysteresis::new(p);
+        let mut x: u64 = 12345;
+        let mut rnd = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let (mut raw_lo, mut lo, mut hi) = (f64::MAX, f64::MAX, f64::MIN);
+        let (mut u, mut target) = (0.0f64, 0.0f64);
+        for k in 0..2_000_000u64 {
+            if k % 2000 == 0 {
+                target = (rnd() - 0.5) * 180.0;
+            }
+            let burst = if (k / 7) % 3 == 0 { 20.0 * rnd() } else { 0.0 };
+            u += (target - u).clamp(-2.5, 2.5) * rnd() + (rnd() - 0.5) * 0.05 * (1.0 + burst);
+            u = u.clamp(-100.0, 100.0);
+            h.step(u);
+            for sign in [1.0, -1.0] {
+                raw_lo = raw_lo.min(h.slope_um_v(sign));
+                lo = lo.min(h.bounded_slope_um_v(sign));
+                hi = hi.max(h.bounded_slope_um_v(sign));
+            }
+        }
+        assert!(raw_lo < 0.25 * p.b_um_v, "raw slopes down to {raw_lo}");
+        assert!(lo >= 0.5 * p.b_um_v && hi <= 2.0 * p.b_um_v, "[{lo}, {hi}]");
     }
 }

@@ -334,19 +334,25 @@ pub fn t5_ms(samples: &[TelemetrySample], from_tick: u64, initial: f64, rate_hz:
     (after[last_out + 1].tick - from_tick) as f64 / rate_hz * 1e3
 }
 
-/// A 5 um opening step (100 -> 95 um) in `mode` on a running daemon: the t5 from telemetry,
-/// after checking the command took effect exactly at the tick its reply names.
+/// A 5 um opening step (100 -> 95 um) in `mode` on a running daemon, the feedback loop's own
+/// (the design report's closed loop: not shaped, whatever the mode's default): the t5 from
+/// telemetry, after checking the command took effect exactly at the tick its reply names.
 pub fn opening_step_t5_ms(g: &mut Gripper, mode: microgrip_client::Mode) -> f64 {
+    opening_step_t5_ms_shaped(g, mode, microgrip_client::Shaping::Off)
+}
+
+/// The same step with `shaping`.
+pub fn opening_step_t5_ms_shaped(
+    g: &mut Gripper,
+    mode: microgrip_client::Mode,
+    shaping: microgrip_client::Shaping,
+) -> f64 {
     g.set_mode(mode).unwrap();
     g.set_opening_um(100.0).unwrap();
     g.wait_settled(0.02, Duration::from_secs(5)).unwrap();
     let sub = g.telemetry().unwrap();
     std::thread::sleep(Duration::from_millis(20));
-    // The feedback loop's own step (the design report's closed loop): not shaped, whatever
-    // the mode's default.
-    let ack = g
-        .move_opening_shaped_um(95.0, 0.0, microgrip_client::Shaping::Off)
-        .unwrap();
+    let ack = g.move_opening_shaped_um(95.0, 0.0, shaping).unwrap();
     let end = ack.effective_tick + 2000; // 100 ms
     let samples = collect(&sub, Duration::from_secs(5), |s| {
         s.last().is_some_and(|l| l.tick >= end)

@@ -133,10 +133,23 @@ pub fn public_bins(names: &[&str]) -> PathBuf {
     std::fs::create_dir_all(&dir).unwrap();
     use std::os::unix::fs::PermissionsExt;
     std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o755)).unwrap();
+    // Tests run in parallel: one copies at a time, and the copy is written by `cp` (so no
+    // process of ours forked meanwhile inherits its write descriptor, which would make an
+    // exec of the file fail with ETXTBSY) and renamed into place only once complete.
+    static COPYING: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    let _one = COPYING.lock().unwrap_or_else(|e| e.into_inner());
     for n in names {
         let to = dir.join(n);
         if !to.exists() {
-            std::fs::copy(super::bin(n), &to).unwrap();
+            let partial = dir.join(format!(".{n}.partial"));
+            let ok = Command::new("cp")
+                .arg(super::bin(n))
+                .arg(&partial)
+                .status()
+                .unwrap()
+                .success();
+            assert!(ok, "cp {n}");
+            std::fs::rename(&partial, &to).unwrap();
         }
     }
     dir
