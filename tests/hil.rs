@@ -220,10 +220,10 @@ fn the_opening_step_settles_on_the_card_like_the_design_report() {
         );
     }
     // Shaped (issue #11), when asked (`hil.ron` leaves it off by default), through libcomedi
-    // and the emulated card: measured and printed, not asserted. The card's clock runs free of
-    // the host's, and on this machine its shaped steps took 6.6-22 ms (RST) and 12-34 ms
-    // (HAC/LAC) where the simulated plant takes 2.7 ms (BENCHMARKS.md). What is asserted is
-    // what a shaped move must never do on hardware: fault, or leave the stroke.
+    // and the emulated card: measured and printed, not asserted. On this machine its shaped
+    // steps took 5.6-22 ms (RST) and 9.2-34 ms (HAC/LAC) where the simulated plant takes 2.7 ms,
+    // for a cause not yet found (BENCHMARKS.md). What is asserted is what a shaped move must
+    // never do on hardware: fault, or leave the stroke.
     for mode in [Mode::Rst, Mode::HacLac] {
         let t5 = common::opening_step_t5_ms_shaped(&mut g, mode, microgrip_client::Shaping::On);
         eprintln!(
