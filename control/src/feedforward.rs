@@ -25,8 +25,14 @@
 //!   um/V at rest, up to ~0.08 um/V far along a branch, less right after a reversal, and bent
 //!   toward the reversal point a minor loop closes onto. A copy of that model, driven by the
 //!   command applied, knows the branch; each increment of the linear inverse is divided by
-//!   the slope in the increment's own direction (times `alpha0`): an incremental inverse of
-//!   the hysteresis.
+//!   the slope in the increment's own direction (times `alpha0`, the slope bounded to
+//!   [b/2, 2b]): an incremental inverse of the hysteresis.
+//! - The alternative form, [`Tracking::ReferenceModel`], never inverts G's zeros: the
+//!   trajectory carries them and the feedforward has no lightly damped pole (the RST's
+//!   reference model).
+//! - A move's speed is planned so that the inverse's voltage stays within a share of the slew
+//!   limit ([`Feedforward::speed_within_slew_um_s`]): a long move is slowed instead of asking
+//!   for a voltage the loop cannot follow.
 //!
 //! The feedforward is outside the loop: the loop's transfer functions, hence its margins, do not
 //! change. Everything here is built through `Result`; `step` allocates nothing.
