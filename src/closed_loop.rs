@@ -288,15 +288,16 @@ pub fn daemon_like_step(s: &DesignSetup, mode: Mode, feedforward: bool) -> StepC
 /// (`DesignSetup::rst_reference_model`) on the same cases.
 pub fn feedforward_cases(s: &DesignSetup) -> Result<Vec<FeedforwardCaseReport>, DesignError> {
     let mut out = Vec::new();
+    // (mode, its feedforward, whether the feedback-alone cases run beside it: once per mode,
+    // not again beside the reference model).
     let runs = [
-        (Mode::HacLac, s.feedforward_hac_lac),
-        (Mode::Rst, s.feedforward_rst),
-        (Mode::Rst, s.rst_reference_model),
+        (Mode::HacLac, s.feedforward_hac_lac, true),
+        (Mode::Rst, s.feedforward_rst, true),
+        (Mode::Rst, s.rst_reference_model, false),
     ];
-    for (i, &(mode, design)) in runs.iter().enumerate() {
+    for &(mode, design, with_feedback_alone) in &runs {
         for &(case, feedforward, gain_scale, frequency_scale, pre_move_um) in &FEEDFORWARD_CASES {
-            // Feedback alone once per mode, not again beside the reference model.
-            if i == 2 && !feedforward {
+            if !feedforward && !with_feedback_alone {
                 continue;
             }
             let c = StepCase {

@@ -1,10 +1,7 @@
 //! The design setup taken from a microgripd RON config (`microgrip-design --config FILE`).
 
 use crate::design::{DesignSetup, FeedforwardDesign};
-use microgrip_config::{
-    BackendSpec, Config, DynamicsConfig, FeedforwardModeConfig, Spec, TrackingConfig,
-};
-use microgrip_control::feedforward::Tracking;
+use microgrip_config::{BackendSpec, Config, DynamicsConfig, FeedforwardModeConfig, Spec};
 use microgrip_plant_sim::coleman::ColemanReading;
 
 /// The design setup of a config: the controllers' design model and parameters (the simulated
@@ -19,10 +16,7 @@ pub fn from_spec(c: &Spec) -> DesignSetup {
     };
     let defaults = DesignSetup::default();
     let design = |m: &FeedforwardModeConfig| FeedforwardDesign {
-        tracking: match m.tracking {
-            TrackingConfig::Inverse => Tracking::Inverse,
-            TrackingConfig::ReferenceModel => Tracking::ReferenceModel,
-        },
+        tracking: m.tracking.into(),
         t5_s: m.t5_ms * 1e-3,
         min_zero_damping: m.min_zero_damping,
         min_mode_damping: m.min_mode_damping,

@@ -191,30 +191,20 @@ fn perturbed_plants_meet_the_targets_in_rst_and_all_but_two_in_hac_lac() {
         ("gain -10 %", 0.90, 1.0, 8.0, 12.0, Some(9.0)),
     ];
     for (case, gain, modes, t5_max_ms, overshoot_max_pct, hac_lac_reach_ms) in cases {
-        let rst = step(
-            &daemon("ff-perturbed", gain, modes),
-            Mode::Rst,
-            Shaping::On,
-            None,
-        );
-        print(case, Mode::Rst, &rst);
-        meets(Mode::Rst, case, &rst, t5_max_ms, overshoot_max_pct);
-        assert_eq!(rst.limited_ticks, 0, "RST {case}");
-        let hac = step(
-            &daemon("ff-perturbed", gain, modes),
-            Mode::HacLac,
-            Shaping::On,
-            None,
-        );
-        print(case, Mode::HacLac, &hac);
-        meets(
-            Mode::HacLac,
-            case,
-            &hac,
-            hac_lac_reach_ms.unwrap_or(t5_max_ms),
-            overshoot_max_pct,
-        );
-        assert_eq!(hac.limited_ticks, 0, "HAC/LAC {case}");
+        for (mode, t5_bound_ms) in [
+            (Mode::Rst, t5_max_ms),
+            (Mode::HacLac, hac_lac_reach_ms.unwrap_or(t5_max_ms)),
+        ] {
+            let s = step(
+                &daemon("ff-perturbed", gain, modes),
+                mode,
+                Shaping::On,
+                None,
+            );
+            print(case, mode, &s);
+            meets(mode, case, &s, t5_bound_ms, overshoot_max_pct);
+            assert_eq!(s.limited_ticks, 0, "{mode} {case}");
+        }
     }
 }
 

@@ -176,6 +176,15 @@ pub enum TrackingConfig {
     ReferenceModel,
 }
 
+impl From<TrackingConfig> for microgrip_control::feedforward::Tracking {
+    fn from(t: TrackingConfig) -> Self {
+        match t {
+            TrackingConfig::Inverse => Self::Inverse,
+            TrackingConfig::ReferenceModel => Self::ReferenceModel,
+        }
+    }
+}
+
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub enum HysteresisCompensationConfig {
     None,

@@ -6,7 +6,7 @@ use core::fmt;
 use microgrip_control::arm::{ArmControllerParams, ArmFeedforwardParams, Mode};
 use microgrip_control::bezout::{RstDesign, design_rst};
 use microgrip_control::check::{Checker, FieldError, quote, short};
-use microgrip_control::feedforward::{Feedforward, FeedforwardParams, InvertedPlant, Tracking};
+use microgrip_control::feedforward::{Feedforward, FeedforwardParams, InvertedPlant};
 use microgrip_control::hysteresis::HysteresisParams;
 use microgrip_control::loops;
 use microgrip_control::models::{Dynamics, HacParams, PpfParams, plant_tf};
@@ -527,10 +527,7 @@ fn feedforward(
                 alpha0_um_v,
                 min_zero_damping: m.min_zero_damping,
                 min_mode_damping: m.min_mode_damping,
-                tracking: match m.tracking {
-                    TrackingConfig::Inverse => Tracking::Inverse,
-                    TrackingConfig::ReferenceModel => Tracking::ReferenceModel,
-                },
+                tracking: m.tracking.into(),
             };
             Feedforward::new(&params, &plant).map_err(|e| c.err("t5_ms", e.to_string()))?;
             Ok(params)
@@ -625,9 +622,6 @@ fn check_loops(
     Ok(())
 }
 
-/// The simulated plant is known: the controllers must hold it too, not only their design
-/// model (a `gain_scale` of 2 doubles the loop gain). Its static-gain range is the
-/// quadrilateral of its own hysteresis on the major loop, times `gain_scale`.
 /// The feedforward is open loop: on a plant whose gain is off the model's, a shaped move
 /// overshoots by about that error times the move, and the loop takes it back only afterwards.
 /// On the simulated plant (whose truth is known) every full-stroke shaped move, in each mode
@@ -698,6 +692,9 @@ fn check_shaped_moves_on_the_simulated_plant(
     Ok(())
 }
 
+/// The simulated plant is known: the controllers must hold it too, not only their design
+/// model (a `gain_scale` of 2 doubles the loop gain). Its static-gain range is the
+/// quadrilateral of its own hysteresis on the major loop, times `gain_scale`.
 fn check_loops_on_the_simulated_plant(
     c: &Checker,
     sim: &microgrip_plant_sim::config::PlantModelConfig,
