@@ -175,6 +175,24 @@ fn the_nominal_step_settles_in_under_3_ms_and_feedback_alone_does_not() {
     }
 }
 
+/// A fresh daemon's first move out and back (to 96 um and back to 100), then the step: the
+/// loop's dither at rest, before the first move, must not be remembered by the feedforward's
+/// hysteresis model as a reversal that later branches close onto (they did: one arm's model
+/// then sat 0.23 um off the plant at 100 um, and the step took 3.1-6.6 ms).
+#[test]
+fn a_first_excursion_from_rest_leaves_the_feedforward_on_the_plant_s_branch() {
+    for mode in [Mode::HacLac, Mode::Rst] {
+        for before_um in [96.0, 104.0] {
+            let d = daemon("ff-first", 1.0, 1.0);
+            let s = step(&d, mode, Shaping::On, Some(before_um));
+            let case = format!("first excursion to {before_um} um");
+            print(&case, mode, &s);
+            meets(mode, &case, &s, 3.0, 5.0);
+            assert_eq!(s.limited_ticks, 0);
+        }
+    }
+}
+
 #[test]
 fn perturbed_plants_meet_the_targets_in_rst_and_all_but_two_in_hac_lac() {
     // (case, gain, modes, t5 ms, overshoot %): issue #11's targets (it sets no overshoot for

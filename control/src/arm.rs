@@ -208,6 +208,12 @@ impl ArmController {
         self.last_v
     }
 
+    /// The feedforward's hysteresis model, driven by the commands applied (None without a
+    /// hysteresis-compensated feedforward).
+    pub fn hysteresis_model(&self) -> Option<&Hysteresis> {
+        self.two_dof.as_ref()?.branch.as_ref()
+    }
+
     pub fn limits(&self) -> &OutputLimits {
         &self.limits
     }

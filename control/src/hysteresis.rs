@@ -16,6 +16,11 @@
 //! after the reversal, the piezo's reversible response, stays eq (6)'s); reaching it wipes both
 //! reversals out and continues on the enclosing branch, which passes through that point. The
 //! first branch from rest, and any branch with nothing to close onto, is eq (6) unchanged.
+//! The first reversal has no earlier one to close onto: the rest state's history (a
+//! demagnetized piezo's alternation, with extrema of every amplitude around 0 V) is its
+//! partner, and a move past its mirror image -U wipes it out. That keeps the model continuous
+//! in its input: a millivolt of dither at rest is forgotten by the first large move, as it is
+//! in a DAC-quantized copy of the same command that never saw it.
 //! Exact in the U domain like the bare model (rate-independent, any monotone subdivision of a
 //! step gives the same result).
 //!
@@ -176,6 +181,18 @@ impl Hysteresis {
             self.k2 = 0.0;
             self.start_u = self.u;
             self.bound_u = f64::INFINITY * sigma;
+            if self.n == 1 {
+                // The first reversal's partner is the rest state's own history: the decaying
+                // alternation of a demagnetized piezo, whose extrema of every amplitude
+                // surround 0 V. Past the mirror image of this reversal, the move has wiped
+                // out the rest state's extrema up to that amplitude and this reversal with
+                // them. Without it, a dither of a millivolt at rest would stay at the bottom
+                // of the memory for ever, and a later large branch would close onto it.
+                let mirror = -self.stack[0].u;
+                if (mirror - self.u) * sigma >= 0.0 {
+                    self.bound_u = mirror;
+                }
+            }
         }
         let x = self.u - self.start_u;
         self.e = self.d - self.k2 * x * x;
@@ -235,11 +252,20 @@ impl Hysteresis {
             }
             // At or past the reversal this branch closes onto: the minor loop is wiped out,
             // and the move continues on the enclosing branch, which passes through that point.
-            if (u1 - self.bound_u) * s >= 0.0 {
-                let bound = self.stack[self.n - 2];
-                self.u = bound.u;
-                self.d = bound.d;
-                self.n -= 2;
+            let past = (u1 - self.bound_u) * s;
+            if past > 0.0 || (past == 0.0 && self.n >= 2) {
+                if self.n == 1 {
+                    // Past the first reversal's mirror image (strictly: a loop between +-U
+                    // closes, as the rest state's extrema beyond U survive it): the reversal
+                    // is wiped out, and the branch (which has no closure) goes on unchanged.
+                    self.advance(self.bound_u, self.bound_u - self.u);
+                    self.n = 0;
+                } else {
+                    let bound = self.stack[self.n - 2];
+                    self.u = bound.u;
+                    self.d = bound.d;
+                    self.n -= 2;
+                }
                 self.close_branch(s);
                 continue;
             }
@@ -312,6 +338,69 @@ mod tests {
         check(&h, "reversal at 20 V");
         h.step(50.0);
         check(&h, "closing branch");
+    }
+
+    /// A millivolt of dither at rest (the command of a loop holding 0 um on a noisy sensor)
+    /// is forgotten by the first large move: the branch back from it is the one without the
+    /// dither. (Kept at the bottom of the memory, it made the branch down from 30 V close onto
+    /// the rest point and end 0.23 um low at -3.6 V.)
+    #[test]
+    fn a_dither_at_rest_does_not_bend_the_branches_of_later_moves() {
+        let p = params();
+        let path = |h: &mut Hysteresis| {
+            for k in 0..=300 {
+                h.step(0.1 * k as f64);
+            }
+            for k in (-36..300).rev() {
+                h.step(0.1 * k as f64);
+            }
+            h.output_um()
+        };
+        let clean = path(&mut Hysteresis::new(p));
+        let mut dithered = Hysteresis::new(p);
+        for u in [-0.002, 0.001, -0.001, 0.002, -0.0015, 0.0] {
+            dithered.step(u);
+        }
+        let dithered = path(&mut dithered);
+        assert!(
+            (clean - dithered).abs() < 1e-4,
+            "{clean} um without the dither, {dithered} um with it"
+        );
+    }
+
+    /// The model driven by a command and by the same command through a 16-bit DAC behind the
+    /// x50 amplifier (15 mV steps: the simulated piezo's input) stays within a few nm, over a
+    /// long wandering path with a dither of +-3 mV a tick that holds from time to time (from
+    /// rest first): the feedforward's model follows the plant it compensates. (Before the first
+    /// reversal was wiped out at its mirror image, they parted by 0.9 um.)
+    #[test]
+    fn the_model_is_continuous_in_its_input() {
+        let p = params();
+        let lsb_v = 50.0 * 20.0 / 65536.0;
+        let (mut raw, mut dac) = (Hysteresis::new(p), Hysteresis::new(p));
+        let mut x: u64 = 987654321;
+        let mut rnd = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let (mut u, mut target, mut worst) = (0.0f64, 0.0f64, 0.0f64);
+        for k in 0..400_000u64 {
+            // Moves, and holds with dither (from rest first).
+            if k % 4000 == 0 {
+                target = if (k / 4000) % 3 == 0 {
+                    u
+                } else {
+                    (rnd() - 0.5) * 120.0
+                };
+            }
+            u += (target - u).clamp(-2.5, 2.5) * 0.05 + (rnd() - 0.5) * 0.006;
+            raw.step(u);
+            dac.step((u / lsb_v).round() * lsb_v);
+            worst = worst.max((raw.output_um() - dac.output_um()).abs());
+        }
+        assert!(worst < 0.01, "the two differ by up to {worst} um");
     }
 
     /// A command that wanders (moves, dither, small and large reversals) takes the model to

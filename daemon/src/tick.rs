@@ -115,6 +115,11 @@ impl<B: Backend> Tick<B> {
         self.ctrl[0].mode()
     }
 
+    /// Arm `i`'s controller (0 left, 1 right), for tests and tools.
+    pub fn controller(&self, i: usize) -> &ArmController {
+        &self.ctrl[i]
+    }
+
     pub fn fault(&self) -> Option<Fault> {
         self.fault
     }

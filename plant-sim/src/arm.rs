@@ -173,6 +173,11 @@ impl ArmPlant {
         self.coleman.output_um()
     }
 
+    /// The piezo's hysteresis model, its memory of reversals included.
+    pub fn hysteresis(&self) -> &Hysteresis {
+        &self.coleman
+    }
+
     /// Samples the sensor chain now (draws the noise of this instant).
     #[inline]
     pub fn read(&mut self) -> ArmReading {
