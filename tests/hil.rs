@@ -191,6 +191,15 @@ fn configs_that_do_not_fit_the_device_are_refused_with_the_field_and_the_capabil
     remove_card_file(&device);
 }
 
+/// The design report's shaped nominal step (`microgrip-design report`'s feedforward table).
+fn feedforward_t5_ms(r: &microgrip::design::Report, mode: &str) -> f64 {
+    r.feedforward
+        .iter()
+        .find(|c| c.mode == mode && c.case == "nominal" && c.tracking.as_deref() == Some("inverse"))
+        .and_then(|c| c.t5_ms)
+        .expect("the report has the nominal shaped step")
+}
+
 #[test]
 fn the_opening_step_settles_on_the_card_like_the_design_report() {
     let _one = timed();
@@ -220,16 +229,25 @@ fn the_opening_step_settles_on_the_card_like_the_design_report() {
         );
     }
     // Shaped (issue #11), when asked (`hil.ron` leaves it off by default), through libcomedi
-    // and the emulated card: measured and printed, not asserted. On this machine its shaped
-    // steps took 5.6-22 ms (RST) and 9.2-34 ms (HAC/LAC) where the simulated plant takes 2.7 ms,
-    // for a cause not yet found (BENCHMARKS.md). What is asserted is what a shaped move must
-    // never do on hardware: fault, or leave the stroke.
-    for mode in [Mode::Rst, Mode::HacLac] {
+    // and the emulated card: the design report's 2.5-2.7 ms. Measured here 2.6-3.0 ms; bounded
+    // at 1.5 x the design, as a step of a few ms has little room for the card's timing.
+    // (Before the feedforward's hysteresis model forgot the dither at rest, the feedback steps
+    // above left it off the card's plant, and these took 5.6-34 ms.)
+    for (mode, design) in [
+        (Mode::Rst, feedforward_t5_ms(&r, "rst")),
+        (Mode::HacLac, feedforward_t5_ms(&r, "hac-lac")),
+    ] {
         let t5 = common::opening_step_t5_ms_shaped(&mut g, mode, microgrip_client::Shaping::On);
+        let alone = feedback_t5[if mode == Mode::HacLac { 0 } else { 1 }];
         eprintln!(
-            "HIL {} 5 um opening step, shaped: t5 {t5:.2} ms (feedback alone {:.2} ms)",
+            "HIL {} 5 um opening step, shaped: t5 {t5:.2} ms (design {design:.2} ms, feedback \
+             alone {alone:.2} ms)",
             mode.name(),
-            feedback_t5[if mode == Mode::HacLac { 0 } else { 1 }]
+        );
+        assert!(
+            t5 <= 1.5 * design,
+            "{}: shaped t5 {t5:.2} ms vs design {design:.2} ms",
+            mode.name()
         );
     }
     let s = g.state().unwrap();
