@@ -148,8 +148,8 @@ pub fn simulate_case(s: &DesignSetup, c: &StepCase) -> Result<CaseResult, Design
         Some(v) => Some(RateLimiter::new(0.0, v, h)?),
         None => None,
     };
-    // The card's one-tick exchange, as the daemon's backends do it: each tick writes the last
-    // tick's command, then reads (the sim backend's `exchange`).
+    // The card's exchange, as the daemon's backends do it: each tick samples, then writes the
+    // last tick's command (`ArmPlant::exchange`, the sim backend's).
     let mut pending_v = 0.0;
     let mut last_y = 0.0;
     let mut run = |r: f64, record: bool, out: &mut CaseResult| {
@@ -165,8 +165,9 @@ pub fn simulate_case(s: &DesignSetup, c: &StepCase) -> Result<CaseResult, Design
             Some(s) => s.step(r),
             None => r,
         };
-        plant.write(pending_v / plant_p.amplifier_gain, 0.0);
-        let y = plant.read().measured_um;
+        let y = plant
+            .exchange(pending_v / plant_p.amplifier_gain, 0.0)
+            .measured_um;
         let cmd = ctrl.step(r, y);
         last_y = y;
         if record {

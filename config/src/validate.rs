@@ -670,8 +670,7 @@ fn check_shaped_moves_on_the_simulated_plant(
                 let speed = ctrl.move_speed_um_s(target - shaper.value(), ctl.max_speed_um_s);
                 shaper.set_rate(speed, p.tick_s);
                 for _ in 0..settle {
-                    arm.write(stroke.dac_v(pending_v), 0.0);
-                    y = stroke.deflection_um(arm.read().adc_v);
+                    y = stroke.deflection_um(arm.exchange(stroke.dac_v(pending_v), 0.0).adc_v);
                     let r = shaper.step(target);
                     pending_v = ctrl.step(r, y).command_v;
                     (lowest, highest) = (lowest.min(y), highest.max(y));

@@ -194,6 +194,19 @@ impl ArmPlant {
         }
     }
 
+    /// A DAQ card's exchange at a sampling instant: samples the sensor chain here, then applies
+    /// `dac_v` until the next instant (the card converts its inputs at the clock edge and its
+    /// outputs change after them). A command computed from this tick's sample is written at
+    /// the next exchange and shows in the sample after that: the loop's delay is the tick's
+    /// exchange plus the hold's half tick (`microgrip_control::loops::runtime_delay_s(.., 1)`),
+    /// which the loops' validation and the feedforward's reference delay assume.
+    #[inline]
+    pub fn exchange(&mut self, dac_v: f64, force_n: f64) -> ArmReading {
+        let r = self.read();
+        self.write(dac_v, force_n);
+        r
+    }
+
     /// Applies DAC voltage `dac_v` for one tick with contact force `force_n` (pushing the
     /// arm outward), and advances the plant to the next sampling instant.
     #[inline]

@@ -74,6 +74,15 @@ impl GripperPlant {
         [self.arms[0].read(), self.arms[1].read()]
     }
 
+    /// A DAQ card's exchange at a sampling instant (`ArmPlant::exchange`): both sensors
+    /// sampled here, then both outputs applied until the next instant.
+    #[inline]
+    pub fn exchange(&mut self, dac_v: [f64; 2]) -> [ArmReading; 2] {
+        let r = self.read();
+        self.write(dac_v);
+        r
+    }
+
     /// Applies both DAC outputs for one tick.
     #[inline]
     pub fn write(&mut self, dac_v: [f64; 2]) {

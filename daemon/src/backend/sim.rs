@@ -40,12 +40,13 @@ impl Backend for SimBackend {
         self.ranges
     }
 
-    /// Applies `dac_v` for one tick (the plant advances to the next sampling instant), then
-    /// samples the sensors there.
+    /// Samples the sensors at this tick's instant, then applies `dac_v` until the next one
+    /// (`GripperPlant::exchange`): a card's timing, so the simulated loop has the delay the
+    /// design assumes. (Applying first and sampling after made it a tick faster than any card:
+    /// the feedforward's reference then lagged the plant and the integral wound up against it.)
     #[inline]
     fn exchange(&mut self, dac_v: [f64; 2]) -> Result<[f64; 2], IoError> {
-        self.plant.write(dac_v);
-        let r = self.plant.read();
+        let r = self.plant.exchange(dac_v);
         Ok([r[0].adc_v, r[1].adc_v])
     }
 
