@@ -3,10 +3,8 @@
 //! noise, nominal and with its gain or modal frequencies off the controller's model.
 //! `cargo test --release --test feedforward -- --nocapture` prints every case (BENCHMARKS.md).
 //!
-//! Issue #11's targets are asserted where they hold: every case in RST (whose feedforward is on
-//! by default), every case but two in HAC/LAC (gain -5 % and -10 %, which miss by about 5 %:
-//! asserted within their measured reach, printed, and listed in BENCHMARKS.md; HAC/LAC shapes
-//! only when asked). The RST's alternative, its reference model, is measured beside them.
+//! Issue #11's targets are asserted in both modes (both shape by default in `sim.ron`), and the
+//! RST's alternative, its reference model, is measured beside them.
 
 mod common;
 
@@ -194,25 +192,19 @@ fn a_first_excursion_from_rest_leaves_the_feedforward_on_the_plant_s_branch() {
 }
 
 #[test]
-fn perturbed_plants_meet_the_targets_in_rst_and_all_but_two_in_hac_lac() {
+fn perturbed_plants_meet_the_targets_in_both_modes() {
     // (case, gain, modes, t5 ms, overshoot %): issue #11's targets (it sets no overshoot for
-    // +-10 %; 12 % here). Then HAC/LAC's own bound where it misses: with the gain low its PPF
-    // amplifies the feedforward's error by 1 / (1 - g alpha) = 1.4 and its integral loop
-    // (218 rad/s) takes it out in 5.2-5.4 ms (-5 %) and 8.3-8.4 ms (-10 %). Each step on a
-    // fresh daemon, from rest.
+    // +-10 %; 12 % here). Each step on a fresh daemon, from rest.
     let cases = [
-        ("gain +5 %", 1.05, 1.0, 5.0, 6.0, None),
-        ("gain -5 %", 0.95, 1.0, 5.0, 6.0, Some(6.0)),
-        ("modes +5 %", 1.0, 1.05, 5.0, 6.0, None),
-        ("modes -5 %", 1.0, 0.95, 5.0, 6.0, None),
-        ("gain +10 %", 1.10, 1.0, 8.0, 12.0, None),
-        ("gain -10 %", 0.90, 1.0, 8.0, 12.0, Some(9.0)),
+        ("gain +5 %", 1.05, 1.0, 5.0, 6.0),
+        ("gain -5 %", 0.95, 1.0, 5.0, 6.0),
+        ("modes +5 %", 1.0, 1.05, 5.0, 6.0),
+        ("modes -5 %", 1.0, 0.95, 5.0, 6.0),
+        ("gain +10 %", 1.10, 1.0, 8.0, 12.0),
+        ("gain -10 %", 0.90, 1.0, 8.0, 12.0),
     ];
-    for (case, gain, modes, t5_max_ms, overshoot_max_pct, hac_lac_reach_ms) in cases {
-        for (mode, t5_bound_ms) in [
-            (Mode::Rst, t5_max_ms),
-            (Mode::HacLac, hac_lac_reach_ms.unwrap_or(t5_max_ms)),
-        ] {
+    for (case, gain, modes, t5_max_ms, overshoot_max_pct) in cases {
+        for mode in [Mode::Rst, Mode::HacLac] {
             let s = step(
                 &daemon("ff-perturbed", gain, modes),
                 mode,
@@ -220,7 +212,7 @@ fn perturbed_plants_meet_the_targets_in_rst_and_all_but_two_in_hac_lac() {
                 None,
             );
             print(case, mode, &s);
-            meets(mode, case, &s, t5_bound_ms, overshoot_max_pct);
+            meets(mode, case, &s, t5_max_ms, overshoot_max_pct);
             assert_eq!(s.limited_ticks, 0, "{mode} {case}");
         }
     }
@@ -250,39 +242,35 @@ fn the_rst_reference_model_tracks_without_inverting_the_zeros() {
 
 #[test]
 fn shaping_on_is_the_default_only_where_configured_and_refused_without_a_feedforward() {
-    // The shipped default: on in RST, off in HAC/LAC.
+    // The shipped default: on in both modes.
     let d = daemon("ff-default", 1.0, 1.0);
-    let s = step(&d, Mode::Rst, Shaping::Default, None);
-    assert!(s.all_shaped, "RST shapes by default");
-    let s = step(&d, Mode::HacLac, Shaping::Default, None);
-    assert!(
-        !s.all_shaped && s.max_feedforward_v == 0.0,
-        "HAC/LAC does not"
-    );
-    // A command's own shaping overrides the default, both ways.
-    let s = step(&d, Mode::Rst, Shaping::Off, None);
-    assert!(
-        !s.all_shaped && s.max_feedforward_v == 0.0,
-        "off when asked"
-    );
+    for mode in [Mode::Rst, Mode::HacLac] {
+        let s = step(&d, mode, Shaping::Default, None);
+        assert!(s.all_shaped, "{mode} shapes by default");
+        // A command's own shaping overrides the default.
+        let s = step(&d, mode, Shaping::Off, None);
+        assert!(
+            !s.all_shaped && s.max_feedforward_v == 0.0,
+            "{mode}: off when asked"
+        );
+    }
     drop(d);
-    // The other way round in the config: on in HAC/LAC only.
-    let name = unique_name("ff-on");
+    // Per mode in the config: off in RST only.
+    let name = unique_name("ff-rst-off");
     let cfg = sim_config(
-        "ff-on",
-        &[
-            ("by_default: false,", "by_default: true,"),
-            (
-                "min_mode_damping: 0.03,\n                by_default: true,",
-                "min_mode_damping: 0.03,\n                by_default: false,",
-            ),
-        ],
+        "ff-rst-off",
+        &[(
+            "min_mode_damping: 0.03,\n                by_default: true,",
+            "min_mode_damping: 0.03,\n                by_default: false,",
+        )],
     );
     let d = Daemon::spawn(&name, daemon_command(&name, Some(&cfg)));
     let s = step(&d, Mode::HacLac, Shaping::Default, None);
     assert!(s.all_shaped, "HAC/LAC shapes by default");
     let s = step(&d, Mode::Rst, Shaping::Default, None);
-    assert!(!s.all_shaped, "RST does not");
+    assert!(!s.all_shaped && s.max_feedforward_v == 0.0, "RST does not");
+    let s = step(&d, Mode::Rst, Shaping::On, None);
+    assert!(s.all_shaped, "RST shapes when asked");
     drop(d);
     // No feedforward in the config: `on` is refused with its reason, the loop goes on.
     let name = unique_name("ff-none");

@@ -146,15 +146,30 @@ fn a_command_held_at_its_limit_faults_as_saturated() {
         shaping: microgrip_wire::Shaping::Default,
     })
     .unwrap();
-    let mut at = None;
+    // The ticks the left command has been at its high limit without a break.
+    let (mut at, mut run) = (None, 0);
     for k in 0..10_000u32 {
-        if let Some(f) = t.step(0).fault() {
+        let s = t.step(0);
+        if s.left.flags & microgrip_wire::arm_flags::LIMITED_HIGH != 0 {
+            run += 1;
+        } else {
+            run = 0;
+        }
+        if let Some(f) = s.fault() {
             at = Some((k, f));
             break;
         }
     }
     let (k, f) = at.expect("a fault");
     assert_eq!(f, Fault::new(FaultCode::Saturated, Some(Arm::Left)));
-    // 100 ms at the limit (sim.ron), counted from when the command reached it.
-    assert!(k > 2000 && k < 4000, "after {k} ticks");
+    // 100 ms at the limit (sim.ron), counted from when the command reached it: the fault
+    // comes on the tick after the limit's count, however long the (shaped) move took to get
+    // there.
+    let limit = spec.safety.saturation_limit_ticks;
+    assert_eq!(limit, 2000);
+    assert_eq!(
+        run,
+        limit + 1,
+        "fault at tick {k} after {run} ticks at the limit"
+    );
 }
