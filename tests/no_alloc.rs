@@ -1,5 +1,6 @@
 //! No controller or plant step allocates: a counting global allocator over many steps after
-//! warm-up, in every controller mode and through mode switches.
+//! warm-up, in every controller mode, shaped and not, through mode switches and the
+//! feedforward's catch-up over missed periods.
 
 #[path = "common/counting_alloc.rs"]
 mod counting_alloc;
@@ -47,7 +48,20 @@ fn controller_and_plant_steps_do_not_allocate() {
             c.switch_mode(mode, 1.0, 0.0);
         }
         for k in 0..20_000 {
-            tick(&mut plant, &mut ctrl, if k < 10_000 { 2.0 } else { -1.0 });
+            let r = if k < 10_000 { 2.0 } else { -1.0 };
+            // The second half of each tracking mode through the feedforward (sim.ron designs
+            // it), with the catch-up over missed periods every 50 ticks.
+            if k == 5_000 {
+                for c in ctrl.iter_mut() {
+                    c.set_shaping(matches!(mode, Mode::HacLac | Mode::Rst), 2.0, 2.0);
+                }
+            }
+            if k % 50 == 0 {
+                for c in ctrl.iter_mut() {
+                    c.advance_feedforward(r);
+                }
+            }
+            tick(&mut plant, &mut ctrl, r);
             ticks += 1;
         }
     }

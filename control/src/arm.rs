@@ -238,6 +238,27 @@ impl ArmController {
         out
     }
 
+    /// A period the loop missed (the tick did not run; the plant's time went on): the
+    /// trajectory and the feedforward, which are open-loop in time, advance one tick with
+    /// `r_um` (the setpoint's shaper advanced too), so that the inverse's voltage stays in
+    /// phase with the plant it drives. Without it, the rest of the inverse's ringing (it
+    /// cancels the plant's lightly damped antiresonance for tens of ms after a move) lands
+    /// late on the plant and excites its first mode. The feedback does not advance: it
+    /// answers the measurement when the loop runs again. Nothing when not shaped.
+    #[inline]
+    pub fn advance_feedforward(&mut self, r_um: f64) {
+        if !self.is_shaped() {
+            return;
+        }
+        let t = self.two_dof.as_mut().expect("is_shaped checked it");
+        if self.mode == Mode::HacLac {
+            let f = t.hac_lac.step(r_um, t.branch.as_ref());
+            t.ppf_on_reference.step(f.reference_um);
+        } else {
+            t.rst.step(r_um, t.branch.as_ref());
+        }
+    }
+
     /// HAC/LAC or RST behind the feedforward: the feedback tracks the delayed trajectory and
     /// the feedforward voltage is added outside the loop.
     #[inline]

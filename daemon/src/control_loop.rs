@@ -141,6 +141,8 @@ pub fn run<B: Backend>(
         }
         let skipped = pacer.advance(done);
         if skipped > 0 {
+            // The reference path is open-loop in time: it goes on over the missed periods.
+            tick.skip_periods(skipped);
             missed += skipped;
             consecutive += 1;
             if p.max_consecutive_overruns > 0 && consecutive >= p.max_consecutive_overruns {

@@ -32,6 +32,11 @@ pub struct TickBuildError {
     pub source: DesignError,
 }
 
+/// The most missed periods the shaped reference path catches up after an overrun (3.2 ms at
+/// 20 kHz; ~250 instructions a period per shaped arm). A longer stall leaves the feedforward
+/// late by the rest, and the feedback corrects what that costs.
+pub const MAX_CATCH_UP_TICKS: u64 = 64;
+
 pub struct Tick<B: Backend> {
     backend: B,
     ctrl: [ArmController; 2],
@@ -197,6 +202,23 @@ impl<B: Backend> Tick<B> {
                 }
                 self.setpoint_um = um;
                 Ok(())
+            }
+        }
+    }
+
+    /// Periods the loop missed (`ticks` of them, after an overrun): the shaped reference path
+    /// of each arm (setpoint shaper, trajectory, feedforward) advances over them, at most
+    /// [`MAX_CATCH_UP_TICKS`], so that it stays in time with the plant
+    /// (`ArmController::advance_feedforward`). O(min(ticks, cap)), allocation-free.
+    pub fn skip_periods(&mut self, ticks: u64) {
+        let n = ticks.min(MAX_CATCH_UP_TICKS);
+        for i in 0..2 {
+            if !self.ctrl[i].is_shaped() {
+                continue;
+            }
+            for _ in 0..n {
+                let r = self.shaper[i].step(self.setpoint_um[i]);
+                self.ctrl[i].advance_feedforward(r);
             }
         }
     }

@@ -347,6 +347,22 @@ pub fn opening_step_t5_ms_shaped(
     mode: microgrip_client::Mode,
     shaping: microgrip_client::Shaping,
 ) -> f64 {
+    opening_step(g, mode, shaping).t5_ms
+}
+
+/// What an opening step did: its t5 (ms), and the longest run of periods the loop missed
+/// inside it (from the ticks' wake-up times; 0 when every period ran).
+pub struct OpeningStep {
+    pub t5_ms: f64,
+    pub longest_stall_periods: u64,
+}
+
+/// The step of [`opening_step_t5_ms_shaped`], with the loop's stalls during it.
+pub fn opening_step(
+    g: &mut Gripper,
+    mode: microgrip_client::Mode,
+    shaping: microgrip_client::Shaping,
+) -> OpeningStep {
     g.set_mode(mode).unwrap();
     g.set_opening_um(100.0).unwrap();
     g.wait_settled(0.02, Duration::from_secs(5)).unwrap();
@@ -368,7 +384,23 @@ pub fn opening_step_t5_ms_shaped(
         .expect("tick before");
     assert_eq!(before.left.setpoint_um, 0.0);
     assert_eq!(at.left.setpoint_um, 2.5);
-    t5_ms(&samples, ack.effective_tick, 100.0, 20_000.0)
+    let period_ns = 1e9 / 20_000.0;
+    let in_step: Vec<&TelemetrySample> = samples
+        .iter()
+        .filter(|s| s.tick >= ack.effective_tick && s.tick <= end)
+        .collect();
+    let longest_stall_periods = in_step
+        .windows(2)
+        .map(|w| {
+            let periods = (w[1].time_ns.saturating_sub(w[0].time_ns) as f64 / period_ns).round();
+            periods.max(1.0) as u64 - 1
+        })
+        .max()
+        .unwrap_or(0);
+    OpeningStep {
+        t5_ms: t5_ms(&samples, ack.effective_tick, 100.0, 20_000.0),
+        longest_stall_periods,
+    }
 }
 
 /// The embedded `config/sim.ron` with `edits` (from, to) applied, written to a temp file.

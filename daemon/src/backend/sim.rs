@@ -7,6 +7,8 @@ use microgrip_plant_sim::gripper::{GripperPlant, GripperPlantParams};
 pub struct SimBackend {
     plant: GripperPlant,
     ranges: IoRanges,
+    /// The outputs as last written (a card holds them between exchanges).
+    written_dac_v: [f64; 2],
 }
 
 impl SimBackend {
@@ -18,12 +20,21 @@ impl SimBackend {
                 input_v: [r(&p.arms[0].adc), r(&p.arms[1].adc)],
                 output_v: [r(&p.arms[0].dac), r(&p.arms[1].dac)],
             },
+            written_dac_v: [0.0; 2],
         }
     }
 
     /// The simulated truth (true deflections, opening, contact force), for tests and tools.
     pub fn plant(&self) -> &GripperPlant {
         &self.plant
+    }
+
+    /// A stalled loop, for tests and tools: the plant goes on for `ticks` periods with the
+    /// outputs as last written, as a card's converters do while nobody exchanges.
+    pub fn hold_outputs(&mut self, ticks: u64) {
+        for _ in 0..ticks {
+            self.plant.write(self.written_dac_v);
+        }
     }
 }
 
@@ -47,11 +58,13 @@ impl Backend for SimBackend {
     #[inline]
     fn exchange(&mut self, dac_v: [f64; 2]) -> Result<[f64; 2], IoError> {
         let r = self.plant.exchange(dac_v);
+        self.written_dac_v = dac_v;
         Ok([r[0].adc_v, r[1].adc_v])
     }
 
     fn park(&mut self) -> Result<(), IoError> {
         // The simulated outputs hold until the next exchange; parking sets them to 0 V.
+        self.written_dac_v = [0.0; 2];
         self.plant.write([0.0, 0.0]);
         Ok(())
     }
