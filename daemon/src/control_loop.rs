@@ -2,7 +2,7 @@
 //! (wake-up lateness histogram, compute time and its maximum, missed periods), skip-ahead on
 //! a missed period (never burst to catch up), ramp-down on stop.
 
-use crate::backend::Backend;
+use crate::backend::{Backend, BackendClock};
 use crate::clock::{now_ns, wait_until};
 use crate::histogram::LatencyHistogram;
 use crate::lifecycle::Lifecycle;
@@ -119,6 +119,7 @@ pub fn run<B: Backend>(
     let mut compute = LatencyHistogram::default();
     let mut pacer = Pacer::new(p.period_ns, p.spin_ns);
     let (mut missed, mut consecutive) = (0u64, 0u32);
+    let catch_up = tick.backend().clock() == BackendClock::Real;
     let mut stopping = false;
     let mut n = 0u64;
     loop {
@@ -141,8 +142,12 @@ pub fn run<B: Backend>(
         }
         let skipped = pacer.advance(done);
         if skipped > 0 {
-            // The reference path is open-loop in time: it goes on over the missed periods.
-            tick.skip_periods(skipped);
+            // The reference path is open-loop in time: on a card it goes on over the missed
+            // periods, as the plant did. A simulated plant did not see them (it advances per
+            // exchange), so neither does the reference.
+            if catch_up {
+                tick.skip_periods(skipped);
+            }
             missed += skipped;
             consecutive += 1;
             if p.max_consecutive_overruns > 0 && consecutive >= p.max_consecutive_overruns {

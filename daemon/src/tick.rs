@@ -206,8 +206,9 @@ impl<B: Backend> Tick<B> {
         }
     }
 
-    /// Periods the loop missed (`ticks` of them, after an overrun): the shaped reference path
-    /// of each arm (setpoint shaper, trajectory, feedforward) advances over them, at most
+    /// Periods the loop missed (`ticks` of them, after an overrun) while the plant's time went
+    /// on (a card's; the control loop calls this only on a real clock): the shaped reference
+    /// path of each arm (setpoint shaper, trajectory, feedforward) advances over them, at most
     /// [`MAX_CATCH_UP_TICKS`], so that it stays in time with the plant
     /// (`ArmController::advance_feedforward`). O(min(ticks, cap)), allocation-free.
     pub fn skip_periods(&mut self, ticks: u64) {
