@@ -1,6 +1,8 @@
 //! The periodic loop: absolute deadlines, optional spin margin, per-tick accounting
 //! (wake-up lateness histogram, compute time and its maximum, missed periods), skip-ahead on
-//! a missed period (never burst to catch up), ramp-down on stop.
+//! a missed period (the loop never bursts ticks to catch up; on a card, only the shaped
+//! reference path is advanced over the missed periods, `Tick::skip_periods`), ramp-down on
+//! stop.
 
 use crate::backend::{Backend, BackendClock};
 use crate::clock::{now_ns, wait_until};
