@@ -280,6 +280,16 @@ mod tests {
     use super::*;
     use crate::paper;
 
+    /// Uniform draws in [0, 1) from a xorshift generator seeded with `seed` (non-zero).
+    fn uniform(mut x: u64) -> impl FnMut() -> f64 {
+        move || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x >> 11) as f64 / (1u64 << 53) as f64
+        }
+    }
+
     fn params() -> HysteresisParams {
         HysteresisParams {
             a_um_v: paper::COLEMAN_A_UM_V,
@@ -378,13 +388,7 @@ mod tests {
         let p = params();
         let lsb_v = 50.0 * 20.0 / 65536.0;
         let (mut raw, mut dac) = (Hysteresis::new(p), Hysteresis::new(p));
-        let mut x: u64 = 987654321;
-        let mut rnd = || {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            (x >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rnd = uniform(987654321);
         let (mut u, mut target, mut worst) = (0.0f64, 0.0f64, 0.0f64);
         for k in 0..400_000u64 {
             // Moves, and holds with dither (from rest first).
@@ -409,13 +413,7 @@ mod tests {
     fn a_wandering_command_finds_slopes_that_the_bounded_slope_excludes() {
         let p = params();
         let mut h = Hysteresis::new(p);
-        let mut x: u64 = 12345;
-        let mut rnd = || {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            (x >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rnd = uniform(12345);
         let (mut raw_lo, mut lo, mut hi) = (f64::MAX, f64::MAX, f64::MIN);
         let (mut u, mut target) = (0.0f64, 0.0f64);
         for k in 0..2_000_000u64 {
