@@ -3,7 +3,9 @@
 
 use crate::design::{DesignSetup, FeedforwardDesign};
 use microgrip_control::analysis::{Response, StepMetrics, step_metrics_from};
-use microgrip_control::arm::{ArmController, ArmControllerParams, ArmFeedforwardParams, Mode};
+use microgrip_control::arm::{
+    ArmController, ArmControllerParams, ArmFeedforwardParams, Mode, NoIntegralGuard,
+};
 use microgrip_control::error::DesignError;
 use microgrip_control::feedforward::FeedforwardParams;
 use microgrip_control::hysteresis::HysteresisParams;
@@ -130,13 +132,16 @@ pub fn simulate_case(s: &DesignSetup, c: &StepCase) -> Result<CaseResult, Design
             }),
         }
     });
+    let limits = OutputLimits::new(-100.0, 100.0, c.slew_v_per_s, h)?;
     let mut ctrl = ArmController::new(&ArmControllerParams {
         tick_s: h,
         alpha0_um_v: s.alpha0_um_v,
         ppf: s.ppf,
         hac: s.hac,
         rst: s.rst_design()?,
-        limits: OutputLimits::new(-100.0, 100.0, c.slew_v_per_s, h)?,
+        limits,
+        // The design's own cases: the bare controllers, as the paper ran them.
+        guard: NoIntegralGuard::unguarded(&limits),
         bumpless_fade_s: 0.02,
         feedforward,
     })?;

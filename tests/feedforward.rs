@@ -45,11 +45,11 @@ fn daemon_with(tag: &str, gain_scale: f64, frequency_scale: f64, more: &[(&str, 
     ];
     edits.extend_from_slice(more);
     if gain_scale < 1.0 {
-        // Validation refuses a plant that cannot reach the +-6 um stroke inside +-100 V
-        // (gain_scale 0.9 reaches 5.74 um): a narrower stroke for it, both arms.
+        // Validation refuses a plant that cannot hold the +-5 um stroke inside +-100 V after
+        // any history (gain_scale 0.9 holds 4.65 um): a narrower stroke for it, both arms.
         for _ in 0..2 {
-            edits.push(("min_deflection_um: -6.0,", "min_deflection_um: -5.5,"));
-            edits.push(("max_deflection_um: 6.0,", "max_deflection_um: 5.5,"));
+            edits.push(("min_deflection_um: -5.0,", "min_deflection_um: -4.5,"));
+            edits.push(("max_deflection_um: 5.0,", "max_deflection_um: 4.5,"));
         }
     }
     let cfg = sim_config(tag, &edits);

@@ -3,7 +3,7 @@
 
 use crate::schema::*;
 use core::fmt;
-use microgrip_control::arm::{ArmControllerParams, ArmFeedforwardParams, Mode};
+use microgrip_control::arm::{ArmControllerParams, ArmFeedforwardParams, Mode, NoIntegralGuard};
 use microgrip_control::bezout::{RstDesign, design_rst};
 use microgrip_control::check::{Checker, FieldError, quote, short};
 use microgrip_control::feedforward::{Feedforward, FeedforwardParams, InvertedPlant};
@@ -367,6 +367,7 @@ fn controller(
     c: &Checker,
     k: &ControllerConfig,
     gripper: &GripperSpec,
+    safety: &SafetySpec,
     tick_s: f64,
 ) -> Result<ControllerSpec, FieldError> {
     let start_mode: Mode = k
@@ -418,32 +419,6 @@ fn controller(
     ];
     check_loops(&dynamics, alphas, &ppf, &hac, &rst, tick_s, tau)
         .map_err(|(field, problem)| c.err(field, problem))?;
-    // The stroke must be reachable inside the voltage limits, or holding its edge saturates.
-    for (name, a) in ["left", "right"].iter().zip(&gripper.arms) {
-        let ac = Checker::new(format!("gripper.{name}"));
-        let (hi, lo) = (
-            k.alpha0_um_v * a.limits.max_v,
-            k.alpha0_um_v * a.limits.min_v,
-        );
-        if a.max_deflection_um > hi * (1.0 + 1e-9) {
-            return Err(ac.err(
-                "max_deflection_um",
-                format!(
-                    "{} um is out of reach: controller.alpha0_um_v x max_v = {hi:.3} um",
-                    short(a.max_deflection_um)
-                ),
-            ));
-        }
-        if a.min_deflection_um < lo * (1.0 + 1e-9) {
-            return Err(ac.err(
-                "min_deflection_um",
-                format!(
-                    "{} um is out of reach: controller.alpha0_um_v x min_v = {lo:.3} um",
-                    short(a.min_deflection_um)
-                ),
-            ));
-        }
-    }
     let feedforward = match &k.feedforward {
         None => None,
         Some(f) => Some(feedforward(
@@ -454,6 +429,25 @@ fn controller(
             tick_s,
         )?),
     };
+    // The stroke must be reachable inside the voltage limits after any history, or holding an
+    // edge saturates: on the branches of the controllers' hysteresis model when there is one,
+    // else at the quadrilateral's lowest static gain.
+    let model = feedforward.as_ref().and_then(|f| f.arm.hysteresis);
+    for (name, a) in ["left", "right"].iter().zip(&gripper.arms) {
+        check_stroke_reach(
+            &Checker::new(format!("gripper.{name}")),
+            a,
+            match model {
+                Some(h) => StrokeModel::Hysteresis(
+                    h,
+                    1.0,
+                    "the controllers' hysteresis model (controller.feedforward.hysteresis)",
+                ),
+                None => StrokeModel::Linear(k.alpha0_um_v - k.alpha_e_um_v),
+            },
+        )?;
+    }
+    let guard_speed = no_integral_speed_um_s(&dynamics, safety.stroke_margin_um, k.max_speed_um_s);
     let arm_params = |i: usize| ArmControllerParams {
         tick_s,
         alpha0_um_v: k.alpha0_um_v,
@@ -461,6 +455,11 @@ fn controller(
         hac,
         rst: rst.clone(),
         limits: gripper.arms[i].limits,
+        guard: no_integral_guard(
+            &gripper.arms[i],
+            k.alpha0_um_v + k.alpha_e_um_v,
+            guard_speed,
+        ),
         bumpless_fade_s: k.bumpless_fade_ms * 1e-3,
         feedforward: feedforward.as_ref().map(|f| f.arm.clone()),
     };
@@ -476,6 +475,98 @@ fn controller(
         max_speed_um_s: k.max_speed_um_s,
         shaping_default: feedforward.map(|f| f.default_on).unwrap_or_default(),
     })
+}
+
+/// What a stroke's reach is checked on.
+enum StrokeModel {
+    /// A hysteresis model with its static gain's scale, and what it is (for the message).
+    Hysteresis(HysteresisParams, f64, &'static str),
+    /// A linear static gain (um/V): the quadrilateral's lowest, `alpha0 - alphaE`.
+    Linear(f64),
+}
+
+/// The stroke's edges must be held inside the voltage limits after any history: on the worst
+/// branches of the hysteresis (`microgrip_control::reach`), or at the lowest static gain. The
+/// message names the field, the voltage the worst branch needs, and the stroke that fits.
+fn check_stroke_reach(c: &Checker, a: &ArmSpec, model: StrokeModel) -> Result<(), FieldError> {
+    let (lo, hi) = (a.min_deflection_um, a.max_deflection_um);
+    let (min_v, max_v) = (a.limits.min_v, a.limits.max_v);
+    let (up_v, down_v, what, holdable) = match model {
+        StrokeModel::Linear(gain) => (
+            hi / gain,
+            lo / gain,
+            format!("at the lowest static gain alpha0 - alphaE = {gain:.4} um/V"),
+            (min_v * gain, max_v * gain),
+        ),
+        StrokeModel::Hysteresis(h, gain, name) => {
+            let holdable = microgrip_control::reach::holdable_stroke(h, gain, min_v, max_v);
+            match microgrip_control::reach::edge_voltages(h, gain, lo, hi, min_v, max_v) {
+                Some(e) => (
+                    e.up_v,
+                    e.down_v,
+                    format!("on {name}, after any history inside the voltage limits"),
+                    holdable,
+                ),
+                None => (
+                    f64::INFINITY,
+                    f64::NEG_INFINITY,
+                    format!("on {name}"),
+                    holdable,
+                ),
+            }
+        }
+    };
+    let fits = format!(
+        "the edges that can be held are {:.2} to {:.2} um",
+        holdable.0, holdable.1
+    );
+    if up_v > max_v {
+        return Err(c.err(
+            "max_deflection_um",
+            format!(
+                "{} um is out of reach {what}: it needs {up_v:.1} V, beyond max_v = {max_v} V; {fits}",
+                short(hi)
+            ),
+        ));
+    }
+    if down_v < min_v {
+        return Err(c.err(
+            "min_deflection_um",
+            format!(
+                "{} um is out of reach {what}: it needs {down_v:.1} V, beyond min_v = {min_v} V; {fits}",
+                short(lo)
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// The envelope of the modes without integral action (`NoIntegralGuard`): the voltages at
+/// which the steepest branch of the quadrilateral (`alpha0 + alphaE`, eq. 14's upper static
+/// gain) reaches the stroke's edges, inside the output limits.
+fn no_integral_guard(a: &ArmSpec, steep_um_v: f64, speed_um_s: f64) -> NoIntegralGuard {
+    NoIntegralGuard {
+        min_v: (a.min_deflection_um / steep_um_v).max(a.limits.min_v),
+        max_v: (a.max_deflection_um / steep_um_v).min(a.limits.max_v),
+        max_speed_um_s: speed_um_s,
+    }
+}
+
+/// The reference speed of the modes without integral action: a ramp at `v` into a lightly
+/// damped mode of natural frequency `w` rings with an amplitude of about `v / w`, which must
+/// stay inside half the stroke's margin for the design model's lowest mode. At most the
+/// configured `max_speed_um_s`, at least 1 um/s.
+fn no_integral_speed_um_s(d: &Dynamics, margin_um: f64, max_speed_um_s: f64) -> f64 {
+    let lowest_rad_s = d
+        .ss()
+        .poles()
+        .iter()
+        .filter(|p| p.im > 0.0)
+        .map(|p| p.norm())
+        .fold(f64::INFINITY, f64::min);
+    (0.5 * margin_um * lowest_rad_s)
+        .min(max_speed_um_s)
+        .max(1.0)
 }
 
 /// A validated feedforward: the arms' parameters and the modes that shape by default.
@@ -708,23 +799,18 @@ fn check_loops_on_the_simulated_plant(
         .zip(&plant.arms)
         .zip(ctl.arms.iter().map(|a| a.limits))
     {
-        // Its reach: the tips of its major loops at the voltage limits.
-        let hi = microgrip_plant_sim::coleman::stationary_loop_tips(arm.coleman, limits.max_v).0
-            * arm.gain_scale;
-        let lo = microgrip_plant_sim::coleman::stationary_loop_tips(arm.coleman, -limits.min_v).1
-            * arm.gain_scale;
+        // Its reach: the stroke held after any history, on the plant's own branches.
         let stroke = &gripper.arms[if *name == "left" { 0 } else { 1 }];
-        if stroke.max_deflection_um > hi || stroke.min_deflection_um < lo {
-            return Err(c.err(
-                "",
-                format!(
-                    "the simulated {name} arm reaches {lo:.3} to {hi:.3} um inside its voltage limits (gain_scale {}), short of the stroke gripper.{name}.min/max_deflection_um = {} to {} um",
-                    sim.gain_scale,
-                    short(stroke.min_deflection_um),
-                    short(stroke.max_deflection_um)
-                ),
-            ));
-        }
+        check_stroke_reach(
+            &Checker::new(format!("gripper.{name}")),
+            &ArmSpec { limits, ..*stroke },
+            StrokeModel::Hysteresis(
+                arm.coleman.into(),
+                arm.gain_scale,
+                "the simulated plant's hysteresis (backend.Sim.plant, with its gain_scale)",
+            ),
+        )
+        .map_err(|e| c.err("", e.to_string()))?;
         let (lo, hi) = microgrip_plant_sim::quadrilateral::static_gain_range_um_v(
             arm.coleman,
             arm.amplifier_max_v,
@@ -991,7 +1077,13 @@ impl Config {
             BackendConfig::Comedi(k) => BackendSpec::Comedi(comedi(&top.sub("backend.Comedi"), k)?),
         };
 
-        let controller = controller(&top.sub("controller"), &self.controller, &gripper, tick_s)?;
+        let controller = controller(
+            &top.sub("controller"),
+            &self.controller,
+            &gripper,
+            &safety,
+            tick_s,
+        )?;
         if let (BackendSpec::Sim(plant), BackendConfig::Sim(sim)) = (&backend, &self.backend) {
             check_loops_on_the_simulated_plant(
                 &top.sub("backend.Sim.plant"),

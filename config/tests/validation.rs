@@ -468,15 +468,27 @@ fn controllers_must_hold_the_simulated_plant_not_only_their_model() {
         "{e}"
     );
     assert!(Config::from_ron(&without_feedforward(&text), "test.ron").is_ok());
-    // The issue #11 perturbations fit: +-10 % gain, +-5 % modes.
-    for (gain, modes) in [(1.1, 1.0), (0.95, 1.0), (1.0, 1.05), (1.0, 0.95)] {
-        let text = EMBEDDED_SIM_RON
+    // The issue #11 perturbations fit: +-10 % gain, +-5 % modes (a weaker arm with a
+    // narrower stroke: it holds less after any history, as tests/feedforward.rs runs it).
+    for (gain, modes) in [
+        (1.1, 1.0),
+        (0.95, 1.0),
+        (0.9, 1.0),
+        (1.0, 1.05),
+        (1.0, 0.95),
+    ] {
+        let mut text = EMBEDDED_SIM_RON
             .replacen("gain_scale: 1.0,", &format!("gain_scale: {gain},"), 1)
             .replacen(
                 "frequency_scale: 1.0,",
                 &format!("frequency_scale: {modes},"),
                 1,
             );
+        if gain < 1.0 {
+            text = text
+                .replace("min_deflection_um: -5.0,", "min_deflection_um: -4.5,")
+                .replace("max_deflection_um: 5.0,", "max_deflection_um: 4.5,");
+        }
         if let Err(e) = Config::from_ron(&text, "test.ron") {
             panic!("gain {gain}, modes {modes}: {e}");
         }
@@ -492,25 +504,42 @@ fn without_feedforward(text: &str) -> String {
 
 #[test]
 fn a_stroke_out_of_reach_of_the_voltage_limits_is_rejected() {
-    // alpha0 x 100 V = 6.4 um: a 7 um stroke cannot be held without saturating.
-    let e = error_of(&with("max_deflection_um: 6.0,", "max_deflection_um: 7.0,"));
+    // On the controllers' hysteresis model, +6 um takes 109 V on the branch up from a
+    // reversal at -100 V (about 100 V after -6 um, 81 V on a fresh piezo's first move): the
+    // edge cannot be held after every history (issue #21: `open 112; open 100; open 88`
+    // saturated). The message gives the voltage and the stroke that fits.
+    let e = error_of(&with("max_deflection_um: 5.0,", "max_deflection_um: 6.0,"));
     assert!(
-        e.contains("field `gripper.left.max_deflection_um`") && e.contains("6.400 um"),
+        e.contains("field `gripper.left.max_deflection_um`")
+            && e.contains("controller.feedforward.hysteresis")
+            && e.contains("109.1 V")
+            && e.contains("the edges that can be held are -5.17 to 5.17 um"),
         "{e}"
     );
-    // The model reaches 6 um, the simulated arm at 0.9 of its gain does not (5.74 um).
-    let e = error_of(&with("gain_scale: 1.0,", "gain_scale: 0.9,"));
+    // Without a hysteresis model, the quadrilateral's lowest static gain: 0.0518 um/V x 100 V.
+    let e = error_of(&without_feedforward(&with(
+        "max_deflection_um: 5.0,",
+        "max_deflection_um: 5.5,",
+    )));
     assert!(
-        e.contains("field `backend.Sim.plant`") && e.contains("short of the stroke"),
+        e.contains("field `gripper.left.max_deflection_um`") && e.contains("0.0518 um/V"),
+        "{e}"
+    );
+    // The model holds 5 um; the simulated arm at 0.95 of its gain does not.
+    let e = error_of(&with("gain_scale: 1.0,", "gain_scale: 0.95,"));
+    assert!(
+        e.contains("field `backend.Sim.plant`")
+            && e.contains("the simulated plant's hysteresis")
+            && e.contains("max_deflection_um"),
         "{e}"
     );
 }
 
 #[test]
 fn a_sensor_that_cannot_show_the_stroke_with_its_margin_is_rejected() {
-    // 1.5 V/um x 7 um = 10.5 V, beyond the 9.9 V sensor range: the stroke fault could
-    // never fire before the sensor saturates.
-    let e = error_of(&with("sensor_v_per_um: 0.5,", "sensor_v_per_um: 1.5,"));
+    // 1.75 V/um x 6 um (the stroke and its margin) = 10.5 V, beyond the 9.9 V sensor range:
+    // the stroke fault could never fire before the sensor saturates.
+    let e = error_of(&with("sensor_v_per_um: 0.5,", "sensor_v_per_um: 1.75,"));
     assert!(
         e.contains("field `gripper.left.sensor_v_per_um`") && e.contains("10.500 V"),
         "{e}"

@@ -48,6 +48,9 @@ use crate::sos::Biquad;
 pub const MAX_SECTIONS: usize = 5;
 /// Where the trajectory counts as arrived (um): ~40 tau after a 5 um step.
 const ARRIVED_UM: f64 = 1e-9;
+/// How close to its static value the linear inverse's voltage is once its ringing has died
+/// out (V): a tenth of a 16-bit DAC step behind a x50 amplifier.
+const QUIET_V: f64 = 1e-3;
 /// Windows of the voltage-rise table: every length from 1 to 64 ticks, then doubling to 2^15
 /// ticks (1.6 s at 20 kHz; longer ones take the last, the largest).
 const RISE_EXACT: usize = 64;
@@ -184,6 +187,10 @@ pub struct Feedforward {
     alpha0_um_v: f64,
     linear_prev_v: f64,
     command_v: f64,
+    /// The linear inverse's static gain (V/um): where it settles for a constant setpoint.
+    static_v_per_um: f64,
+    /// The trajectory has arrived and the inverse's ringing has died out (last step).
+    quiet: bool,
 }
 
 /// The 5 % settling time (s) of `sections`' unit step response, simulated for `horizon_s`,
@@ -426,6 +433,10 @@ impl Feedforward {
             alpha0_um_v: p.alpha0_um_v,
             linear_prev_v: 0.0,
             command_v: 0.0,
+            static_v_per_um: inverse[..inverse_sections]
+                .iter()
+                .fold(1.0 / plant.dc_gain, |g, s| g * s.dc_gain()),
+            quiet: true,
         })
     }
 
@@ -449,6 +460,7 @@ impl Feedforward {
         }
         let dv = v - self.linear_prev_v;
         self.linear_prev_v = v;
+        self.quiet = w == setpoint_um && (v - setpoint_um * self.static_v_per_um).abs() < QUIET_V;
         self.command_v += match branch {
             // The inverse of the hysteresis, increment by increment: the linear inverse asks
             // for `alpha0 dv` of deflection, which the branch the piezo takes in that direction
@@ -468,6 +480,13 @@ impl Feedforward {
         }
     }
 
+    /// Takes the voltage the hysteresis inverse has added up so far and starts it again from
+    /// 0 V; the trajectory and the linear inverse go on untouched (`ArmController` hands the
+    /// voltage to the feedback, so the command does not change).
+    pub fn take_voltage(&mut self) -> f64 {
+        core::mem::take(&mut self.command_v)
+    }
+
     /// Starts the trajectory at rest at `setpoint_um`, with no feedforward voltage yet (the
     /// feedback holds the present command; the feedforward adds only what moves from here).
     pub fn start_at(&mut self, setpoint_um: f64) {
@@ -482,6 +501,7 @@ impl Feedforward {
         }
         self.linear_prev_v = x;
         self.command_v = 0.0;
+        self.quiet = true;
         self.history = [setpoint_um; DELAY_CAPACITY];
     }
 
@@ -520,6 +540,13 @@ impl Feedforward {
     /// The feedforward voltage of the last step (V).
     pub fn command_v(&self) -> f64 {
         self.command_v
+    }
+
+    /// True when, at the last step, the trajectory had arrived at the setpoint and the
+    /// inverse's ringing had died out (its voltage within `QUIET_V` of its static value): a
+    /// move is over, and another feedforward could take over without a bump in the motion.
+    pub fn is_quiet(&self) -> bool {
+        self.quiet
     }
 }
 

@@ -21,6 +21,7 @@ pub mod models;
 pub mod optimize;
 pub mod paper;
 pub mod poly;
+pub mod reach;
 pub mod runtime;
 pub mod sos;
 pub mod ss;

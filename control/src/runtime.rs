@@ -83,6 +83,13 @@ impl Hac {
         self.e_prev = e_um;
         self.lag.settle_at(v);
     }
+
+    /// Adds `v` to the output from now on, as if the integrator had always held `v` more:
+    /// the response to the error is unchanged (no transient), only the level moves.
+    pub fn shift_output(&mut self, v: f64) {
+        self.integ += v;
+        self.lag.add_steady(v);
+    }
 }
 
 /// Maximum controller order of the runtime RST form.
@@ -191,6 +198,22 @@ impl Rst {
             next[i] = acc;
         }
         self.x = next;
+    }
+
+    /// Adds `v` to the output from now on (the integrator's direction of the state, which
+    /// holds its output at r = y = 0): the response to the reference and the measurement is
+    /// unchanged, only the level moves.
+    pub fn shift_output(&mut self, v: f64) {
+        for i in 0..self.n {
+            self.x[i] += self.settle_u[i] * v;
+        }
+    }
+
+    /// Bumpless start mid-motion: the state of a steady state at `y`, with the output
+    /// `u` at the reference `r` (which may differ from `y`: the direct feedthrough of the
+    /// tracking error is taken off).
+    pub fn start_tracking(&mut self, y_um: f64, r_um: f64, u_v: f64) {
+        self.start_from(y_um, u_v - self.d_r * (r_um - y_um));
     }
 
     /// Bumpless start at measurement `y` (with reference `r = y`) and command `u`.

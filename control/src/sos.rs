@@ -89,6 +89,16 @@ impl Biquad {
         self.s2 = 0.0;
     }
 
+    /// Adds the steady state of a constant input `x` to the present state: the filter is
+    /// linear, so fed `x` more from now on, its output is what it would have been had every
+    /// input been `x` larger: `dc_gain() * x` more, with no transient.
+    pub fn add_steady(&mut self, x: f64) {
+        let y = self.dc_gain() * x;
+        let s2 = self.b2 * x - self.a2 * y;
+        self.s2 += s2;
+        self.s1 += self.b1 * x - self.a1 * y + s2;
+    }
+
     /// `H(e^{jw h})`.
     pub fn freq(&self, w_rad_s: f64, h_s: f64) -> crate::Complex {
         let zi = crate::Complex::from_polar(1.0, -w_rad_s * h_s);
@@ -157,6 +167,27 @@ mod tests {
             assert!((bq.step(2.0) - 2.0 * bq.dc_gain()).abs() < 1e-12);
         }
         let _ = Complex::new(0.0, 0.0);
+    }
+
+    #[test]
+    fn add_steady_shifts_the_output_by_the_static_gain_without_a_transient() {
+        let mut a = Biquad::new([0.2, 0.3, 0.1], [1.0, -0.5, 0.25]).unwrap();
+        let mut b = a;
+        for k in 0..7 {
+            let x = (k as f64 * 0.7).sin();
+            a.step(x);
+            b.step(x);
+        }
+        // As if every past input had been 1.5 larger, and from now on it is.
+        b.add_steady(1.5);
+        for k in 0..50 {
+            let x = (k as f64 * 0.3).cos();
+            let (ya, yb) = (a.step(x), b.step(x + 1.5));
+            assert!(
+                (yb - ya - 1.5 * a.dc_gain()).abs() < 1e-12,
+                "{k}: {ya} {yb}"
+            );
+        }
     }
 
     #[test]

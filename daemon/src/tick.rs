@@ -32,6 +32,27 @@ pub struct TickBuildError {
     pub source: DesignError,
 }
 
+/// What the outputs do on a fault. The detectors (the tick's checks, the loop's overrun count,
+/// the backend's errors) only report a [`Fault`]; this is the one place that decides.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Reaction {
+    /// Both outputs ramp to 0 V over the configured stop ramp (`safety.stop_ramp_ms`), gently
+    /// for a sample the arms may hold.
+    StopRamp,
+    /// The faulting arm's output goes to 0 V at the slew limit at once (the other ramps): its
+    /// cure is less voltage now, and the stop ramp would keep it outside for most of its
+    /// length (issue #21: ~25 ms beyond the stroke).
+    SlewToZero,
+}
+
+/// The reaction to a fault of `code`.
+pub fn reaction(code: FaultCode) -> Reaction {
+    match code {
+        FaultCode::StrokeExceeded => Reaction::SlewToZero,
+        _ => Reaction::StopRamp,
+    }
+}
+
 /// The most missed periods the shaped reference path catches up after an overrun (3.2 ms at
 /// 20 kHz; ~250 instructions a period per shaped arm). A longer stall leaves the feedforward
 /// late by the rest, and the feedback corrects what that costs.
@@ -137,18 +158,26 @@ impl<B: Backend> Tick<B> {
         &self.gripper
     }
 
-    /// Switches both arms bumplessly; the reference restarts from the measurement so that the
-    /// integrating controllers start from a steady state.
+    /// Switches both arms bumplessly. From a mode without integral action (which may hold a
+    /// static error) into one with it, the reference restarts from the measurement so that
+    /// the integrating controller starts from a steady state; between the two integral modes
+    /// the motion under way goes on (`ArmController::switch_mode`).
     fn set_mode(&mut self, mode: Mode) {
+        let from = self.mode();
         for i in 0..2 {
             let y = self.last_y_um[i];
-            if mode.has_integral_action() {
+            if mode.has_integral_action() && !from.has_integral_action() {
                 self.shaper[i].reset_to(y);
             }
             self.ctrl[i].switch_mode(mode, self.shaper[i].value(), y);
             // A new mode starts with its configured shaping for the next motion.
             let shaped = self.shaping_default.for_mode(mode);
             self.ctrl[i].set_shaping(shaped, self.shaper[i].value(), y);
+            // A move under way goes on at the new mode's speed (a mode without integral
+            // action has its own, `NoIntegralGuard`).
+            let r = self.shaper[i].value();
+            let speed = self.ctrl[i].move_speed_um_s(self.setpoint_um[i] - r, self.max_speed_um_s);
+            self.shaper[i].set_rate(speed, self.tick_s);
         }
     }
 
@@ -196,6 +225,9 @@ impl<B: Backend> Tick<B> {
                     // thread admits `On` only when the config has a feedforward.
                     let r = self.shaper[i].value();
                     self.ctrl[i].set_shaping(shaped, r, self.last_y_um[i]);
+                    // The feedforward's voltage so far goes to the feedback (it cannot pile
+                    // up over many moves).
+                    self.ctrl[i].rebase_feedforward();
                     // A shaped move no faster than its feedforward can follow the slew limit.
                     let speed = self.ctrl[i].move_speed_um_s(um[i] - r, speed);
                     self.shaper[i].set_rate(speed, self.tick_s);
@@ -224,12 +256,22 @@ impl<B: Backend> Tick<B> {
         }
     }
 
-    /// Records the first fault and drives the outputs safe (ramp to 0 V, then off). Later
-    /// faults do not overwrite the first: it is the cause.
+    /// Records the first fault and drives the outputs safe as [`reaction`] decides. Later
+    /// faults do not overwrite the first: it is the cause (their reaction still applies, so a
+    /// stroke exceeded during the ramp of an earlier fault still gets its fast one).
     pub fn raise_fault(&mut self, f: Fault) {
         if self.fault.is_none() {
             self.fault = Some(f);
-            self.stop();
+        }
+        match reaction(f.code) {
+            Reaction::StopRamp => self.stop(),
+            Reaction::SlewToZero => {
+                self.stop();
+                match f.arm {
+                    Some(a) => self.ctrl[a.index()].stop_at_slew_limit(),
+                    None => self.ctrl.iter_mut().for_each(|c| c.stop_at_slew_limit()),
+                }
+            }
         }
     }
 
@@ -324,7 +366,9 @@ impl<B: Backend> Tick<B> {
             command[i] = cmd.command_v;
             feedforward[i] = cmd.feedforward_v;
             // Held at a limit for too long: the loop cannot do what it is asked (an
-            // unreachable setpoint, a plant that left its model): park.
+            // unreachable setpoint, a plant that left its model): park. The envelope of a
+            // mode without integral action is not a limit reached: it holds the command there
+            // by design (`at_envelope`).
             if cmd.limited != 0.0 && self.ctrl[i].mode() != Mode::Off {
                 self.saturated[i] += 1;
                 if self.saturated[i] > self.safety.saturation_limit_ticks {
@@ -340,7 +384,12 @@ impl<B: Backend> Tick<B> {
             } else {
                 0
             } | if held[i] { arm_flags::SAMPLE_HELD } else { 0 }
-                | if cmd.shaped { arm_flags::SHAPED } else { 0 };
+                | if cmd.shaped { arm_flags::SHAPED } else { 0 }
+                | if cmd.at_envelope {
+                    arm_flags::AT_ENVELOPE
+                } else {
+                    0
+                };
         }
         let arm = |i: usize| ArmSample {
             setpoint_um: self.setpoint_um[i],

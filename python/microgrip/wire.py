@@ -209,7 +209,7 @@ RT_FLAGS = {
     "ipc-affinity": 256,
 }
 
-ARM_FLAGS = {"limited-high": 1, "limited-low": 2, "sample-held": 4, "shaped": 8}
+ARM_FLAGS = {"limited-high": 1, "limited-low": 2, "sample-held": 4, "shaped": 8, "at-envelope": 16}
 
 ARMS = {1: "left", 2: "right"}
 

@@ -137,10 +137,34 @@ pub fn wait_child_exit(
 }
 
 impl Drop for Daemon {
+    /// Kills the daemon if it still runs. When the test failed, says why from the daemon's
+    /// side first: the fault in its last state (by name) and its log.
     fn drop(&mut self) {
-        if self.child.try_wait().ok().flatten().is_none() {
+        let alive = self.child.try_wait().ok().flatten().is_none();
+        if std::thread::panicking() {
+            let fault = match Gripper::connect(&self.name).and_then(|mut g| g.state()) {
+                Ok(s) => s
+                    .sample
+                    .fault()
+                    .map_or("none".to_string(), |f| f.to_string()),
+                Err(e) => format!("unknown (no state: {e})"),
+            };
+            eprintln!(
+                "microgripd {}: the test failed; the daemon's fault: {fault}",
+                self.name
+            );
+        }
+        if alive {
             let _ = self.child.kill();
             let _ = self.child.wait();
+        }
+        if std::thread::panicking()
+            && let Some(mut e) = self.child.stderr.take()
+        {
+            use std::io::Read;
+            let mut log = String::new();
+            let _ = e.read_to_string(&mut log);
+            eprintln!("microgripd {}'s log:\n{log}", self.name);
         }
     }
 }

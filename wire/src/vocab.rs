@@ -530,11 +530,15 @@ pub mod arm_flags {
     pub const SAMPLE_HELD: u32 = 1 << 2;
     /// The reference came from the two-degree-of-freedom path (shaping on).
     pub const SHAPED: u32 = 1 << 3;
+    /// A mode without integral action (open loop, PPF) held the command at its envelope: the
+    /// voltage at which the steepest branch reaches the stroke's edge. Not a saturation.
+    pub const AT_ENVELOPE: u32 = 1 << 4;
 
-    pub const NAMES: [(u32, &str); 4] = [
+    pub const NAMES: [(u32, &str); 5] = [
         (LIMITED_HIGH, "limited-high"),
         (LIMITED_LOW, "limited-low"),
         (SAMPLE_HELD, "sample-held"),
         (SHAPED, "shaped"),
+        (AT_ENVELOPE, "at-envelope"),
     ];
 }
