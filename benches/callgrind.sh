@@ -23,7 +23,7 @@ cfg=$(mktemp --suffix=.ron)
 sed "s|\"/dev/comedi0\"|\"$device\"|" config/hil.ron > "$cfg"
 target/release/microgrip-card --config config/card.ron --device "$device" 2>/dev/null &
 card=$!
-trap 'kill $card 2>/dev/null; rm -f "$cfg" /dev/shm/microgrip-card${device//\//_}' EXIT
+trap 'kill $card 2>/dev/null; rm -f "$cfg" /dev/shm/microgrip-card${device//\//_} /dev/shm/microgrip-card${device//\//_}.card' EXIT
 sleep 0.5
 preload="LD_PRELOAD=$PWD/target/release/libmicrogrip_comedi_preload.so MICROGRIP_CARD_DEVICE=$device"
 # ir COMPONENT N TOGGLE [FUNCTION-REGEX]: the collected total, or the self cost of the

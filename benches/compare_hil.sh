@@ -11,7 +11,7 @@ cargo build --release -q --workspace
 dev=/dev/comedi-bench-$$
 cfg=$(mktemp --suffix=.ron)
 sed "s|\"/dev/comedi0\"|\"$dev\"|" config/hil.ron > "$cfg"
-trap 'rm -f "$cfg" /dev/shm/microgrip-card${dev//\//_}' EXIT
+trap 'rm -f "$cfg" /dev/shm/microgrip-card${dev//\//_} /dev/shm/microgrip-card${dev//\//_}.card' EXIT
 echo "machine: $(nproc) CPUs, $(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2 | sed 's/^ //'), kernel $(uname -r), $(date -u +%Y-%m-%dT%H:%MZ)"
 summary() { grep "stopped after" | sed 's/.*stopped after/stopped after/'; }
 for r in $(seq 1 "$ROUNDS"); do

@@ -138,8 +138,13 @@ fn main() {
             let microgrip_config::BackendSpec::Comedi(c) = &spec.backend else {
                 panic!("{path}: not a Comedi config");
             };
-            let mut b = ComediBackend::open(c, &spec.gripper, &spec.safety)
-                .unwrap_or_else(|e| panic!("{e}"));
+            let mut b = ComediBackend::open(
+                c,
+                &spec.gripper,
+                &spec.safety,
+                microgripd::backend::comedi::OpenOptions::CONTROL,
+            )
+            .unwrap_or_else(|e| panic!("{e}"));
             let f = black_box(comedi_exchange as fn(&mut ComediBackend, f64) -> f64);
             for k in 0..n {
                 acc += f(&mut b, if k & 1024 == 0 { 0.5 } else { -0.5 });

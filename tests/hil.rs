@@ -47,7 +47,8 @@ fn comedi_board_info_prints_the_emulated_board() {
     for want in [
         "driver name: ni_pcimio",
         "board name: pxi-6259",
-        "number of subdevices: 6",
+        "number of subdevices: 7",
+        "type: 6 (counter)",
         "type: 1 (analog input)",
         "number of channels: 32",
         "max data value: 65535",
@@ -113,7 +114,7 @@ fn configs_that_do_not_fit_the_device_are_refused_with_the_field_and_the_capabil
                 "analog_input: (subdevice: 9,",
             )],
             "backend.Comedi.analog_input.subdevice",
-            "6 subdevices (0 to 5)",
+            "7 subdevices (0 to 6)",
         ),
         (
             &[(

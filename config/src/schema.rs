@@ -77,6 +77,19 @@ pub struct ComediConfig {
     /// The amplifier inputs: one channel per arm.
     pub analog_output: ComediChannels,
     pub calibration: CalibrationConfig,
+    /// When the card converts its inputs.
+    pub conversion_clock: ConversionClockConfig,
+}
+
+/// When a card converts its analog inputs.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub enum ConversionClockConfig {
+    /// At each read: an instruction's read converts (a card driven by instructions).
+    OnDemand,
+    /// On a clock of its own, counted by a counter (`channel` of `subdevice`): a read returns
+    /// the latest conversion. At start the backend measures the rate on the counter and
+    /// refuses one that is not the loop's (every sample read many times, or conversions lost).
+    Counter { subdevice: u32, channel: u32 },
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -159,6 +159,9 @@ pub struct ComediSpec {
     pub analog_input: ChannelsSpec,
     pub analog_output: ChannelsSpec,
     pub calibration: CalibrationSpec,
+    pub conversion_clock: ConversionClockConfig,
+    /// The loop's rate (Hz): what a card's own conversion clock must run at.
+    pub loop_rate_hz: u32,
 }
 
 /// The controllers of both arms and their design model.
@@ -341,7 +344,7 @@ fn channels(
     })
 }
 
-fn comedi(c: &Checker, k: &ComediConfig) -> Result<ComediSpec, FieldError> {
+fn comedi(c: &Checker, k: &ComediConfig, loop_rate_hz: u32) -> Result<ComediSpec, FieldError> {
     if !k.device.starts_with('/') || k.device.len() > 200 || k.device.contains('\0') {
         return Err(c.err("device", "must be an absolute path of at most 200 bytes"));
     }
@@ -360,6 +363,8 @@ fn comedi(c: &Checker, k: &ComediConfig) -> Result<ComediSpec, FieldError> {
         analog_input: channels(c, "backend.Comedi.analog_input", &k.analog_input)?,
         analog_output: channels(c, "backend.Comedi.analog_output", &k.analog_output)?,
         calibration,
+        conversion_clock: k.conversion_clock,
+        loop_rate_hz,
     })
 }
 
@@ -1074,7 +1079,9 @@ impl Config {
                 )?;
                 BackendSpec::Sim(plant)
             }
-            BackendConfig::Comedi(k) => BackendSpec::Comedi(comedi(&top.sub("backend.Comedi"), k)?),
+            BackendConfig::Comedi(k) => {
+                BackendSpec::Comedi(comedi(&top.sub("backend.Comedi"), k, loop_.rate_hz)?)
+            }
         };
 
         let controller = controller(

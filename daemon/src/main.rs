@@ -50,7 +50,8 @@ enum Cmd {
     CheckConfig(ConfigArg),
     /// Open the configured backend, drive both outputs to 0 V and close it (the unit's
     /// ExecStopPost: after any end of the daemon, a card does not hold its last voltage).
-    Park(ConfigArg),
+    /// Refused while another process owns the card.
+    Park(ParkArgs),
     /// Print the systemd unit for this configuration (deploy/install.sh writes it).
     Unit(UnitArgs),
 }
@@ -78,6 +79,16 @@ struct UnitArgs {
     /// The CPUs the service may use (CPUAffinity=; default: this machine's online CPUs).
     #[arg(long, value_name = "LIST")]
     cpus: Option<String>,
+}
+
+#[derive(Args, Clone)]
+struct ParkArgs {
+    #[command(flatten)]
+    config: ConfigArg,
+    /// Write 0 V even though another process holds the card's lock file (a daemon that owns
+    /// the card is refused anyway by the driver's subdevice locks).
+    #[arg(long)]
+    force: bool,
 }
 
 #[derive(Args, Clone)]
@@ -202,6 +213,10 @@ fn probe(a: &ConfigArg) -> ExitCode {
             }
             Ok(p) => {
                 print!("{}", p.info.describe());
+                match &p.owner {
+                    Some((pid, comm)) => println!("owner: {comm} (pid {pid}) holds the card"),
+                    None => println!("owner: none (the card is free)"),
+                }
                 println!("config {} against {}:", spec.origin, c.device);
                 for check in &p.checks {
                     match check {
@@ -221,8 +236,8 @@ fn probe(a: &ConfigArg) -> ExitCode {
     }
 }
 
-fn park(a: &ConfigArg) -> ExitCode {
-    let spec = match load(a) {
+fn park(a: &ParkArgs) -> ExitCode {
+    let spec = match load(&a.config) {
         Ok(s) => s,
         Err(e) => return config_failure(&e),
     };
@@ -233,7 +248,7 @@ fn park(a: &ConfigArg) -> ExitCode {
         );
         return ExitCode::SUCCESS;
     }
-    let mut b = match backend::open(&spec) {
+    let mut b = match backend::open_with(&spec, backend::comedi::OpenOptions::park(a.force)) {
         Ok(b) => b,
         Err(e) => {
             eprintln!("microgripd: park: cannot open the backend: {e}");

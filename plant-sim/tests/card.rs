@@ -46,7 +46,7 @@ fn the_card_converts_on_its_own_clock_and_follows_its_outputs() {
     let c1 = shm.conversions.load(Ordering::Relaxed);
     // 20 kHz nominal; the host's wake-ups are late, never early: at least a few thousand.
     assert!(c1 - c0 > 1000, "{} conversions in 0.2 s", c1 - c0);
-    let (v0, t0) = shm.read_ai(0);
+    let (v0, t0) = shm.read_ai(0).unwrap();
     assert!(now_ns() - t0 < 50_000_000, "a recent conversion");
     assert!(v0.abs() < 0.05, "at rest: {v0} V");
     // 1 V at the amplifier input (50 V on the piezo) moves the left arm inward by ~3 um, seen
@@ -55,8 +55,8 @@ fn the_card_converts_on_its_own_clock_and_follows_its_outputs() {
         shm.write_ao(0, 1.0, 39321, now_ns());
         std::thread::sleep(Duration::from_micros(100));
     }
-    let (left, _) = shm.read_ai(0);
-    let (right, _) = shm.read_ai(1);
+    let (left, _) = shm.read_ai(0).unwrap();
+    let (right, _) = shm.read_ai(1).unwrap();
     assert!(left > 1.0 && left < 2.5, "left {left} V");
     assert!(right.abs() < 0.05, "right {right} V");
     // A second card for the same device is refused.
@@ -70,4 +70,5 @@ fn the_card_converts_on_its_own_clock_and_follows_its_outputs() {
     assert_eq!(status.code(), Some(0));
     assert!(!map.card_alive());
     let _ = std::fs::remove_file(microgrip_plant_sim::card::shm::shm_path(&device));
+    let _ = std::fs::remove_file(microgrip_plant_sim::card::shm::alive_path(&device));
 }

@@ -58,6 +58,10 @@ enum Cmd {
         /// No progress output.
         #[arg(long)]
         quiet: bool,
+        /// Drive the card even though another process holds its lock file (a daemon that owns
+        /// it is refused anyway by the driver's subdevice locks).
+        #[arg(long)]
+        force: bool,
     },
 }
 
@@ -252,13 +256,22 @@ fn identify(
     out: &Option<std::path::PathBuf>,
     points: u32,
     quiet: bool,
+    force: bool,
 ) -> Result<(), String> {
     let spec: Spec = match config {
         Some(p) => Config::from_file(p).map_err(|e| e.to_string())?,
         None => Config::embedded_default(),
     };
     let arm_i = if arm == "left" { 0 } else { 1 };
-    let mut b = backend::open(&spec).map_err(|e| e.to_string())?;
+    let options = microgripd::backend::comedi::OpenOptions {
+        ownership: if force {
+            microgripd::backend::comedi::Ownership::Force
+        } else {
+            microgripd::backend::comedi::Ownership::Exclusive
+        },
+        check_clock: true,
+    };
+    let mut b = backend::open_with(&spec, options).map_err(|e| e.to_string())?;
     let header = format!(
         "// microgrip-design identify on {} (backend {}), {arm} arm.\n",
         spec.origin,
@@ -364,7 +377,8 @@ fn main() -> ExitCode {
             out,
             points,
             quiet,
-        } => identify(config, arm, out, *points, *quiet),
+            force,
+        } => identify(config, arm, out, *points, *quiet, *force),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

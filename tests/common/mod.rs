@@ -259,11 +259,26 @@ impl Card {
     }
 
     pub fn start(device: &str) -> Card {
+        Card::start_with(device, &[])
+    }
+
+    /// A card on `config/card.ron` with `edits` (from, to) applied.
+    pub fn start_with(device: &str, edits: &[(&str, &str)]) -> Card {
         preload_library();
+        let mut text =
+            std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/config/card.ron"))
+                .unwrap();
+        for (from, to) in edits {
+            assert!(text.contains(from), "fixture: {from:?} not in card.ron");
+            text = text.replacen(from, to, 1);
+        }
+        let config =
+            std::env::temp_dir().join(format!("card-{}.ron", device.trim_start_matches("/dev/")));
+        std::fs::write(&config, text).unwrap();
         let child = Command::new(bin("microgrip-card"))
             .args([
                 "--config",
-                concat!(env!("CARGO_MANIFEST_DIR"), "/config/card.ron"),
+                config.to_str().unwrap(),
                 "--device",
                 device,
                 // Its own CPU and a priority below the daemon's: a card's converters do not
@@ -274,7 +289,7 @@ impl Card {
                 "70",
             ])
             .stdout(Stdio::null())
-            .stderr(Stdio::null())
+            .stderr(std::fs::File::create(Card::log_path(device)).unwrap())
             .spawn()
             .expect("spawn microgrip-card");
         let start = Instant::now();
@@ -283,7 +298,7 @@ impl Card {
         loop {
             if let Ok(m) = microgrip_plant_sim::card::shm::CardMapping::open(device) {
                 let s = m.shm();
-                let (_, t) = s.read_ai(0);
+                let t = s.read_ai(0).map_or(0, |(_, t)| t);
                 if s.magic.load(std::sync::atomic::Ordering::Acquire)
                     == microgrip_plant_sim::card::shm::MAGIC
                     && s.pid.load(std::sync::atomic::Ordering::Relaxed) == child.id()
@@ -304,6 +319,16 @@ impl Card {
         }
     }
 
+    /// Where the card's stderr goes.
+    pub fn log_path(device: &str) -> PathBuf {
+        std::env::temp_dir().join(format!("card-{}.log", device.trim_start_matches("/dev/")))
+    }
+
+    /// What the card has said so far.
+    pub fn log(&self) -> String {
+        std::fs::read_to_string(Card::log_path(&self.device)).unwrap_or_default()
+    }
+
     pub fn signal(&self, sig: i32) {
         // SAFETY: kill takes plain integers; the pid is our own child.
         unsafe { libc::kill(self.child.id() as i32, sig) };
@@ -321,9 +346,11 @@ impl Drop for Card {
     }
 }
 
-/// Removes a device's registers file (at the end of a test).
+/// Removes a device's registers, liveness and log files (at the end of a test).
 pub fn remove_card_file(device: &str) {
+    let _ = std::fs::remove_file(Card::log_path(device));
     let _ = std::fs::remove_file(microgrip_plant_sim::card::shm::shm_path(device));
+    let _ = std::fs::remove_file(microgrip_plant_sim::card::shm::alive_path(device));
 }
 
 /// `config/hil.ron` for `device`, with `edits` (from, to) applied, written to a temp file.

@@ -95,6 +95,12 @@ pub enum OpenError {
     /// The calibration could not be loaded.
     #[error("calibration of {device}: {reason}")]
     Calibration { device: String, reason: String },
+    /// Another process owns the card (its lock file is held): the owner's pid and name.
+    #[error("{device} is owned by another controller{}: stop it first (systemctl stop microgripd), or pass --force where a command offers it", match owner { Some((pid, comm)) => format!(" ({comm}, pid {pid})"), None => String::new() })]
+    Owned {
+        device: String,
+        owner: Option<(u32, String)>,
+    },
     /// The first exchange with the device failed.
     #[error("first exchange with {device} failed: {source}")]
     Io {
@@ -186,13 +192,22 @@ impl Backend for AnyBackend {
     }
 }
 
-/// Opens the backend the spec names.
+/// Opens the backend the spec names to control the gripper (a card taken for this process,
+/// its conversion clock checked against the loop).
 pub fn open(spec: &Spec) -> Result<AnyBackend, OpenError> {
+    open_with(spec, comedi::OpenOptions::CONTROL)
+}
+
+/// Opens the backend the spec names; a card as `options` say.
+pub fn open_with(spec: &Spec, options: comedi::OpenOptions) -> Result<AnyBackend, OpenError> {
     let b = match &spec.backend {
         BackendSpec::Sim(plant) => AnyBackend::Sim(sim::SimBackend::open(plant)),
-        BackendSpec::Comedi(c) => {
-            AnyBackend::Comedi(comedi::ComediBackend::open(c, &spec.gripper, &spec.safety)?)
-        }
+        BackendSpec::Comedi(c) => AnyBackend::Comedi(comedi::ComediBackend::open(
+            c,
+            &spec.gripper,
+            &spec.safety,
+            options,
+        )?),
     };
     Ok(b)
 }

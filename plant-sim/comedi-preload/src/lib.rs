@@ -4,11 +4,17 @@
 //! `comedi_board_info`) then drives the emulated board of `microgrip-card` through the kernel
 //! interface: device, subdevice, channel and range information, and instruction lists.
 //!
-//! The device's descriptor is a real one (the card's shared-memory file), so `fstat` and
-//! `close` work on it. Conversions come from the card process; when they stop, a read first
+//! The device's descriptor is a real one (the card's shared-memory file), so `fstat`, `flock`
+//! and `close` work on it. Conversions come from the card process; when they stop, a read first
 //! returns the last conversion, then fails: with `ENODEV` once the card process is gone (its
-//! lock on the file is free), with `ETIMEDOUT` when it is alive but stalled for longer than
-//! `MICROGRIP_CARD_STALL_MS` (default 50 ms). The instruction path allocates nothing.
+//! liveness lock is free), with `ETIMEDOUT` when it is alive but stalled for longer than
+//! `MICROGRIP_CARD_STALL_MS` (default 50 ms), with `EAGAIN` when the conversion block stays
+//! torn (a card killed mid-write, which the next card start heals). The instruction path
+//! allocates nothing.
+//!
+//! Subdevice locks behave as the kernel's: `COMEDI_LOCK` of a subdevice anyone holds is
+//! `EBUSY`; an instruction or `COMEDI_UNLOCK` on a subdevice another open holds is `EACCES`;
+//! closing the device (or the owner's death) releases them.
 
 use core::ffi::{c_char, c_int, c_uint, c_ulong, c_void};
 use core::sync::atomic::{AtomicI32, AtomicPtr, Ordering};
@@ -84,16 +90,19 @@ fn stall_ns() -> u64 {
 
 const SLOTS: usize = 8;
 
-/// Open emulated devices: the descriptor, and the mapping behind it.
+/// Open emulated devices: the descriptor, the mapping behind it, and the open's number
+/// (its subdevice locks are kept under it, as the kernel keeps them under the file).
 struct Slot {
     fd: AtomicI32,
     map: AtomicPtr<CardMapping>,
+    open: core::sync::atomic::AtomicU32,
 }
 
 static OPEN: [Slot; SLOTS] = [const {
     Slot {
         fd: AtomicI32::new(-1),
         map: AtomicPtr::new(core::ptr::null_mut()),
+        open: core::sync::atomic::AtomicU32::new(0),
     }
 }; SLOTS];
 
@@ -121,12 +130,14 @@ fn open_emulated(path: &CStr) -> Option<c_int> {
         Err(_) => return Some(set_errno(libc::ENODEV)),
     };
     let fd = m.fd();
+    let open = m.shm().next_open();
     let boxed = Box::into_raw(Box::new(m));
     for s in &OPEN {
         if s.fd
             .compare_exchange(-1, -2, Ordering::AcqRel, Ordering::Acquire)
             .is_ok()
         {
+            s.open.store(open, Ordering::Release);
             s.map.store(boxed, Ordering::Release);
             s.fd.store(fd, Ordering::Release);
             return Some(fd);
@@ -173,6 +184,10 @@ pub unsafe extern "C" fn close(fd: c_int) -> c_int {
         let m = s.map.swap(core::ptr::null_mut(), Ordering::AcqRel);
         s.fd.store(-1, Ordering::Release);
         if !m.is_null() {
+            // SAFETY: `m` is the slot's live mapping (taken out of the slot just now).
+            unsafe { &*m }
+                .shm()
+                .release_locks(s.open.load(Ordering::Acquire));
             // SAFETY: `m` came from Box::into_raw in open_emulated and was taken out of the
             // slot exactly once (swap); dropping it unmaps and closes the descriptor, through
             // this hook, which now forwards it (the slot is free).
@@ -205,8 +220,9 @@ pub unsafe extern "C" fn ioctl(fd: c_int, request: c_ulong, arg: *mut c_void) ->
     }
     // SAFETY: the slot's mapping lives until close(fd) removes it.
     let card = unsafe { &*m };
+    let open = s.open.load(Ordering::Acquire);
     // SAFETY: the request number names the structure behind `arg` (the caller's contract).
-    match unsafe { handle(card, request as u32, arg) } {
+    match unsafe { handle(card, open, request as u32, arg) } {
         Ok(n) => n,
         Err(e) => set_errno(e),
     }
@@ -219,9 +235,29 @@ fn copy_name(dst: &mut [c_char; COMEDI_NAMELEN], s: &str) {
     dst[COMEDI_NAMELEN - 1] = 0;
 }
 
+/// `COMEDI_LOCK` / `COMEDI_UNLOCK` of the subdevice numbered by `arg` (the kernel interface
+/// passes the number itself), for open `open`.
+fn lock(card: &CardMapping, open: u32, request: u32, arg: *mut c_void) -> Result<c_int, c_int> {
+    let sub = arg as usize;
+    if sub >= SUBDEVICES.len() {
+        return Err(libc::EINVAL);
+    }
+    let shm = card.shm();
+    match request {
+        COMEDI_LOCK => shm.lock_subdevice(sub, open).map_err(|_| libc::EBUSY)?,
+        _ => shm.unlock_subdevice(sub, open).map_err(|_| libc::EACCES)?,
+    }
+    Ok(0)
+}
+
 /// # Safety
 /// `arg` points to the structure `request` names.
-unsafe fn handle(card: &CardMapping, request: u32, arg: *mut c_void) -> Result<c_int, c_int> {
+unsafe fn handle(
+    card: &CardMapping,
+    open: u32,
+    request: u32,
+    arg: *mut c_void,
+) -> Result<c_int, c_int> {
     match request {
         COMEDI_DEVINFO => {
             let mut d = ComediDevinfo {
@@ -298,7 +334,7 @@ unsafe fn handle(card: &CardMapping, request: u32, arg: *mut c_void) -> Result<c
                 // SAFETY: insns has n_insns entries.
                 let insn = unsafe { &*il.insns.add(i) };
                 // SAFETY: the instruction's data has n entries.
-                unsafe { do_insn(card, insn) }?;
+                unsafe { do_insn(card, open, insn) }?;
             }
             Ok(il.n_insns as c_int)
         }
@@ -306,9 +342,10 @@ unsafe fn handle(card: &CardMapping, request: u32, arg: *mut c_void) -> Result<c
             // SAFETY: `arg` points to a comedi_insn.
             let insn = unsafe { &*arg.cast::<ComediInsn>() };
             // SAFETY: as above.
-            unsafe { do_insn(card, insn) }
+            unsafe { do_insn(card, open, insn) }
         }
-        COMEDI_LOCK | COMEDI_UNLOCK | COMEDI_CANCEL | COMEDI_POLL => Ok(0),
+        COMEDI_LOCK | COMEDI_UNLOCK => lock(card, open, request, arg),
+        COMEDI_CANCEL | COMEDI_POLL => Ok(0),
         _ => Err(libc::ENOTTY),
     }
 }
@@ -319,7 +356,16 @@ fn latest_ai(card: &CardMapping, chan: u32) -> Result<f64, c_int> {
     if shm.magic.load(Ordering::Acquire) != MAGIC {
         return Err(libc::ENODEV);
     }
-    let (v, t) = shm.read_ai(chan);
+    let Ok((v, t)) = shm.read_ai(chan) else {
+        // Torn: the card died mid-write (ENODEV), or is alive and will heal it only when it
+        // starts again: no conversion for now (EAGAIN: the daemon holds the last sample, and
+        // faults stale after its limit).
+        return Err(if card.card_alive() {
+            libc::EAGAIN
+        } else {
+            libc::ENODEV
+        });
+    };
     let rate = shm.rate_hz.load(Ordering::Relaxed).max(1) as u64;
     // More than four conversion periods without a new one: is the card still there?
     let age = now_ns().saturating_sub(t);
@@ -338,7 +384,7 @@ static DIO_BITS: core::sync::atomic::AtomicU32 = core::sync::atomic::AtomicU32::
 
 /// # Safety
 /// `insn.data` points to `insn.n` samples.
-unsafe fn do_insn(card: &CardMapping, insn: &ComediInsn) -> Result<c_int, c_int> {
+unsafe fn do_insn(card: &CardMapping, open: u32, insn: &ComediInsn) -> Result<c_int, c_int> {
     let n = insn.n as usize;
     if n > 0 && insn.data.is_null() {
         return Err(libc::EFAULT);
@@ -365,6 +411,10 @@ unsafe fn do_insn(card: &CardMapping, insn: &ComediInsn) -> Result<c_int, c_int>
     }
     let sub = insn.subdev;
     let s = SUBDEVICES.get(sub as usize).ok_or(libc::EINVAL)?;
+    // Another open's locked subdevice: the kernel's "device locked".
+    card.shm()
+        .may_use(sub as usize, open)
+        .map_err(|_| libc::EACCES)?;
     let chan = cr_chan(insn.chanspec);
     let range = cr_range(insn.chanspec) as usize;
     if s.type_ == COMEDI_SUBD_UNUSED
@@ -416,6 +466,16 @@ unsafe fn do_insn(card: &CardMapping, insn: &ComediInsn) -> Result<c_int, c_int>
         (INSN_CONFIG, COMEDI_SUBD_DIO) => Ok(n as c_int),
         // The calibration DACs accept writes (comedi_calibrate's), without effect here.
         (INSN_WRITE, COMEDI_SUBD_CALIB) => Ok(n as c_int),
+        (INSN_READ, COMEDI_SUBD_COUNTER) => {
+            // A card process that is gone counts nothing: the device is gone, as for the
+            // analog inputs.
+            if !card.card_alive() {
+                return Err(libc::ENODEV);
+            }
+            let n_conv = card.shm().conversions.load(Ordering::Acquire) as Lsampl;
+            data.fill(n_conv);
+            Ok(n as c_int)
+        }
         (INSN_READ, COMEDI_SUBD_MEMORY) => {
             data.fill(0);
             Ok(n as c_int)

@@ -119,9 +119,15 @@ fn main() -> ExitCode {
         match a.as_str() {
             "--config" => config = it.next(),
             "--device" => device = it.next(),
-            "--seconds" => match it.next().and_then(|v| v.parse().ok()) {
-                Some(s) if s > 0.0 => seconds = Some(s),
-                _ => return usage(),
+            "--seconds" => match it.next().map(|v| (v.parse::<f64>(), v)) {
+                Some((Ok(s), _)) if s.is_finite() && s > 0.0 => seconds = Some(s),
+                Some((_, v)) => {
+                    eprintln!(
+                        "microgrip-card: --seconds {v:?} is not a positive, finite number of seconds"
+                    );
+                    return ExitCode::from(2);
+                }
+                None => return usage(),
             },
             "--cpu" => match it.next().and_then(|v| v.parse().ok()) {
                 Some(c) if c < libc::CPU_SETSIZE as usize => cpu = Some(c),
@@ -183,6 +189,11 @@ fn main() -> ExitCode {
         realtime(cpu, p);
     }
     let shm = map.shm();
+    if shm.heal_torn_sequence() {
+        eprintln!(
+            "microgrip-card: the analog-input block was left mid-write by a card that died; made whole again"
+        );
+    }
     let period_ns = (1e9 / spec.rate_hz as f64).round() as u64;
     let step_ns = period_ns / SUBSTEPS as u64;
     let mut plant = GripperPlant::new(spec.plant);
@@ -204,7 +215,7 @@ fn main() -> ExitCode {
     let r = plant.read();
     ai[spec.ai_channels[0] as usize] = r[0].adc_v;
     ai[spec.ai_channels[1] as usize] = r[1].adc_v;
-    shm.publish_ai(t_plant, &ai);
+    shm.publish_ai(t_plant, &ai, 1);
     shm.rate_hz.store(spec.rate_hz, Ordering::Relaxed);
     shm.layout.store(LAYOUT_VERSION, Ordering::Relaxed);
     shm.pid.store(std::process::id(), Ordering::Relaxed);
@@ -219,11 +230,14 @@ fn main() -> ExitCode {
         spec.ai_channels,
         spec.ao_channels
     );
-    let end = seconds.map(|s| t_plant + (s * 1e9) as u64);
+    // Saturating: a very long run (1e30 s) runs until stopped, not for a wrapped-around instant.
+    let end = seconds.map(|s| t_plant.saturating_add((s * 1e9).min(u64::MAX as f64) as u64));
     // After a stall (SIGSTOP, host steal) the plant catches up at most this much; longer
     // gaps are skipped, as time the plant did not see.
     let max_catchup_steps = (0.02 / (step_ns as f64 * 1e-9)) as u64;
     let mut deadline = t_plant + period_ns;
+    // Plant steps not yet counted as whole conversion periods.
+    let mut substeps_since = 0u64;
     while !STOP.load(Ordering::Relaxed) && end.is_none_or(|e| t_plant < e) {
         let ts = libc::timespec {
             tv_sec: (deadline / 1_000_000_000) as libc::time_t,
@@ -250,6 +264,8 @@ fn main() -> ExitCode {
         let mut steps = now.saturating_sub(t_plant) / step_ns;
         if steps > max_catchup_steps {
             t_plant += (steps - max_catchup_steps) * step_ns;
+            // The card's clock ran on through them: its counter counts them.
+            substeps_since += steps - max_catchup_steps;
             steps = max_catchup_steps;
         }
         for _ in 0..steps {
@@ -264,11 +280,14 @@ fn main() -> ExitCode {
             ]);
             t_plant += step_ns;
         }
+        substeps_since += steps;
         if steps > 0 {
             let r = plant.read();
             ai[spec.ai_channels[0] as usize] = r[0].adc_v;
             ai[spec.ai_channels[1] as usize] = r[1].adc_v;
-            shm.publish_ai(t_plant, &ai);
+            let periods = substeps_since / SUBSTEPS as u64;
+            substeps_since %= SUBSTEPS as u64;
+            shm.publish_ai(t_plant, &ai, periods);
         }
         deadline += period_ns;
         if deadline <= now {

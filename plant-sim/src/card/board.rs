@@ -89,9 +89,12 @@ pub struct Subdevice {
 
 pub const AI_SUBDEVICE: u32 = 0;
 pub const AO_SUBDEVICE: u32 = 1;
+/// A counter whose channel 0 counts the analog-input conversions, as an M-series counter
+/// routed to the AI convert clock would: a host can tell the card's conversion rate from it.
+pub const CONVERSION_COUNTER_SUBDEVICE: u32 = 6;
 
 /// The subdevices, in order.
-pub const SUBDEVICES: [Subdevice; 6] = [
+pub const SUBDEVICES: [Subdevice; 7] = [
     Subdevice {
         type_: COMEDI_SUBD_AI,
         n_chan: super::AI_CHANNELS,
@@ -137,6 +140,14 @@ pub const SUBDEVICES: [Subdevice; 6] = [
         n_chan: 1024,
         maxdata: 0xff,
         flags: SDF_READABLE | SDF_INTERNAL,
+        ranges: &UNKNOWN,
+        insn_bits: COMEDI_UNSUPPORTED,
+    },
+    Subdevice {
+        type_: COMEDI_SUBD_COUNTER,
+        n_chan: 1,
+        maxdata: 0xffff_ffff,
+        flags: SDF_READABLE | SDF_LSAMPL,
         ranges: &UNKNOWN,
         insn_bits: COMEDI_UNSUPPORTED,
     },

@@ -10,7 +10,8 @@
 use crate::backend::OpenError;
 use core::ffi::{c_char, c_int, c_uint, c_void};
 use microgrip_plant_sim::comedi_abi::{
-    ComediInsn, ComediInsnlist, ComediPolynomial, ComediRange, Lsampl,
+    AREF_GROUND, ComediInsn, ComediInsnlist, ComediPolynomial, ComediRange, INSN_READ, Lsampl,
+    cr_pack,
 };
 use std::ffi::{CStr, CString};
 use std::sync::OnceLock;
@@ -37,6 +38,7 @@ pub struct Comedilib {
     pub do_insnlist: unsafe extern "C" fn(Device, *mut ComediInsnlist) -> c_int,
     pub do_insn: unsafe extern "C" fn(Device, *mut ComediInsn) -> c_int,
     pub lock: unsafe extern "C" fn(Device, c_uint) -> c_int,
+    pub fileno: unsafe extern "C" fn(Device) -> c_int,
     pub unlock: unsafe extern "C" fn(Device, c_uint) -> c_int,
     pub errno: unsafe extern "C" fn() -> c_int,
     pub strerror: unsafe extern "C" fn(c_int) -> *const c_char,
@@ -134,6 +136,7 @@ impl Comedilib {
             do_insnlist: sym!("comedi_do_insnlist"),
             do_insn: sym!("comedi_do_insn"),
             lock: sym!("comedi_lock"),
+            fileno: sym!("comedi_fileno"),
             unlock: sym!("comedi_unlock"),
             errno: sym!("comedi_errno"),
             strerror: sym!("comedi_strerror"),
@@ -193,6 +196,33 @@ impl<'a> Handle<'a> {
 
     pub fn raw(&self) -> Device {
         self.dev
+    }
+
+    /// The device's file descriptor (owned by libcomedi; closed with the device).
+    pub fn fd(&self) -> c_int {
+        // SAFETY: `dev` is open (the constructor's contract); comedi_fileno only reads.
+        unsafe { (self.lib.fileno)(self.dev) }
+    }
+
+    /// One reading of `chan` on `s` by an instruction (range 0, ground): the raw code.
+    pub fn read_code(&self, s: u32, chan: u32) -> Result<Lsampl, i32> {
+        let mut data: Lsampl = 0;
+        let mut insn = ComediInsn {
+            insn: INSN_READ,
+            n: 1,
+            data: &mut data,
+            subdev: s,
+            chanspec: cr_pack(chan, 0, AREF_GROUND),
+            unused: [0; 3],
+        };
+        // SAFETY: `dev` is open; the instruction's data pointer is to a live local of one
+        // sample, as n says.
+        let r = unsafe { (self.lib.do_insn)(self.dev, &mut insn) };
+        if r < 0 {
+            Err(self.lib.last_errno())
+        } else {
+            Ok(data)
+        }
     }
 
     pub fn n_subdevices(&self) -> i32 {

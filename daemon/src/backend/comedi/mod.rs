@@ -5,6 +5,9 @@
 
 pub mod device;
 pub mod lib;
+pub mod owner;
+
+pub use owner::{OpenOptions, Ownership};
 
 use super::{Backend, BackendClock, IoError, IoOp, IoRanges, Mismatch, OpenError, fit_checks};
 use device::{DeviceInfo, ResolvedChannels, resolve};
@@ -42,6 +45,8 @@ pub struct ComediBackend {
 pub struct Probe {
     pub info: DeviceInfo,
     pub checks: Vec<Result<String, Mismatch>>,
+    /// The process that owns the card now, if one does (pid, name).
+    pub owner: Option<(u32, String)>,
 }
 
 impl Probe {
@@ -123,6 +128,11 @@ pub fn probe(
     let h = unsafe { Handle::new(lib, dev) };
     let info = DeviceInfo::read(&h, &spec.device);
     let (mut checks, resolved) = all_checks(&h, &info, spec, gripper, safety);
+    checks.push(owner::check_clock(
+        &h,
+        spec.conversion_clock,
+        spec.loop_rate_hz,
+    ));
     if let Some((ai, ao)) = resolved {
         match converters(&h, &info, spec, &ai, &ao) {
             Ok((_, _, how)) => checks.push(Ok(format!("calibration: {how}"))),
@@ -138,9 +148,14 @@ pub fn probe(
             })),
         }
     }
+    let owner = owner::lock_holder(h.fd());
     // SAFETY: dev is open and not used after this.
     unsafe { (lib.close)(dev) };
-    Ok(Probe { info, checks })
+    Ok(Probe {
+        info,
+        checks,
+        owner,
+    })
 }
 
 /// A loaded soft-calibration file, freed on drop.
@@ -272,7 +287,9 @@ impl ComediBackend {
         spec: &ComediSpec,
         gripper: &GripperSpec,
         safety: &SafetySpec,
+        options: OpenOptions,
     ) -> Result<ComediBackend, OpenError> {
+        let ownership = options.ownership;
         let lib = Comedilib::get()?;
         let dev = open_device(lib, &spec.device)?;
         let close = |e: OpenError| {
@@ -283,6 +300,10 @@ impl ComediBackend {
         // SAFETY: `dev` was just opened; it is closed by `close` or, on an error here, by the
         // `close` closure above.
         let h = unsafe { Handle::new(lib, dev) };
+        // The card's owner first: nothing of another owner's card is touched.
+        if ownership == Ownership::Exclusive {
+            owner::take(&h, &spec.device).map_err(close)?;
+        }
         let info = DeviceInfo::read(&h, &spec.device);
         let (checks, resolved) = all_checks(&h, &info, spec, gripper, safety);
         let Some((ai, ao)) = resolved else {
@@ -297,7 +318,11 @@ impl ComediBackend {
         };
         let (ai_to_v, ao_from_v, _) = converters(&h, &info, spec, &ai, &ao).map_err(close)?;
         let mut locked = Vec::new();
-        for s in [ai.subdevice, ao.subdevice] {
+        let subdevices: &[u32] = match ownership {
+            Ownership::Exclusive => &[ai.subdevice, ao.subdevice],
+            Ownership::Force => &[],
+        };
+        for &s in subdevices {
             if locked.contains(&s) {
                 continue;
             }
@@ -362,6 +387,17 @@ impl ComediBackend {
             device: spec.device.clone(),
             source,
         })?;
+        // A device that works: does its conversion clock fit the loop? (`b` closes on error.)
+        if options.check_clock {
+            // SAFETY: b.dev is open until b is dropped.
+            let h = unsafe { Handle::new(lib, b.dev) };
+            owner::check_clock(&h, spec.conversion_clock, spec.loop_rate_hz).map_err(
+                |mismatch| OpenError::Mismatch {
+                    device: spec.device.clone(),
+                    mismatch,
+                },
+            )?;
+        }
         Ok(b)
     }
 
@@ -434,11 +470,34 @@ impl Backend for ComediBackend {
         ])
     }
 
+    /// The outputs alone (the first two instructions of the list): a card whose inputs fail
+    /// (a stale or torn conversion) is still parked.
     fn park(&mut self) -> Result<(), IoError> {
         if self.closed {
             return Ok(());
         }
-        self.exchange([0.0, 0.0]).map(|_| ())
+        self.data[AO_LEFT] = self.code(0, 0.0);
+        self.data[AO_RIGHT] = self.code(1, 0.0);
+        let mut outputs = ComediInsnlist {
+            n_insns: 2,
+            insns: self.insns.as_mut_ptr(),
+        };
+        // SAFETY: as in `exchange`: the list's first two instructions, the outputs, with their
+        // data in `self.data`.
+        let r = unsafe { (self.lib.do_insnlist)(self.dev, &mut outputs) };
+        if r != 2 {
+            let errno = if r < 0 {
+                self.lib.last_errno()
+            } else {
+                libc::EIO
+            };
+            return Err(IoError {
+                op: IoOp::Write,
+                arm: None,
+                errno,
+            });
+        }
+        Ok(())
     }
 
     fn close(&mut self) -> Result<(), IoError> {
