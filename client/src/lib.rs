@@ -231,7 +231,11 @@ impl Gripper {
     }
 
     /// Ramps both outputs to 0 V, then mode off. A stop while stopping keeps the running ramp.
+    /// The stop goes through the `stop` event first ([`notify_stop`]), which the daemon's
+    /// control thread acts on whatever its IPC thread does, then as a command for the
+    /// acknowledgement: an error here may mean only that no acknowledgement came.
     pub fn stop(&mut self) -> Result<Ack, ClientError> {
+        let _ = notify_stop(self.ports.gripper());
         self.command(Command {
             kind: CommandKind::Stop.code(),
             ..Command::default()

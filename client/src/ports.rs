@@ -86,6 +86,11 @@ fn node_for_client(config: &iceoryx2::config::Config) -> Result<Node<ipc::Servic
 }
 
 impl ClientPorts {
+    /// The gripper these ports reach.
+    pub fn gripper(&self) -> &str {
+        &self.gripper
+    }
+
     pub fn connect(gripper: &str) -> Result<Self, ConnectError> {
         microgrip_wire::services::check_gripper_name(gripper).map_err(ConnectError::BadName)?;
         let config = domain_config(gripper)?;

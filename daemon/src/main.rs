@@ -25,6 +25,8 @@ use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 const EX_CONFIG: u8 = 78;
+/// How long the exit waits for the IPC threads to publish the last samples and end.
+const IPC_EXIT_BOUND: Duration = Duration::from_secs(2);
 
 #[derive(Parser)]
 #[command(
@@ -375,14 +377,22 @@ fn run_daemon(args: RunArgs) -> ExitCode {
                     microgrip_wire::domain::DomainError::Unsafe { .. }
                     | microgrip_wire::domain::DomainError::NotPermitted { .. },
                 ) => ExitCode::from(EX_CONFIG),
+                // SIGTERM during start-up: nothing was driven yet.
+                ipc::server::PortsError::Interrupted => ExitCode::SUCCESS,
                 _ => ExitCode::FAILURE,
             };
         }
     };
-    let finish_ipc = |life: &Lifecycle, h: std::thread::JoinHandle<()>| {
+    let finish_ipc = |life: &Lifecycle, threads: ipc::IpcThreads| {
         life.mark_finished();
-        if h.join().is_err() {
-            eprintln!("microgripd: the IPC thread panicked");
+        match threads.join_within(IPC_EXIT_BOUND) {
+            Some(true) => {}
+            Some(false) => eprintln!("microgripd: an IPC thread panicked"),
+            // A stalled IPC thread must not keep the process (its outputs are parked already):
+            // the exit ends it.
+            None => eprintln!(
+                "microgripd: the IPC threads did not end within {IPC_EXIT_BOUND:?}; exiting without them"
+            ),
         }
     };
     eprintln!(
@@ -479,9 +489,10 @@ fn run_daemon(args: RunArgs) -> ExitCode {
 }
 
 /// The supervisor (SCHED_OTHER): status lines on stderr every `interval_s`; for systemd,
-/// `STATUS=` with mode, fault and missed periods, `WATCHDOG=1` only when the tick counter
-/// moved since the last beat (a stalled loop goes unheard even if every other thread runs),
-/// and `STOPPING=1` once the final ramp starts.
+/// `STATUS=` with mode, fault and missed periods, `WATCHDOG=1` only when both the tick
+/// counter and the IPC thread's cycle counter moved since the last beat (a stalled loop, or a
+/// stalled IPC thread, goes unheard even if every other thread runs), and `STOPPING=1` once
+/// the final ramp starts.
 fn spawn_supervisor(
     stats: Arc<SharedStats>,
     notifier: Arc<Notifier>,
@@ -497,7 +508,7 @@ fn spawn_supervisor(
     std::thread::Builder::new()
         .name("microgripd-sup".into())
         .spawn(move || {
-            let mut heartbeat = Heartbeat::new(0);
+            let mut heartbeat = Heartbeat::new(0, 0);
             let mut last_line = std::time::Instant::now();
             let mut said_stopping = false;
             let mut lost = false;
@@ -515,7 +526,8 @@ fn spawn_supervisor(
                 let s = &stats;
                 let ticks = g(&s.ticks);
                 if notifier.is_active() {
-                    if notifier.watchdog().is_some() && heartbeat.advanced(ticks) {
+                    let ipc_cycles = g(&s.ipc_cycles);
+                    if notifier.watchdog().is_some() && heartbeat.advanced(ticks, ipc_cycles) {
                         send("WATCHDOG=1", &notifier);
                     }
                     if LIFE.is_stopping() && !said_stopping {

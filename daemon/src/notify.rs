@@ -98,19 +98,25 @@ fn socket_addr(path: &str) -> std::io::Result<std::os::unix::net::SocketAddr> {
 
 /// What the supervisor decides each period: a heartbeat only when the loop advanced.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// The watchdog's evidence that the daemon works: both the control loop's tick counter and
+/// the IPC thread's cycle counter moved since the last beat. A stalled loop, or an IPC thread
+/// stopped alone (issue #21: `WATCHDOG=1` kept coming while clients saw the daemon gone), goes
+/// unheard, and systemd restarts the daemon.
 pub struct Heartbeat {
-    last_ticks: u64,
+    last: (u64, u64),
 }
 
 impl Heartbeat {
-    pub fn new(ticks: u64) -> Self {
-        Heartbeat { last_ticks: ticks }
+    pub fn new(ticks: u64, ipc_cycles: u64) -> Self {
+        Heartbeat {
+            last: (ticks, ipc_cycles),
+        }
     }
 
-    /// True when `ticks` moved since the last call: the loop is alive, send `WATCHDOG=1`.
-    pub fn advanced(&mut self, ticks: u64) -> bool {
-        let moved = ticks != self.last_ticks;
-        self.last_ticks = ticks;
+    /// True when both counters moved since the last call: send `WATCHDOG=1`.
+    pub fn advanced(&mut self, ticks: u64, ipc_cycles: u64) -> bool {
+        let moved = ticks != self.last.0 && ipc_cycles != self.last.1;
+        self.last = (ticks, ipc_cycles);
         moved
     }
 }
@@ -120,11 +126,13 @@ mod tests {
     use super::*;
 
     #[test]
-    fn a_heartbeat_needs_the_tick_counter_to_move() {
-        let mut h = Heartbeat::new(10);
-        assert!(!h.advanced(10));
-        assert!(h.advanced(11));
-        assert!(!h.advanced(11));
+    fn a_heartbeat_needs_both_counters_to_move() {
+        let mut h = Heartbeat::new(10, 5);
+        assert!(!h.advanced(10, 5));
+        assert!(h.advanced(11, 6));
+        assert!(!h.advanced(12, 6), "the IPC thread stopped");
+        assert!(!h.advanced(12, 7), "the loop stopped");
+        assert!(h.advanced(13, 8));
     }
 
     #[test]

@@ -230,16 +230,17 @@ pub fn set_timer_slack_ns(ns: u64) -> libc::c_int {
     unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, ns as libc::c_ulong, 0, 0, 0) }
 }
 
-/// The IPC thread's set-up: SCHED_FIFO at `priority` (below the control thread's) and every
-/// CPU but `control_cpu` when there is another. Returns the `rt_flags` bits that took
-/// (`IPC_FIFO`, `IPC_AFFINITY`); a failure is reported on stderr, loudly, and the thread runs on
-/// as SCHED_OTHER (commands then wait longer for it).
-pub fn setup_ipc_thread(control_cpu: u32, priority: u8) -> u32 {
+/// The set-up of the IPC thread and of the stop thread (`thread` names it in messages):
+/// SCHED_FIFO at `priority` (below the control thread's) and every CPU but `control_cpu` when
+/// there is another. Returns the `rt_flags` bits that took (`IPC_FIFO`, `IPC_AFFINITY`); a
+/// failure is reported on stderr, loudly, and the thread runs on as SCHED_OTHER (commands or
+/// stops then wait longer for it).
+pub fn setup_ipc_thread(control_cpu: u32, priority: u8, thread: &str) -> u32 {
     let mut flags = 0;
     match set_current_thread_fifo(priority) {
         Ok(()) => flags |= rt_flags::IPC_FIFO,
         Err(e) => eprintln!(
-            "microgripd: real-time ipc-fifo: FAILED: {e} (the IPC thread stays SCHED_OTHER; commands wait for the scheduler)"
+            "microgripd: real-time ipc-fifo ({thread}): FAILED: {e} (it stays SCHED_OTHER and waits for the scheduler)"
         ),
     }
     let cpus = available_cpus();
@@ -258,13 +259,13 @@ pub fn setup_ipc_thread(control_cpu: u32, priority: u8) -> u32 {
             flags |= rt_flags::IPC_AFFINITY;
         } else {
             eprintln!(
-                "microgripd: real-time ipc-affinity: FAILED: {}",
+                "microgripd: real-time ipc-affinity ({thread}): FAILED: {}",
                 std::io::Error::last_os_error()
             );
         }
     }
     if flags & rt_flags::IPC_FIFO != 0 {
-        eprintln!("microgripd: real-time ipc-fifo: active (priority {priority})");
+        eprintln!("microgripd: real-time ipc-fifo ({thread}): active (priority {priority})");
     }
     flags
 }

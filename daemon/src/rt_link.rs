@@ -32,6 +32,8 @@ pub struct RtEnd {
     acks: Producer<LinkAck>,
     samples: Producer<TelemetrySample>,
     shared: Arc<SharedStats>,
+    /// The stop notifications already acted on.
+    stops_seen: u64,
 }
 
 pub struct IpcEnd {
@@ -51,6 +53,7 @@ pub fn link(sample_capacity: usize, shared: Arc<SharedStats>) -> (RtEnd, IpcEnd)
             acks: ap,
             samples: sp,
             shared,
+            stops_seen: 0,
         },
         IpcEnd {
             commands: cp,
@@ -63,6 +66,14 @@ pub fn link(sample_capacity: usize, shared: Arc<SharedStats>) -> (RtEnd, IpcEnd)
 impl<B: Backend> TickHooks<B> for RtEnd {
     #[inline]
     fn before_step(&mut self, tick: &mut Tick<B>) {
+        // A stop notification, straight from the stop thread: one atomic load a tick, and no
+        // dependence on the IPC thread.
+        let stops = self.shared.stop_notifications.load(Ordering::Acquire);
+        if stops != self.stops_seen {
+            self.stops_seen = stops;
+            // Stop is never refused.
+            let _ = tick.apply(TickCommand::Stop);
+        }
         for _ in 0..COMMANDS_PER_TICK {
             let Some(c) = self.commands.pop() else { break };
             let result = tick.apply(c.command).map(|()| tick.tick_count());

@@ -25,6 +25,12 @@ pub struct SharedStats {
     pub mode: AtomicU32,
     /// The last tick's fault: `FaultCode` code, arm code << 16 (0: none).
     pub fault: AtomicU32,
+    /// Cycles of the IPC thread (it cycles at least every `ipc::EVENT_INTERVAL`): the
+    /// watchdog's evidence that it works.
+    pub ipc_cycles: AtomicU64,
+    /// Stop notifications received by the stop thread; the control thread stops when it
+    /// sees the count move (the stop does not go through the IPC thread).
+    pub stop_notifications: AtomicU64,
 }
 
 impl SharedStats {

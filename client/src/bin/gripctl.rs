@@ -3,9 +3,11 @@
 //! sent; `gripctl completions bash` prints shell completions.
 //!
 //! Exit codes: 0 ok, 1 failure, 2 usage, 3 rejected, 4 daemon not running or gone, 5 timeout,
-//! 6 wire version mismatch, 7 the daemon is at its client capacity (`gripctl stop` still
-//! stops: it falls back to the stop event service), 8 not permitted (not in the group of the
-//! gripper's domain).
+//! 6 wire version mismatch, 7 the daemon is at its client capacity, 8 not permitted (not in
+//! the group of the gripper's domain). `gripctl stop` goes through the stop event service
+//! first, which needs no connection and reaches the daemon's control loop even when its IPC
+//! thread does not answer: it exits 0 once the stop is delivered, and says when no
+//! acknowledgement came.
 
 use clap::{CommandFactory, Parser, Subcommand};
 use microgrip_client::wire::{Lifecycle, mode_name, rt_flags};
@@ -320,6 +322,28 @@ fn record(g: &mut Gripper, seconds: f64, out: &std::path::Path) -> Result<(), Fa
     Ok(())
 }
 
+/// A stop: through the stop event service first (no connection slot, no dependence on the
+/// daemon's IPC thread: a full house or a stalled IPC thread cannot block it), then as a
+/// command for the acknowledgement.
+fn stop(gripper: &str) -> Result<(), Failure> {
+    let notified = microgrip_client::notify_stop(gripper);
+    let acked = Gripper::connect(gripper).and_then(|mut g| g.stop());
+    match (notified, acked) {
+        (_, Ok(ack)) => {
+            accepted(ack);
+            Ok(())
+        }
+        (Ok(()), Err(e)) => {
+            println!("stop delivered through the stop service");
+            eprintln!(
+                "gripctl: no acknowledgement ({e}): the outputs ramp to 0 V if the daemon's control loop runs (systemd's watchdog restarts a daemon that stalls)"
+            );
+            Ok(())
+        }
+        (Err(_), Err(e)) => Err(e.into()),
+    }
+}
+
 fn accepted(ack: microgrip_client::Ack) {
     println!("accepted, effective at tick {}", ack.effective_tick);
 }
@@ -334,18 +358,10 @@ fn run(cli: Cli) -> Result<(), Failure> {
         );
         return Ok(());
     }
-    let mut g = match Gripper::connect(&cli.gripper) {
-        Ok(g) => g,
-        // A full house must not block a stop: the stop service holds no connection slot.
-        Err(ClientError::Full { what, .. }) if matches!(cli.command, Cmd::Stop) => {
-            microgrip_client::notify_stop(&cli.gripper).map_err(ClientError::from)?;
-            println!(
-                "stop delivered through the stop service (the daemon is at its capacity: {what})"
-            );
-            return Ok(());
-        }
-        Err(e) => return Err(e.into()),
-    };
+    if let Cmd::Stop = cli.command {
+        return stop(&cli.gripper);
+    }
+    let mut g = Gripper::connect(&cli.gripper)?;
     match cli.command {
         Cmd::Status { json: as_json } => {
             let s = g.state()?;
@@ -380,7 +396,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
             speed,
         } => accepted(g.set_deflections_um(left_um, right_um, speed.unwrap_or(0.0))?),
         Cmd::Mode { mode } => accepted(g.set_mode(mode)?),
-        Cmd::Stop => accepted(g.stop()?),
+        Cmd::Stop => unreachable!("handled before connecting"),
         Cmd::ClearFault => accepted(g.clear_fault()?),
         Cmd::Watch { interval_ms, count } => {
             let interval = Duration::from_secs_f64(interval_ms / 1e3);

@@ -133,16 +133,10 @@ fn outcome(r: Result<u64, TickRefusal>) -> Result<u64, Reason> {
     })
 }
 
-/// The token of a stop that came as a notification: no request waits for its answer
-/// ([`DaemonPorts::respond`] ignores it, as request tokens start at 1).
-const STOP_NOTIFICATION_TOKEN: u64 = 0;
-
 /// The IPC thread's state between cycles.
 struct Cycle {
     batch: TelemetryBatch,
     counters: Counters,
-    /// A stop notification not yet handed to the control thread (its ring was full).
-    stop_pending: bool,
 }
 
 fn report(what: &str, e: &dyn std::fmt::Display) {
@@ -150,33 +144,20 @@ fn report(what: &str, e: &dyn std::fmt::Display) {
 }
 
 impl Cycle {
-    /// One pass: stop notifications, samples into telemetry and state, acknowledgements into
-    /// replies, new requests into the command ring. True once the loop finished and every
-    /// sample is out.
+    /// One pass: samples into telemetry and state, acknowledgements into replies, new
+    /// requests into the command ring (stop notifications are the stop thread's,
+    /// [`stop_thread`]). True once the loop finished and every sample is out.
     fn run(
         &mut self,
         ports: &mut DaemonPorts,
-        wake: &Wakeups,
         p: &IpcParams,
         end: &mut IpcEnd,
         shared: &SharedStats,
         life: &Lifecycle,
     ) -> bool {
+        // The watchdog's evidence that this thread works.
+        shared.ipc_cycles.fetch_add(1, Ordering::Relaxed);
         let finished = life.is_finished();
-        match wake.stop_requested() {
-            Ok(stop) => self.stop_pending |= stop,
-            Err(e) => report("stop", &e),
-        }
-        // Token 0: nobody waits for the acknowledgement of a stop notification.
-        if self.stop_pending
-            && !finished
-            && end.commands.push(LinkCommand {
-                token: STOP_NOTIFICATION_TOKEN,
-                command: crate::tick::TickCommand::Stop,
-            })
-        {
-            self.stop_pending = false;
-        }
         // Requests first: a woken IPC thread hands a command to the control thread before
         // it spends time publishing.
         loop {
@@ -266,11 +247,10 @@ fn run(
             accepted: 0,
             rejected: 0,
         },
-        stop_pending: false,
     };
     match p.wake {
         Wake::Poll(period) => {
-            while !cycle.run(ports, wake, p, &mut end, shared, life) {
+            while !cycle.run(ports, p, &mut end, shared, life) {
                 std::thread::sleep(period);
             }
         }
@@ -282,16 +262,13 @@ fn run(
             let command = ws
                 .attach_notification(&wake.command)
                 .map_err(server::ipc("attach the command listener"))?;
-            let _stop = ws
-                .attach_notification(&wake.stop)
-                .map_err(server::ipc("attach the stop listener"))?;
-            while !cycle.run(ports, wake, p, &mut end, shared, life) {
+            while !cycle.run(ports, p, &mut end, shared, life) {
                 if ports.pending_replies() > 0 {
                     std::thread::sleep(ACK_NAP);
                     continue;
                 }
-                // Sleeps until a client notifies (a request, a stop) or the interval passes
-                // (state and telemetry go out then).
+                // Sleeps until a client notifies a request or the interval passes (state and
+                // telemetry go out then).
                 let woke = ws.wait_and_process_once_with_timeout(
                     |id| {
                         if id.has_event_from(&command)
@@ -313,27 +290,138 @@ fn run(
     Ok(())
 }
 
+/// How long the stop thread sleeps between looks at the lifecycle (it wakes at once on a
+/// notification).
+const STOP_WAIT: Duration = Duration::from_millis(100);
+
+/// The stop thread: the `stop` event's only listener, on a node of its own, at the IPC
+/// thread's priority. A notification adds one to `SharedStats::stop_notifications`, which
+/// the control thread reads every tick: a stop gets through while the IPC thread is stalled
+/// or gone (issue #21: with only the IPC thread stopped, `gripctl stop` was lost).
+fn stop_thread(stop: server::StopListener, shared: &SharedStats, life: &Lifecycle) {
+    while !life.is_finished() {
+        match stop.wait(STOP_WAIT) {
+            Ok(true) => {
+                shared.stop_notifications.fetch_add(1, Ordering::Release);
+            }
+            Ok(false) => {}
+            Err(e) => {
+                report("stop listener", &e);
+                std::thread::sleep(STOP_WAIT);
+            }
+        }
+    }
+}
+
+/// Starts the stop thread on `config` (the daemon's domain) for `gripper`.
+fn spawn_stop_thread(
+    config: iceoryx2::config::Config,
+    p: &IpcParams,
+    shared: Arc<SharedStats>,
+    life: &'static Lifecycle,
+) -> Result<JoinHandle<()>, PortsError> {
+    let (ready_tx, ready_rx) = mpsc::channel();
+    let (gripper, cpu, prio) = (p.gripper_name.clone(), p.cpu, p.fifo_priority);
+    let handle = std::thread::Builder::new()
+        .name("microgripd-stop".into())
+        .spawn(move || {
+            crate::rt::set_timer_slack_ns(1);
+            crate::rt::setup_ipc_thread(cpu, prio, "stop thread");
+            match server::StopListener::create(&config, &gripper) {
+                Ok(l) => {
+                    let _ = ready_tx.send(Ok(()));
+                    stop_thread(l, &shared, life);
+                }
+                Err(e) => {
+                    let _ = ready_tx.send(Err(e));
+                }
+            }
+        })
+        .map_err(|e| {
+            PortsError::Ipc(server::IpcError {
+                what: "spawn the stop thread",
+                source: Box::new(e),
+            })
+        })?;
+    wait_ready(&ready_rx, SET_UP_BOUND, life).map(|()| handle)
+}
+
 /// How long creating the ports may take (iceoryx2's own creation timeout is 2 s per resource).
 pub const SET_UP_BOUND: Duration = Duration::from_secs(10);
 
-/// Creates the daemon's ports on a new thread and runs it. Returns once the ports exist, or
-/// the reason they could not be created (e.g. another daemon serves the same name).
+/// The daemon's IPC side: the IPC thread and the stop thread.
+pub struct IpcThreads {
+    pub ipc: JoinHandle<()>,
+    pub stop: JoinHandle<()>,
+}
+
+impl IpcThreads {
+    /// Waits at most `bound` for both to end (after `Lifecycle::mark_finished`): Some(false)
+    /// if one panicked, None if one did not end in time (a stalled thread: it is left to the
+    /// process's exit).
+    pub fn join_within(self, bound: Duration) -> Option<bool> {
+        let start = std::time::Instant::now();
+        while !(self.ipc.is_finished() && self.stop.is_finished()) {
+            if start.elapsed() >= bound {
+                return None;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        let ipc = self.ipc.join().is_ok();
+        Some(self.stop.join().is_ok() && ipc)
+    }
+}
+
+/// Waits for a start-up result on `rx` for at most `bound`, giving up at once when a stop
+/// (SIGTERM) is requested: no wait of the start-up is deaf to it.
+fn wait_ready<T>(
+    rx: &mpsc::Receiver<Result<T, PortsError>>,
+    bound: Duration,
+    life: &Lifecycle,
+) -> Result<T, PortsError> {
+    let start = std::time::Instant::now();
+    loop {
+        match rx.recv_timeout(Duration::from_millis(50)) {
+            Ok(r) => return r,
+            Err(mpsc::RecvTimeoutError::Disconnected) => {
+                return Err(PortsError::Ipc(server::IpcError {
+                    what: "the IPC thread ended during start-up",
+                    source: "no ports".into(),
+                }));
+            }
+            Err(mpsc::RecvTimeoutError::Timeout) => {}
+        }
+        if life.stop_requested() {
+            return Err(PortsError::Interrupted);
+        }
+        if start.elapsed() >= bound {
+            return Err(PortsError::SetUpTimeout(bound));
+        }
+    }
+}
+
+/// Creates the daemon's ports on a new thread and runs it, and starts the stop thread.
+/// Returns once the ports exist, or the reason they could not be created (e.g. another
+/// daemon serves the same name).
 pub fn spawn(
     p: IpcParams,
     end: IpcEnd,
     shared: Arc<SharedStats>,
     life: &'static Lifecycle,
-) -> Result<JoinHandle<()>, PortsError> {
+) -> Result<IpcThreads, PortsError> {
     let (ready_tx, ready_rx) = mpsc::channel();
+    let params = p.clone();
+    let ipc_shared = Arc::clone(&shared);
     let handle = std::thread::Builder::new()
         .name("microgripd-ipc".into())
         .spawn(move || {
+            let shared = ipc_shared;
             // The IPC thread sleeps on short deadlines: no 50 us timer slack.
             crate::rt::set_timer_slack_ns(1);
             // Woken by clients, it must run at once: SCHED_FIFO below the control thread, and
             // off the control thread's CPU when there is another one.
             shared.ipc_rt.store(
-                crate::rt::setup_ipc_thread(p.cpu, p.fifo_priority),
+                crate::rt::setup_ipc_thread(p.cpu, p.fifo_priority, "IPC thread"),
                 Ordering::Relaxed,
             );
             let (mut ports, wake) = match DaemonPorts::create(
@@ -342,9 +430,9 @@ pub fn spawn(
                 &p.domain,
                 p.fixed_prefix.as_deref(),
             ) {
-                Ok(ports) => {
-                    let _ = ready_tx.send(Ok(()));
-                    ports
+                Ok((ports, wake, config)) => {
+                    let _ = ready_tx.send(Ok(config));
+                    (ports, wake)
                 }
                 Err(e) => {
                     let _ = ready_tx.send(Err(e));
@@ -372,16 +460,15 @@ pub fn spawn(
         })?;
     // Bounded: a damaged segment must not hang the daemon before it serves (it would be
     // deaf to SIGTERM too). On a timeout the caller exits; the stuck thread goes with it.
-    match ready_rx.recv_timeout(SET_UP_BOUND) {
-        Ok(Ok(())) => Ok(handle),
-        Ok(Err(e)) => {
-            let _ = handle.join();
-            Err(e)
+    let config = match wait_ready(&ready_rx, SET_UP_BOUND, life) {
+        Ok(c) => c,
+        Err(e) => {
+            if !matches!(e, PortsError::SetUpTimeout(_) | PortsError::Interrupted) {
+                let _ = handle.join();
+            }
+            return Err(e);
         }
-        Err(mpsc::RecvTimeoutError::Timeout) => Err(PortsError::SetUpTimeout(SET_UP_BOUND)),
-        Err(mpsc::RecvTimeoutError::Disconnected) => Err(PortsError::Ipc(server::IpcError {
-            what: "the IPC thread ended during start-up",
-            source: "no ports".into(),
-        })),
-    }
+    };
+    let stop = spawn_stop_thread(config, &params, shared, life)?;
+    Ok(IpcThreads { ipc: handle, stop })
 }

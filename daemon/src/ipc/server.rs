@@ -30,10 +30,11 @@ pub struct Capacity {
 }
 
 impl Capacity {
-    /// Nodes a service admits: every connection's node, the daemon's, and the transient
-    /// nodes of stoppers (so a full house of connections leaves room to stop).
+    /// Nodes a service admits: every connection's node, the daemon's two (the IPC thread's
+    /// and the stop thread's), and the transient nodes of stoppers (so a full house of
+    /// connections leaves room to stop).
     fn nodes(self) -> usize {
-        self.clients + self.recorders + MAX_STOPPERS + 1
+        self.clients + self.recorders + MAX_STOPPERS + 2
     }
 }
 
@@ -64,6 +65,9 @@ pub enum PortsError {
     /// The domain directory cannot be trusted or used.
     #[error("{0}")]
     Domain(#[from] microgrip_wire::domain::DomainError),
+    /// A stop (SIGTERM) came during start-up.
+    #[error("stopped during start-up")]
+    Interrupted,
     /// iceoryx2 did not finish setting up in time (a damaged shared resource?).
     #[error(
         "the iceoryx2 set-up did not finish within {0:?} (a damaged or foreign shared-memory segment in the domain?)"
@@ -76,12 +80,10 @@ pub enum PortsError {
 type CommandServer = Server<ipc::Service, Command, (), Reply, ()>;
 type HeldRequest = ActiveRequest<ipc::Service, Command, (), Reply, ()>;
 
-/// What wakes the IPC thread: clients notify `command` after sending a request, stoppers
-/// notify `stop`. Kept apart from [`DaemonPorts`] so that a WaitSet can borrow them while the
-/// ports are used mutably.
+/// What wakes the IPC thread: clients notify `command` after sending a request. Kept apart
+/// from [`DaemonPorts`] so that a WaitSet can borrow it while the ports are used mutably.
 pub struct Wakeups {
     pub command: Listener<ipc::Service>,
-    pub stop: Listener<ipc::Service>,
 }
 
 impl Wakeups {
@@ -93,12 +95,49 @@ impl Wakeups {
             .map(|_| ())
             .map_err(ipc("drain command events"))
     }
+}
 
-    /// Whether a stop notification arrived since the last call (drains them all).
-    pub fn stop_requested(&self) -> Result<bool, IpcError> {
+/// The `stop` event's listener, on a node of its own (the stop thread's, `ipc::stop_thread`):
+/// stoppers notify it without a connection, and nothing else runs on its thread.
+pub struct StopListener {
+    _node: Node<ipc::Service>,
+    listener: Listener<ipc::Service>,
+}
+
+impl StopListener {
+    /// Opens the daemon's `stop` service (created by [`DaemonPorts::create`]) in `config`'s
+    /// domain and becomes its listener.
+    pub fn create(config: &iceoryx2::config::Config, gripper: &str) -> Result<Self, PortsError> {
+        let node_name: NodeName = format!("microgripd-{gripper}-stop")
+            .as_str()
+            .try_into()
+            .map_err(ipc("node name"))?;
+        let node = NodeBuilder::new()
+            .name(&node_name)
+            .config(config)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .map_err(ipc("create the stop node"))?;
+        let svc = node
+            .service_builder(&name(gripper, Service::Stop)?)
+            .event()
+            .open_with_attributes(&version()?)
+            .map_err(ipc("open the stop service"))?;
+        let listener = svc
+            .listener_builder()
+            .create()
+            .map_err(ipc("stop listener"))?;
+        Ok(StopListener {
+            _node: node,
+            listener,
+        })
+    }
+
+    /// Waits up to `timeout` for notifications; true when a stop came (drains them all).
+    pub fn wait(&self, timeout: std::time::Duration) -> Result<bool, IpcError> {
         let mut stop = false;
-        self.stop
-            .try_wait(|e| stop |= e.id.as_value() == STOP_EVENT_ID)
+        self.listener
+            .timed_wait(|e| stop |= e.id.as_value() == STOP_EVENT_ID, timeout)
             .map_err(ipc("receive stop"))?;
         Ok(stop)
     }
@@ -106,6 +145,7 @@ impl Wakeups {
 
 pub struct DaemonPorts {
     _node: Node<ipc::Service>,
+    _stop: iceoryx2::service::port_factory::event::PortFactory<ipc::Service>,
     state: Publisher<ipc::Service, State, ()>,
     state_notifier: Notifier<ipc::Service>,
     telemetry: Publisher<ipc::Service, TelemetryBatch, ()>,
@@ -137,7 +177,7 @@ impl DaemonPorts {
         cap: Capacity,
         domain: &microgrip_wire::domain::Domain,
         fixed_prefix: Option<&str>,
-    ) -> Result<(Self, Wakeups), PortsError> {
+    ) -> Result<(Self, Wakeups, iceoryx2::config::Config), PortsError> {
         // Quiet by default (the "no config file" warning); IOX2_LOG_LEVEL overrides.
         set_log_level_from_env_or(LogLevel::Error);
         let node_name: NodeName = format!("microgripd-{gripper}")
@@ -224,10 +264,8 @@ impl DaemonPorts {
             .max_nodes(cap.nodes())
             .open_or_create_with_attributes(&v)
             .map_err(ipc("stop service"))?;
-        let stop_listener = stop_svc
-            .listener_builder()
-            .create()
-            .map_err(ipc("stop listener"))?;
+        // Its listener is the stop thread's (`StopListener`); the service lives as long as
+        // this factory does.
         // Clients notify after each request: the IPC thread sleeps until then (or its interval).
         let cmd_event = node
             .service_builder(&name(gripper, Service::Command)?)
@@ -244,6 +282,7 @@ impl DaemonPorts {
         Ok((
             DaemonPorts {
                 _node: node,
+                _stop: stop_svc,
                 state,
                 state_notifier,
                 telemetry,
@@ -253,8 +292,8 @@ impl DaemonPorts {
             },
             Wakeups {
                 command: command_listener,
-                stop: stop_listener,
             },
+            config,
         ))
     }
 
