@@ -112,7 +112,7 @@ fn ipc_publish(c: &mut Criterion) {
         clients: 128,
         recorders: 8,
     };
-    let (ports, _wake) =
+    let (ports, _wake, _config) =
         DaemonPorts::create(&name, cap, &microgrip_wire::domain::Domain::Default, None)
             .expect("iceoryx2 ports");
     let mut st = State::default();
