@@ -59,21 +59,14 @@ impl Config {
     }
 }
 
-/// Reads a config file, refusing anything larger than [`MAX_CONFIG_BYTES`].
+/// Reads a config file: a regular file of at most [`MAX_CONFIG_BYTES`]
+/// (`microgrip_wire::file::read_regular`).
 pub fn read_config_file(path: &str) -> Result<String, ConfigError> {
-    let err = |problem: String| ConfigError {
+    microgrip_wire::file::read_regular(path, MAX_CONFIG_BYTES).map_err(|problem| ConfigError {
         file: path.to_string(),
         field: String::new(),
         problem,
-    };
-    let meta = std::fs::metadata(path).map_err(|e| err(format!("cannot read: {e}")))?;
-    if meta.len() > MAX_CONFIG_BYTES {
-        return Err(err(format!(
-            "{} bytes is not a configuration file (at most {MAX_CONFIG_BYTES})",
-            meta.len()
-        )));
-    }
-    std::fs::read_to_string(path).map_err(|e| err(format!("cannot read: {e}")))
+    })
 }
 
 /// What the gripper/backend split moved, for a file in the old layout.

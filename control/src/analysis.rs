@@ -86,7 +86,7 @@ pub fn margins(l: impl Fn(f64) -> Complex, w_lo: f64, w_hi: f64, points: usize) 
     let pick = |v: &Vec<Crossing>| {
         v.iter()
             .copied()
-            .min_by(|a, b| a.margin.abs().partial_cmp(&b.margin.abs()).unwrap())
+            .min_by(|a, b| a.margin.abs().total_cmp(&b.margin.abs()))
     };
     Margins {
         gain_margin_db: pick(&phase_crossings),

@@ -73,21 +73,24 @@ struct SetupArgs {
     /// Eq (6) reading: default (alpha per amplifier-input volt), as-printed.
     #[arg(long, value_parser = |s: &str| s.parse::<ColemanReading>())]
     coleman: Option<ColemanReading>,
-    /// RST control horizon (ms; default 3.47).
-    #[arg(long, value_parser = positive)]
+    /// RST control horizon (ms, 0.001 to 10000, as `controller.rst.tc_ms`; default 3.47).
+    #[arg(long, value_parser = in_range(1e-3, 1e4))]
     rst_tc_ms: Option<f64>,
-    /// RST filtering horizon (ms; default 1e6: filter poles = plant poles).
-    #[arg(long, value_parser = positive)]
+    /// RST filtering horizon (ms, 0.001 to 1e7, as `controller.rst.tf_ms`; default 1e6:
+    /// filter poles = plant poles).
+    #[arg(long, value_parser = in_range(1e-3, 1e7))]
     rst_tf_ms: Option<f64>,
     /// Take the design model and controllers from a microgripd config.
     #[arg(long, value_name = "FILE")]
     config: Option<String>,
 }
 
-fn positive(s: &str) -> Result<f64, String> {
-    match s.parse::<f64>() {
-        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
-        _ => Err(format!("{s:?} is not a positive number")),
+/// A parser of a number in `[lo, hi]`: the range a config's field of the same meaning has
+/// (`--rst-tc-ms 1e-300` panicked in the margin analysis of a degenerate design).
+fn in_range(lo: f64, hi: f64) -> impl Fn(&str) -> Result<f64, String> + Clone {
+    move |s: &str| match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && (lo..=hi).contains(&v) => Ok(v),
+        _ => Err(format!("{s:?} is not a number from {lo} to {hi}")),
     }
 }
 

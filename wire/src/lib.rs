@@ -11,12 +11,14 @@
 //! - [`services`]: service names under `microgrip/<gripper>/` and the wire version that the
 //!   daemon publishes as a service attribute.
 //! - [`domain`]: where a gripper's iceoryx2 resources live and who may reach them.
+//! - [`file`]: reading a configuration file a user names (regular files only, bounded).
 //!
 //! With the default `ipc` feature the records derive iceoryx2's `ZeroCopySend` with stable type
 //! names and a domain builds its iceoryx2 configuration; without it the crate depends on libc
 //! only.
 
 pub mod domain;
+pub mod file;
 pub mod layout;
 pub mod records;
 pub mod services;

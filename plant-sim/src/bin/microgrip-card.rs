@@ -34,7 +34,9 @@ fn usage() -> ExitCode {
 }
 
 fn load(path: &str, device: Option<String>) -> Result<CardSpec, String> {
-    let text = std::fs::read_to_string(path).map_err(|e| format!("{path}: cannot read: {e}"))?;
+    // A regular file of at most 1 MiB: a FIFO or /dev/zero must not hang or exhaust the card.
+    let text =
+        microgrip_wire::file::read_regular(path, 1 << 20).map_err(|e| format!("{path}: {e}"))?;
     let mut cfg: CardConfig = ron::from_str(&text).map_err(|e| format!("{path}: {e}"))?;
     if let Some(d) = device {
         cfg.device = d;
