@@ -27,51 +27,101 @@ fn daemon(wake: &str) -> Daemon {
     Daemon::spawn(&name, daemon_command(&name, Some(&cfg)))
 }
 
-/// Send-to-actuation latencies (us) of `n` commands, each checked against telemetry.
-fn latencies(d: &Daemon, n: usize) -> Vec<f64> {
+/// One command's way from the client to the tick that applied it (CLOCK_MONOTONIC, ns): sent
+/// (before `set_opening_um`), taken by the IPC thread, handed to the control thread, and the
+/// wake-up of the tick that applied it (its telemetry `time_ns`).
+#[derive(Clone, Copy, Debug)]
+struct Trip {
+    sent: u64,
+    /// The client had sent the request and notified the daemon.
+    notified: u64,
+    received: u64,
+    handed: u64,
+    applied: u64,
+}
+
+impl Trip {
+    fn total_us(&self) -> f64 {
+        (self.applied - self.sent) as f64 / 1e3
+    }
+}
+
+/// `n` commands, each checked against telemetry recorded by a thread of its own (so that a
+/// slow round cannot outlast the telemetry buffer): every one applied exactly at the tick its
+/// reply names, none missing.
+fn trips(d: &Daemon, n: usize) -> Vec<Trip> {
     let mut g = d.client();
     g.set_mode(Mode::HacLac).unwrap();
     g.set_opening_um(99.0).unwrap();
     g.wait_settled(0.02, Duration::from_secs(5)).unwrap();
-    let sub = g.telemetry().unwrap();
+    let name = d.name.clone();
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+    let done = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(u64::MAX));
+    let until = std::sync::Arc::clone(&done);
+    let recorder = std::thread::spawn(move || {
+        let g = microgrip_client::Gripper::connect(&name).unwrap();
+        let sub = g.telemetry().unwrap();
+        ready_tx.send(()).unwrap();
+        collect(&sub, Duration::from_secs(600), |s| {
+            s.last()
+                .is_some_and(|l| l.tick > until.load(std::sync::atomic::Ordering::Acquire))
+        })
+    });
+    ready_rx.recv().unwrap();
     std::thread::sleep(Duration::from_millis(10));
-    let mut lat_us = Vec::new();
-    // In rounds that fit the telemetry buffer (0.8 s): send, then read back.
-    let mut k = 0usize;
-    while k < n {
-        let mut sent = Vec::new();
-        for _ in 0..n.min(k + 300) - k {
-            let opening = if k.is_multiple_of(2) { 98.0 } else { 99.0 };
-            let t = now_ns();
-            let ack = g.set_opening_um(opening).unwrap();
-            sent.push((t, ack.effective_tick, (100.0 - opening) / 2.0));
-            // Not in phase with the ticks.
-            std::thread::sleep(Duration::from_micros(700 + (k as u64 * 37) % 300));
-            k += 1;
-        }
-        let last = sent.last().unwrap().1;
-        let s = collect(&sub, Duration::from_secs(5), |s| {
-            s.last().is_some_and(|l| l.tick > last + 10)
-        });
-        for (t_send, tick, setpoint) in &sent {
-            let i = s
-                .iter()
-                .position(|x| x.tick == *tick)
-                .expect("effective tick in telemetry");
-            assert_eq!(
-                s[i].left.setpoint_um, *setpoint,
-                "applied at the named tick"
-            );
-            assert_ne!(s[i - 1].left.setpoint_um, *setpoint, "not before it");
-            assert!(
-                s[i].time_ns > *t_send,
-                "a command cannot act before it was sent"
-            );
-            lat_us.push((s[i].time_ns - t_send) as f64 / 1e3);
-        }
+    let mut sent = Vec::new();
+    for k in 0..n {
+        let opening = if k.is_multiple_of(2) { 98.0 } else { 99.0 };
+        let t = now_ns();
+        let ack = g.set_opening_um(opening).unwrap();
+        sent.push((t, ack, (100.0 - opening) / 2.0));
+        // Not in phase with the ticks.
+        std::thread::sleep(Duration::from_micros(700 + (k as u64 * 37) % 300));
     }
-    lat_us.sort_by(|a, b| a.partial_cmp(b).unwrap());
-    lat_us
+    let last = sent.last().unwrap().1.effective_tick;
+    done.store(last + 10, std::sync::atomic::Ordering::Release);
+    let s = recorder.join().unwrap();
+    let mut out = Vec::new();
+    for (t_send, ack, setpoint) in &sent {
+        let i = s
+            .iter()
+            .position(|x| x.tick == ack.effective_tick)
+            .expect("effective tick in telemetry");
+        assert_eq!(
+            s[i].left.setpoint_um, *setpoint,
+            "applied at the named tick"
+        );
+        assert_ne!(s[i - 1].left.setpoint_um, *setpoint, "not before it");
+        assert!(
+            s[i].time_ns > *t_send,
+            "a command cannot act before it was sent"
+        );
+        // The daemon's own times lie between the send and the tick that applied it.
+        assert!(
+            *t_send < ack.received_ns && ack.received_ns <= ack.handed_ns,
+            "{ack:?} sent at {t_send}"
+        );
+        assert!(*t_send < ack.sent_ns, "{ack:?} sent at {t_send}");
+        assert!(
+            ack.handed_ns <= s[i].time_ns + 50_000,
+            "{ack:?} applied at {}",
+            s[i].time_ns
+        );
+        out.push(Trip {
+            sent: *t_send,
+            notified: ack.sent_ns,
+            received: ack.received_ns,
+            handed: ack.handed_ns,
+            applied: s[i].time_ns,
+        });
+    }
+    assert_eq!(out.len(), n, "every command measured");
+    out
+}
+
+fn sorted(mut v: Vec<f64>) -> Vec<f64> {
+    v.sort_by(|a, b| a.total_cmp(b));
+    v
 }
 
 fn q(v: &[f64], p: f64) -> f64 {
@@ -120,22 +170,58 @@ fn send_to_actuation_event_driven_and_polled_side_by_side() {
     let mut rows = Vec::new();
     for (label, wake) in [("events", "Events"), ("poll 250 us", "Poll(250)")] {
         let d = daemon(wake);
-        let lat = latencies(&d, n);
+        let t = trips(&d, n);
         let idle = idle_cpu_percent(&d, 3);
-        rows.push((label, lat, idle));
+        rows.push((label, t, idle));
     }
-    for (label, lat, idle) in &rows {
+    for (label, t, idle) in &rows {
+        let lat = sorted(t.iter().map(Trip::total_us).collect());
+        let part = |f: &dyn Fn(&Trip) -> u64| sorted(t.iter().map(|x| f(x) as f64 / 1e3).collect());
+        let in_client = part(&|x| x.notified - x.sent);
+        // The client's clock read after its notify can come after the daemon took the
+        // request: signed.
+        let wake = sorted(
+            t.iter()
+                .map(|x| (x.received as f64 - x.notified as f64) / 1e3)
+                .collect(),
+        );
+        let in_ipc = part(&|x| x.handed - x.received);
+        // The handed command waits for the next tick's wake-up; a negative part is a command
+        // handed just after its tick woke, applied in that tick's command poll.
+        let to_tick = sorted(
+            t.iter()
+                .map(|x| (x.applied as f64 - x.handed as f64) / 1e3)
+                .collect(),
+        );
         eprintln!(
-            "{label}: send -> actuation over {} commands: p50 {:.0} us, p90 {:.0} us, p99 {:.0} us, max {:.0} us; idle CPU per thread (% of one CPU): {}",
+            "{label}: send -> actuation over {} commands: p50 {:.0} us, p90 {:.0} us, p99 {:.0} us, max {:.0} us",
             lat.len(),
-            q(lat, 0.5),
-            q(lat, 0.9),
-            q(lat, 0.99),
-            q(lat, 1.0),
+            q(&lat, 0.5),
+            q(&lat, 0.9),
+            q(&lat, 0.99),
+            q(&lat, 1.0)
+        );
+        for (what, v) in [
+            ("client: loan, send, notify", &in_client),
+            ("notified -> IPC thread takes it", &wake),
+            ("IPC thread -> handed to the loop", &in_ipc),
+            ("handed -> the applying tick's wake-up", &to_tick),
+        ] {
+            eprintln!(
+                "    {what}: p50 {:.1} us, p90 {:.1} us, p99 {:.1} us, max {:.1} us",
+                q(v, 0.5),
+                q(v, 0.9),
+                q(v, 0.99),
+                q(v, 1.0)
+            );
+        }
+        eprintln!(
+            "    idle CPU per thread (% of one CPU): {}",
             idle.iter()
                 .map(|(n, p)| format!("{n} {p:.1}"))
                 .collect::<Vec<_>>()
                 .join(", ")
         );
+        assert_eq!(t.len(), n, "{label}: every command measured");
     }
 }

@@ -49,6 +49,24 @@ pub const LIVENESS_BOUND: Duration = Duration::from_millis(500);
 pub struct Ack {
     /// The control tick at which the command took effect.
     pub effective_tick: u64,
+    /// CLOCK_MONOTONIC (ns): when this client had sent the request and notified the daemon,
+    /// when the daemon's IPC thread took it, and when it handed it to the control thread.
+    /// With the effective tick's `time_ns` in telemetry: where a command's latency goes.
+    pub sent_ns: u64,
+    pub received_ns: u64,
+    pub handed_ns: u64,
+}
+
+/// CLOCK_MONOTONIC in ns (the daemon's clock for `time_ns` and the `Ack` times).
+pub fn monotonic_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes one timespec through a valid pointer; CLOCK_MONOTONIC is
+    // always available on Linux.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
 /// A connection to one gripper's daemon.
@@ -145,13 +163,19 @@ impl Gripper {
         c.id = self.next_id;
         self.next_id += 1;
         let pending = self.ports.send(c)?;
+        let sent_ns = monotonic_ns();
         let start = Instant::now();
         let mut checked = Instant::now();
         loop {
             if let Some(r) = ClientPorts::receive_reply(&pending)? {
                 return r
                     .outcome()
-                    .map(|effective_tick| Ack { effective_tick })
+                    .map(|effective_tick| Ack {
+                        effective_tick,
+                        sent_ns,
+                        received_ns: r.received_ns,
+                        handed_ns: r.handed_ns,
+                    })
                     .map_err(|reason| ClientError::Rejected { reason });
             }
             // The heartbeat, every few milliseconds: a dead daemon ends the wait within the

@@ -86,15 +86,16 @@ pub fn wire(data: &[u8]) {
         v.resize(n, 0);
         v
     };
-    let s = State::from_bytes(&pad(296)).expect("296 bytes");
+    let s = State::from_bytes(&pad(size_of::<State>())).expect("a State's size");
     let _ = describe(&s.sample);
     let _ = Lifecycle::from_code(s.lifecycle).map(|l| l.name());
     let _ = rt_flags::names(s.rt_flags);
-    let r = Reply::from_bytes(&pad(24)).expect("24 bytes");
+    let r = Reply::from_bytes(&pad(size_of::<Reply>())).expect("a Reply's size");
     if let Err(reason) = r.outcome() {
         assert!(!reason.text().is_empty());
     }
-    let b = TelemetryBatch::from_bytes(&pad(11280)).expect("11280 bytes");
+    let b = TelemetryBatch::from_bytes(&pad(size_of::<TelemetryBatch>()))
+        .expect("a TelemetryBatch's size");
     let samples = b.samples();
     assert!(samples.len() <= TELEMETRY_BATCH);
     for t in samples {

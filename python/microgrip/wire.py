@@ -8,7 +8,7 @@ against that file. Bump WIRE_VERSION with the Rust one.
 import ctypes
 import enum
 
-WIRE_VERSION = 3
+WIRE_VERSION = 4
 WIRE_VERSION_KEY = "microgrip.wire-version"
 TELEMETRY_BATCH = 64
 
@@ -132,6 +132,8 @@ class Reply(_Record):
         ("reason", ctypes.c_uint8),
         ("_pad0", ctypes.c_uint16),
         ("_pad1", ctypes.c_uint32),
+        ("received_ns", ctypes.c_uint64),
+        ("handed_ns", ctypes.c_uint64),
     ]
 
 

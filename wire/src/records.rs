@@ -234,7 +234,7 @@ wire_record! {
 
 wire_record! {
     /// The daemon's answer.
-    #[type_name = "microgrip::Reply", size = 24, align = 8]
+    #[type_name = "microgrip::Reply", size = 40, align = 8]
     #[derive(Default)]
     pub struct Reply {
         pub id: u64 = 0,
@@ -246,6 +246,13 @@ wire_record! {
         pub reason: u8 = 17,
         pub _pad0: u16 = 18,
         pub _pad1: u32 = 20,
+        /// CLOCK_MONOTONIC (ns) when the daemon's IPC thread took the request (0: unknown):
+        /// with the client's send time and the effective tick's `time_ns`, where the latency
+        /// goes.
+        pub received_ns: u64 = 24,
+        /// CLOCK_MONOTONIC (ns) when it handed the command to the control thread (0: never,
+        /// a rejection by the IPC thread).
+        pub handed_ns: u64 = 32,
     }
 }
 

@@ -43,9 +43,31 @@ fn records_round_trip_through_their_bytes() {
     s.sample.left.command_v = -12.5;
     s.published_ns = u64::MAX;
     assert_eq!(State::from_bytes(s.as_bytes()), Some(s));
-    assert_eq!(s.as_bytes().len(), 296);
+    // The bytes carry each field where the published layout puts it (the table docs/wire.md
+    // is made from, against the struct's real memory).
+    let layout = microgrip_wire::layout::all()
+        .into_iter()
+        .find(|r| r.rust_name == "State")
+        .unwrap();
+    let at = |name: &str| {
+        let f = layout.fields.iter().find(|f| f.name == name).unwrap();
+        &s.as_bytes()[f.offset..f.offset + f.size]
+    };
+    assert_eq!(at("published_ns"), &u64::MAX.to_ne_bytes());
+    let sample = layout
+        .fields
+        .iter()
+        .find(|f| f.name == "sample")
+        .unwrap()
+        .offset;
+    assert_eq!(
+        &s.as_bytes()[sample..sample + 8],
+        &42u64.to_ne_bytes(),
+        "sample.tick"
+    );
     // Any other length is refused, not read past or short.
-    assert_eq!(State::from_bytes(&s.as_bytes()[..295]), None);
+    let n = s.as_bytes().len();
+    assert_eq!(State::from_bytes(&s.as_bytes()[..n - 1]), None);
     assert_eq!(Reply::from_bytes(&[0u8; 25]), None);
     let c = Command {
         id: 9,

@@ -170,7 +170,10 @@ impl Cycle {
                         validate(&cmd, &p.limits)
                     };
                     let refused = match verdict {
-                        Ok(command) if end.commands.push(LinkCommand { token, command }) => None,
+                        Ok(command) if end.commands.push(LinkCommand { token, command }) => {
+                            ports.mark_handed(token);
+                            None
+                        }
                         Ok(_) => Some(Reason::Busy),
                         Err(reason) => Some(reason),
                     };

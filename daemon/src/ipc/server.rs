@@ -150,8 +150,9 @@ pub struct DaemonPorts {
     state_notifier: Notifier<ipc::Service>,
     telemetry: Publisher<ipc::Service, TelemetryBatch, ()>,
     server: CommandServer,
-    /// The one table of requests handed to the control thread, by token.
-    held: HashMap<u64, HeldRequest>,
+    /// The one table of requests handed to the control thread, by token, with when the
+    /// request was taken and when it was handed over (`Reply::received_ns`, `handed_ns`).
+    held: HashMap<u64, (HeldRequest, u64, u64)>,
     next_token: u64,
 }
 
@@ -325,16 +326,29 @@ impl DaemonPorts {
                 let cmd = *req;
                 let token = self.next_token;
                 self.next_token += 1;
-                self.held.insert(token, req);
+                self.held
+                    .insert(token, (req, crate::clock::now_ns() as u64, 0));
                 Ok(Some((token, cmd)))
             }
         }
     }
 
-    /// Answers a held request with `f(command)`; an unknown token (already answered) is ignored.
+    /// Notes that the request `token` was handed to the control thread now.
+    pub fn mark_handed(&mut self, token: u64) {
+        if let Some(h) = self.held.get_mut(&token) {
+            h.2 = crate::clock::now_ns() as u64;
+        }
+    }
+
+    /// Answers a held request with `f(command)` and its times; an unknown token (already
+    /// answered) is ignored.
     pub fn respond(&mut self, token: u64, f: impl FnOnce(&Command) -> Reply) {
-        if let Some(req) = self.held.remove(&token) {
-            let reply = f(&req);
+        if let Some((req, received_ns, handed_ns)) = self.held.remove(&token) {
+            let reply = Reply {
+                received_ns,
+                handed_ns,
+                ..f(&req)
+            };
             // A client that vanished mid-request is not an error of the daemon's.
             let _ = req.send_copy(reply);
         }
@@ -342,8 +356,12 @@ impl DaemonPorts {
 
     /// Answers every held request with `f` (the loop will never answer them now).
     pub fn respond_all(&mut self, f: impl Fn(&Command) -> Reply) {
-        for (_, req) in self.held.drain() {
-            let reply = f(&req);
+        for (_, (req, received_ns, handed_ns)) in self.held.drain() {
+            let reply = Reply {
+                received_ns,
+                handed_ns,
+                ..f(&req)
+            };
             let _ = req.send_copy(reply);
         }
     }
