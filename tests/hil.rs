@@ -361,7 +361,21 @@ fn a_stalled_card_goes_stale_and_faults() {
         start.elapsed().as_secs_f64() * 1e3
     );
     assert_eq!(f.code, FaultCode::StaleSample, "{f}");
-    drop(d);
+    // The daemon said so at once, with the tick and what raised it (off the control thread:
+    // its supervisor prints within a beat).
+    std::thread::sleep(Duration::from_millis(300));
+    drop(g);
+    let mut d = d;
+    d.signal(libc::SIGTERM);
+    let (_, log) = d.wait_exit(Duration::from_secs(10));
+    let line = log
+        .lines()
+        .find(|l| l.starts_with("microgripd: FAULT stale-sample"))
+        .unwrap_or_else(|| panic!("no fault line in:\n{log}"));
+    assert!(
+        line.contains(" at tick ") && line.contains("ticks without a valid sample"),
+        "{line}"
+    );
     remove_card_file(&device);
 }
 

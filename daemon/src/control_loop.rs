@@ -131,10 +131,16 @@ pub fn run<B: Backend>(
         let sample = tick.step(woke);
         hooks.after_step(&sample);
         shared.mode.store(sample.mode as u32, Ordering::Relaxed);
-        shared.fault.store(
-            sample.fault_code as u32 | (sample.fault_arm as u32) << 16,
-            Ordering::Relaxed,
-        );
+        let fault = sample.fault_code as u32 | (sample.fault_arm as u32) << 16;
+        if fault != shared.fault.load(Ordering::Relaxed) {
+            // Its tick and value first: the supervisor prints them when it sees the code.
+            let (at, value) = tick.fault_at();
+            shared.fault_tick.store(at, Ordering::Relaxed);
+            shared
+                .fault_value_bits
+                .store(value.to_bits(), Ordering::Relaxed);
+            shared.fault.store(fault, Ordering::Release);
+        }
         let done = now_ns();
         let took = (done - woke).max(0) as u64;
         compute.record(took);
@@ -153,7 +159,7 @@ pub fn run<B: Backend>(
             missed += skipped;
             consecutive += 1;
             if p.max_consecutive_overruns > 0 && consecutive >= p.max_consecutive_overruns {
-                tick.raise_fault(Fault::new(FaultCode::Overrun, None));
+                tick.raise_fault(Fault::new(FaultCode::Overrun, None), consecutive as f64);
             }
         } else {
             consecutive = 0;

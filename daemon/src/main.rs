@@ -488,6 +488,19 @@ fn run_daemon(args: RunArgs) -> ExitCode {
     ExitCode::SUCCESS
 }
 
+/// What a fault's value (`Tick::fault_at`) means, in words.
+fn fault_value_text(code: microgrip_wire::FaultCode, value: f64) -> String {
+    use microgrip_wire::FaultCode as F;
+    match code {
+        F::StrokeExceeded => format!("the measured deflection was {value:.3} um"),
+        F::Saturated => format!("the command was held at its limit, {value:.1} V"),
+        F::StaleSample => format!("{value:.0} ticks without a valid sample"),
+        F::IoRead | F::IoWrite => std::io::Error::from_raw_os_error(value as i32).to_string(),
+        F::Overrun => format!("{value:.0} consecutive missed periods"),
+        F::Unknown(_) => format!("value {value}"),
+    }
+}
+
 /// The supervisor (SCHED_OTHER): status lines on stderr every `interval_s`; for systemd,
 /// `STATUS=` with mode, fault and missed periods, `WATCHDOG=1` only when both the tick
 /// counter and the IPC thread's cycle counter moved since the last beat (a stalled loop, or a
@@ -511,6 +524,7 @@ fn spawn_supervisor(
             let mut heartbeat = Heartbeat::new(0, 0);
             let mut last_line = std::time::Instant::now();
             let mut said_stopping = false;
+            let mut said_fault = 0u32;
             let mut lost = false;
             let mut send = |what: &str, n: &Notifier| {
                 if let Err(e) = n.send(what)
@@ -533,6 +547,21 @@ fn spawn_supervisor(
                     if LIFE.is_stopping() && !said_stopping {
                         send("STOPPING=1\nSTATUS=stopping: ramping the outputs to 0 V", &notifier);
                         said_stopping = true;
+                    }
+                }
+                // A fault is said at once (within a beat), once, with its tick and value.
+                let f = s.fault.load(Ordering::Acquire);
+                if f != said_fault {
+                    said_fault = f;
+                    if let Some(fault) =
+                        microgrip_wire::Fault::decode((f & 0xffff) as u16, (f >> 16) as u8, 0)
+                    {
+                        let value = f64::from_bits(s.fault_value_bits.load(Ordering::Relaxed));
+                        eprintln!(
+                            "microgripd: FAULT {fault} at tick {}: {}; the outputs go to 0 V (gripctl clear-fault to resume)",
+                            s.fault_tick.load(Ordering::Relaxed),
+                            fault_value_text(fault.code, value)
+                        );
                     }
                 }
                 if last_line.elapsed() < interval {

@@ -25,6 +25,9 @@ pub struct SharedStats {
     pub mode: AtomicU32,
     /// The last tick's fault: `FaultCode` code, arm code << 16 (0: none).
     pub fault: AtomicU32,
+    /// The first fault's tick and value (`Tick::fault_at`, the value's f64 bits).
+    pub fault_tick: AtomicU64,
+    pub fault_value_bits: AtomicU64,
     /// Cycles of the IPC thread (it cycles at least every `ipc::EVENT_INTERVAL`): the
     /// watchdog's evidence that it works.
     pub ipc_cycles: AtomicU64,

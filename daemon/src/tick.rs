@@ -72,6 +72,8 @@ pub struct Tick<B: Backend> {
     /// The measured deflection window per arm (um): the stroke plus its margin.
     envelope_um: [(f64, f64); 2],
     fault: Option<Fault>,
+    /// The tick of the first fault and the value that raised it.
+    fault_at: (u64, f64),
     tick: u64,
     last_y_um: [f64; 2],
     last_adc_v: [f64; 2],
@@ -112,6 +114,7 @@ impl<B: Backend> Tick<B> {
                 (a.min_deflection_um - m, a.max_deflection_um + m)
             }),
             fault: None,
+            fault_at: (0, 0.0),
             tick: 0,
             last_y_um: [0.0; 2],
             last_adc_v: [0.0; 2],
@@ -148,6 +151,13 @@ impl<B: Backend> Tick<B> {
 
     pub fn fault(&self) -> Option<Fault> {
         self.fault
+    }
+
+    /// The tick at which the first fault was raised and its value: the measured deflection
+    /// (um) of a stroke fault, the command (V) held at a limit, the ticks without a valid
+    /// sample, the errno of an I/O fault, the consecutive missed periods of an overrun.
+    pub fn fault_at(&self) -> (u64, f64) {
+        self.fault_at
     }
 
     pub fn tick_count(&self) -> u64 {
@@ -256,12 +266,14 @@ impl<B: Backend> Tick<B> {
         }
     }
 
-    /// Records the first fault and drives the outputs safe as [`reaction`] decides. Later
+    /// Records the first fault, with the tick and the value that raised it (what
+    /// [`Tick::fault_at`] says), and drives the outputs safe as [`reaction`] decides. Later
     /// faults do not overwrite the first: it is the cause (their reaction still applies, so a
     /// stroke exceeded during the ramp of an earlier fault still gets its fast one).
-    pub fn raise_fault(&mut self, f: Fault) {
+    pub fn raise_fault(&mut self, f: Fault, value: f64) {
         if self.fault.is_none() {
             self.fault = Some(f);
+            self.fault_at = (self.tick, value);
         }
         match reaction(f.code) {
             Reaction::StopRamp => self.stop(),
@@ -328,7 +340,7 @@ impl<B: Backend> Tick<B> {
                     IoOp::Read => FaultCode::IoRead,
                     IoOp::Write => FaultCode::IoWrite,
                 };
-                self.raise_fault(Fault::new(code, e.arm).with_detail(e.errno));
+                self.raise_fault(Fault::new(code, e.arm).with_detail(e.errno), e.errno as f64);
                 held = [true; 2];
             }
         }
@@ -340,15 +352,18 @@ impl<B: Backend> Tick<B> {
             // `contains` is false for NaN too: a NaN reading is out of the envelope.
             let inside = (lo..=hi).contains(&y);
             if !held[i] && !inside {
-                self.raise_fault(Fault::new(
-                    FaultCode::StrokeExceeded,
-                    Some(Arm::from_index(i)),
-                ));
+                self.raise_fault(
+                    Fault::new(FaultCode::StrokeExceeded, Some(Arm::from_index(i))),
+                    y,
+                );
             }
             if held[i] {
                 self.stale[i] += 1;
                 if self.stale[i] >= self.safety.stale_sample_limit {
-                    self.raise_fault(Fault::new(FaultCode::StaleSample, Some(Arm::from_index(i))));
+                    self.raise_fault(
+                        Fault::new(FaultCode::StaleSample, Some(Arm::from_index(i))),
+                        self.stale[i] as f64,
+                    );
                 }
             } else {
                 self.stale[i] = 0;
@@ -372,7 +387,10 @@ impl<B: Backend> Tick<B> {
             if cmd.limited != 0.0 && self.ctrl[i].mode() != Mode::Off {
                 self.saturated[i] += 1;
                 if self.saturated[i] > self.safety.saturation_limit_ticks {
-                    self.raise_fault(Fault::new(FaultCode::Saturated, Some(Arm::from_index(i))));
+                    self.raise_fault(
+                        Fault::new(FaultCode::Saturated, Some(Arm::from_index(i))),
+                        cmd.command_v,
+                    );
                 }
             } else {
                 self.saturated[i] = 0;

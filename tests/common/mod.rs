@@ -22,6 +22,18 @@ pub fn bin(name: &str) -> PathBuf {
     p
 }
 
+/// The environment variable under which a skipped test fails instead (`.ci/run` sets it).
+pub const NO_SKIPS: &str = "MICROGRIP_NO_SKIPS";
+
+/// Says loudly that `test` did not run and why; panics instead when skips are failures
+/// ([`NO_SKIPS`] set to 1, as in CI).
+pub fn skip(test: &str, why: &str) {
+    if std::env::var(NO_SKIPS).is_ok_and(|v| v == "1") {
+        panic!("{test} would be SKIPPED ({why}), and {NO_SKIPS}=1 makes a skip a failure");
+    }
+    eprintln!("SKIPPED {test}: {why}");
+}
+
 pub fn unique_name(tag: &str) -> String {
     static N: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
     format!(

@@ -5,13 +5,14 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-/// False (after saying so on stderr) when not root: the caller returns early.
+/// False (after saying so on stderr) when not root: the caller returns early. Where a skip
+/// must count as a failure (CI sets `MICROGRIP_NO_SKIPS=1`), it panics instead.
 pub fn root_or_skip(test: &str) -> bool {
     // SAFETY: geteuid has no preconditions.
     if unsafe { libc::geteuid() } == 0 {
         return true;
     }
-    eprintln!("SKIPPED {test}: creating local users needs root (CI runs as root)");
+    super::skip(test, "creating local users needs root (CI runs as root)");
     false
 }
 
