@@ -1,6 +1,10 @@
 //! Stopping one thread of another process, the others running on: a SIGSTOP would stop every
-//! thread, so a ptrace interrupt of that one thread (as a debugger does). The calling thread
-//! is the tracer; dropping the guard resumes the thread.
+//! thread, so a ptrace interrupt of that one thread (as a debugger does). A tracer thread of
+//! its own holds it; dropping the guard ends that thread, and the kernel lets the tracee go
+//! when its tracer exits, whatever state a signal left it in (a PTRACE_DETACH alone can fail
+//! once a fatal signal is pending, and leave the thread held).
+
+use std::sync::mpsc;
 
 /// The thread of `pid` whose name (`comm`) is `name`.
 pub fn thread_named(pid: u32, name: &str) -> u32 {
@@ -17,41 +21,67 @@ pub fn thread_named(pid: u32, name: &str) -> u32 {
 
 /// One thread held stopped until drop.
 pub struct ThreadStop {
-    tid: libc::pid_t,
+    release: Option<mpsc::Sender<()>>,
+    tracer: Option<std::thread::JoinHandle<()>>,
 }
 
 impl ThreadStop {
-    /// Stops thread `tid` (seize, interrupt, wait for its stop).
+    /// Stops thread `tid` (seize, interrupt, wait for its stop) and returns once it is
+    /// stopped.
     pub fn new(tid: u32) -> ThreadStop {
-        let tid = tid as libc::pid_t;
-        // SAFETY: ptrace with PTRACE_SEIZE/PTRACE_INTERRUPT takes plain integers and null
-        // pointers for its unused arguments; waitpid writes one int through a valid pointer.
-        unsafe {
-            let r = libc::ptrace(libc::PTRACE_SEIZE, tid, 0usize, 0usize);
-            assert_eq!(
-                r,
-                0,
-                "PTRACE_SEIZE {tid}: {}",
-                std::io::Error::last_os_error()
-            );
-            let r = libc::ptrace(libc::PTRACE_INTERRUPT, tid, 0usize, 0usize);
-            assert_eq!(
-                r,
-                0,
-                "PTRACE_INTERRUPT {tid}: {}",
-                std::io::Error::last_os_error()
-            );
-            let mut status = 0;
-            let w = libc::waitpid(tid, &mut status, libc::__WALL);
-            assert_eq!(w, tid, "waitpid {tid}: {}", std::io::Error::last_os_error());
+        let (release, released) = mpsc::channel::<()>();
+        let (stopped_tx, stopped) = mpsc::channel::<Result<(), String>>();
+        let tracer = std::thread::spawn(move || {
+            let tid = tid as libc::pid_t;
+            // SAFETY: ptrace with PTRACE_SEIZE/PTRACE_INTERRUPT/PTRACE_DETACH takes plain
+            // integers and zero for its unused arguments; waitpid writes one int through a
+            // valid pointer.
+            let r: Result<(), String> = unsafe {
+                if libc::ptrace(libc::PTRACE_SEIZE, tid, 0usize, 0usize) != 0 {
+                    Err(format!(
+                        "PTRACE_SEIZE {tid}: {}",
+                        std::io::Error::last_os_error()
+                    ))
+                } else if libc::ptrace(libc::PTRACE_INTERRUPT, tid, 0usize, 0usize) != 0 {
+                    Err(format!(
+                        "PTRACE_INTERRUPT {tid}: {}",
+                        std::io::Error::last_os_error()
+                    ))
+                } else {
+                    let mut status = 0;
+                    if libc::waitpid(tid, &mut status, libc::__WALL) == tid {
+                        Ok(())
+                    } else {
+                        Err(format!(
+                            "waitpid {tid}: {}",
+                            std::io::Error::last_os_error()
+                        ))
+                    }
+                }
+            };
+            let ok = r.is_ok();
+            let _ = stopped_tx.send(r);
+            if ok {
+                let _ = released.recv();
+                // SAFETY: as above; a failure is harmless: this thread's exit detaches it.
+                unsafe { libc::ptrace(libc::PTRACE_DETACH, tid, 0usize, 0usize) };
+            }
+        });
+        if let Err(e) = stopped.recv().unwrap() {
+            panic!("{e}");
         }
-        ThreadStop { tid }
+        ThreadStop {
+            release: Some(release),
+            tracer: Some(tracer),
+        }
     }
 }
 
 impl Drop for ThreadStop {
     fn drop(&mut self) {
-        // SAFETY: as above; PTRACE_DETACH of a thread we trace and hold stopped resumes it.
-        unsafe { libc::ptrace(libc::PTRACE_DETACH, self.tid, 0usize, 0usize) };
+        drop(self.release.take());
+        if let Some(t) = self.tracer.take() {
+            let _ = t.join();
+        }
     }
 }

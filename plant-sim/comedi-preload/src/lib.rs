@@ -124,10 +124,14 @@ fn open_emulated(path: &CStr) -> Option<c_int> {
     if !devices().iter().any(|d| d == p) {
         return None;
     }
-    // No card has ever run for this device: like a device node without a driver.
+    // No card has ever run for this device: like a device node without a driver. Any other
+    // failure (a card of another user: EACCES) is said as it is.
     let m = match CardMapping::open(p) {
         Ok(m) => m,
-        Err(_) => return Some(set_errno(libc::ENODEV)),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            return Some(set_errno(libc::ENODEV));
+        }
+        Err(e) => return Some(set_errno(e.raw_os_error().unwrap_or(libc::EIO))),
     };
     let fd = m.fd();
     let open = m.shm().next_open();

@@ -327,8 +327,14 @@ impl CardMapping {
     /// Host side: maps an existing card file. The descriptor is returned to callers that want
     /// to hand it out as the device's (so `fstat`, `flock` and `close` work on it).
     pub fn open(device: &str) -> io::Result<CardMapping> {
-        let fd = open_file(&shm_path(device), false)?;
-        let alive_fd = match open_file(&alive_path(device), false) {
+        CardMapping::open_paths(&shm_path(device), &alive_path(device))
+    }
+
+    /// Maps a card's registers and liveness files at these paths (a tool that reaches them
+    /// from outside their mount namespace, through `/proc/<pid>/root`).
+    pub fn open_paths(registers: &str, alive: &str) -> io::Result<CardMapping> {
+        let fd = open_file(registers, false)?;
+        let alive_fd = match open_file(alive, false) {
             Ok(a) => a,
             Err(e) => {
                 close_fd(fd);
