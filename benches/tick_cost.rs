@@ -112,9 +112,14 @@ fn ipc_publish(c: &mut Criterion) {
         clients: 128,
         recorders: 8,
     };
-    let (ports, _wake, _config) =
-        DaemonPorts::create(&name, cap, &microgrip_wire::domain::Domain::Default, None)
-            .expect("iceoryx2 ports");
+    let (ports, _wake, _config) = DaemonPorts::<microgripd::ipc::server::DefaultService>::create(
+        &name,
+        cap,
+        &microgrip_wire::domain::Domain::Default,
+        None,
+        std::sync::Arc::new(microgripd::stats::SharedStats::default()),
+    )
+    .expect("iceoryx2 ports");
     let mut st = State::default();
     c.bench_function("ipc_thread/publish_state", |b| {
         b.iter(|| {

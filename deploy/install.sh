@@ -2,23 +2,27 @@
 # Installs microgripd as a systemd service on a lab PC, in one command (as root):
 #   sudo deploy/install.sh [CONFIG]          # CONFIG: default config/rig.ron
 # It creates the service's system user and group, installs the binaries, the configuration
-# (readable by the group only), the unit rendered from that configuration, a tmpfiles rule
-# that creates the domain directory at boot, and the docs. Then: systemctl enable --now
-# microgripd, and add each operator to the group (usermod -aG microgrip NAME).
+# (readable by the group only), the unit rendered from that configuration, the mount unit of
+# the domain's own tmpfs (/run/microgrip: 2770, the service's user and group, bounded by
+# DOMAIN_SIZE_MIB and DOMAIN_INODES), and the docs; it enables the mount so the domain
+# exists from boot. Then: systemctl enable --now microgripd, and add each operator to the
+# group (usermod -aG microgrip NAME).
 # deploy/uninstall.sh reverses it. Every path and name can be overridden (tests do):
-#   PREFIX=/usr/local SYSCONFDIR=/etc UNITDIR=/etc/systemd/system TMPFILESDIR=/etc/tmpfiles.d
+#   PREFIX=/usr/local SYSCONFDIR=/etc UNITDIR=/etc/systemd/system
 #   SVC_USER=microgrip SVC_GROUP=microgrip BIN_DIR=target/release CPUS=<online CPUs>
+#   DOMAIN_SIZE_MIB=64 DOMAIN_INODES=16384
 set -euo pipefail
 cd "$(dirname "$0")/.."
 config_src=${1:-config/rig.ron}
 PREFIX=${PREFIX:-/usr/local}
 SYSCONFDIR=${SYSCONFDIR:-/etc}
 UNITDIR=${UNITDIR:-/etc/systemd/system}
-TMPFILESDIR=${TMPFILESDIR:-/etc/tmpfiles.d}
 SVC_USER=${SVC_USER:-microgrip}
 SVC_GROUP=${SVC_GROUP:-microgrip}
 BIN_DIR=${BIN_DIR:-target/release}
 CPUS=${CPUS:-$(cat /sys/devices/system/cpu/online)}
+DOMAIN_SIZE_MIB=${DOMAIN_SIZE_MIB:-64}
+DOMAIN_INODES=${DOMAIN_INODES:-16384}
 
 die() { echo "install: $*" >&2; exit 1; }
 [ "$(id -u)" = 0 ] || die "run as root (it creates a system user and installs a unit)"
@@ -49,19 +53,24 @@ install -d -m 755 "$UNITDIR"
 chmod 644 "$UNITDIR/microgripd.service.new"
 mv "$UNITDIR/microgripd.service.new" "$UNITDIR/microgripd.service"
 
-# The domain directory exists from boot, so clients never look for the gripper elsewhere.
-runtime_dir=$(sed -n 's/^RuntimeDirectory=//p' "$UNITDIR/microgripd.service")
-install -d -m 755 "$TMPFILESDIR"
-echo "d /run/$runtime_dir 2770 $SVC_USER $SVC_GROUP -" > "$TMPFILESDIR/microgrip.conf"
-chmod 644 "$TMPFILESDIR/microgrip.conf"
+# The domain: a tmpfs of its own, mounted from boot, so clients never look for the gripper
+# elsewhere and its members can fill nothing but it.
+mount_unit=$("$bin" unit --mount --config "$conf_dir/microgripd.ron" \
+    --uid "$(id -u "$SVC_USER")" --gid "$(getent group "$SVC_GROUP" | cut -d: -f3)" \
+    --size-mib "$DOMAIN_SIZE_MIB" --inodes "$DOMAIN_INODES")
+mount_name=$(printf '%s\n' "$mount_unit" | sed -n 's/^Where=//p' | sed 's|^/||; s|/|-|g').mount
+printf '%s\n' "$mount_unit" > "$UNITDIR/$mount_name.new"
+chmod 644 "$UNITDIR/$mount_name.new"
+mv "$UNITDIR/$mount_name.new" "$UNITDIR/$mount_name"
 
 install -d -m 755 "$PREFIX/share/doc/microgrip"
 install -m 644 docs/deployment.md README.md "$PREFIX/share/doc/microgrip/"
 
-echo "install: installed $bin, $conf_dir/microgripd.ron, $UNITDIR/microgripd.service"
+echo "install: installed $bin, $conf_dir/microgripd.ron, $UNITDIR/microgripd.service, $UNITDIR/$mount_name"
 if [ "$(cat /proc/1/comm 2>/dev/null)" = systemd ]; then
-    systemd-tmpfiles --create "$TMPFILESDIR/microgrip.conf"
     systemctl daemon-reload
+    # A changed size or owner takes effect at the next mount (a remount keeps what is there).
+    systemctl enable --now "$mount_name"
     echo "install: start it with: systemctl enable --now microgripd"
 else
     echo "install: systemd is not PID 1 here ($(cat /proc/1/comm 2>/dev/null)): the unit is installed but cannot be started on this machine"

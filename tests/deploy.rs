@@ -1,7 +1,8 @@
 //! The one-command install a lab admin runs (deploy/install.sh) and its reverse
 //! (deploy/uninstall.sh), into temporary directories with a user and group of their own: the
-//! user and group exist, every file has its owner and mode, the installed unit is the one
-//! rendered for the installed config and systemd accepts it; uninstall removes all of it.
+//! user and group exist, every file has its owner and mode, the installed unit and the domain's
+//! mount unit are the ones rendered for the installed config and systemd accepts them;
+//! uninstall removes all of it.
 
 mod common;
 
@@ -39,8 +40,6 @@ fn install_then_uninstall() {
         ("PREFIX", tmp.join("usr")),
         ("SYSCONFDIR", tmp.join("etc")),
         ("UNITDIR", tmp.join("units")),
-        ("TMPFILESDIR", tmp.join("tmpfiles")),
-        ("RUNDIR", tmp.join("run")),
     ];
     let bin_dir = common::bin("microgripd").parent().unwrap().to_path_buf();
     let script = |name: &str| {
@@ -101,16 +100,31 @@ fn install_then_uninstall() {
         bin.display(),
         conf.display()
     )));
-    let tmpfiles = std::fs::read_to_string(p("TMPFILESDIR", "microgrip.conf")).unwrap();
-    assert_eq!(
-        tmpfiles,
-        format!("d /run/microgrip 2770 {user} {group} -\n")
+    // The domain's own tmpfs: the service's, the group's, bounded; the service needs it.
+    let mount_path = p("UNITDIR", "run-microgrip.mount");
+    assert_eq!(mode_owner(&mount_path).0, 0o644);
+    let mount = std::fs::read_to_string(&mount_path).unwrap();
+    assert!(
+        mount.contains("Where=/run/microgrip\n") && mount.contains("Type=tmpfs\n"),
+        "{mount}"
     );
+    assert!(
+        mount.contains(&format!(
+            "Options=mode=2770,uid={uid},gid={gid},size=64m,nr_inodes=16384,nosuid,nodev,noexec\n"
+        )),
+        "{mount}"
+    );
+    assert!(
+        unit.contains("RequiresMountsFor=/run/microgrip\n"),
+        "{unit}"
+    );
+    assert!(unit.contains("ReadWritePaths=/run/microgrip\n"), "{unit}");
     assert!(p("PREFIX", "share/doc/microgrip/deployment.md").exists());
     // systemd accepts the installed unit as it stands (its user exists now).
     let out = Command::new("systemd-analyze")
         .args(["verify", "--man=no"])
         .arg(&unit_path)
+        .arg(&mount_path)
         .output()
         .unwrap();
     let verify = format!(
@@ -155,7 +169,7 @@ fn install_then_uninstall() {
         bin.clone(),
         p("PREFIX", "bin/gripctl"),
         unit_path,
-        p("TMPFILESDIR", "microgrip.conf"),
+        mount_path,
         p("SYSCONFDIR", "microgrip"),
         p("PREFIX", "share/doc/microgrip"),
     ] {

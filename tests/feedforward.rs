@@ -66,8 +66,12 @@ fn step(d: &Daemon, mode: Mode, shaping: Shaping, before_um: Option<f64>) -> Ste
         g.wait_settled(0.02, Duration::from_secs(5)).unwrap();
     }
     g.set_opening_um(100.0).unwrap();
-    g.wait_settled(0.02, Duration::from_secs(5)).unwrap();
-    std::thread::sleep(Duration::from_millis(30));
+    let settled = g.wait_settled(0.02, Duration::from_secs(5)).unwrap();
+    // 30 ms at rest in the loop's own time, however late its ticks run on a loaded machine
+    // (a wall-clock pause left a fresh daemon's start-up transient to the load).
+    while g.state().unwrap().sample.tick < settled.sample.tick + 600 {
+        std::thread::sleep(Duration::from_millis(5));
+    }
     let sub = g.telemetry().unwrap();
     std::thread::sleep(Duration::from_millis(10));
     let ack = g.move_opening_shaped_um(95.0, 0.0, shaping).unwrap();

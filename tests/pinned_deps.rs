@@ -5,6 +5,7 @@
 mod common;
 
 use std::os::unix::fs::{MetadataExt, PermissionsExt};
+use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 /// (name, version, source) of every package in Cargo.lock.
@@ -61,11 +62,11 @@ fn every_iceoryx2_crate_is_locked_at_the_patched_version_and_the_patch_is_used()
 
 #[test]
 fn the_daemons_resources_have_the_patched_modes() {
-    // A domain of this user's own (no root needed): the daemon's files there and its
-    // shared memory get owner+group modes, never owner-only (the unpatched iceoryx2) or
-    // anything for others.
+    // A domain of this user's own (no root needed) on a tmpfs (/dev/shm's, in a directory of
+    // its own): the daemon's files there get owner+group modes, never owner-only (the
+    // unpatched iceoryx2) or anything for others, and none is left in /dev/shm itself.
     let name = common::unique_name("patched");
-    let dir = std::env::temp_dir().join(format!("mg-domain-{name}"));
+    let dir = PathBuf::from(format!("/dev/shm/mg-domain-{name}"));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir(&dir).unwrap();
     std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o2770)).unwrap();
@@ -106,11 +107,17 @@ fn the_daemons_resources_have_the_patched_modes() {
             files.push(e.path());
         }
     }
-    for e in std::fs::read_dir("/dev/shm").unwrap().flatten() {
-        if e.file_name().to_string_lossy().starts_with(&prefix) {
-            files.push(e.path());
-        }
-    }
+    let in_dev_shm: Vec<_> = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
+        .map(|e| e.path())
+        .collect();
+    assert!(
+        in_dev_shm.is_empty(),
+        "the domain's resources belong under {}, not in /dev/shm: {in_dev_shm:?}",
+        dir.display()
+    );
     let modes: Vec<(String, u32)> = files
         .iter()
         .map(|f| {

@@ -182,6 +182,31 @@ fn the_installed_unit_under_a_real_systemd() {
     c.ok(&["useradd", "-M", "-N", "-G", "microgrip", "member"]);
     c.ok(&["useradd", "-M", "-N", "outsider"]);
     t.mark("installed by deploy/install.sh; a member and an outsider created");
+    // The domain is a tmpfs of its own from the install on (enabled, so from boot), the
+    // service's and the group's, bounded.
+    assert_eq!(c.property("run-microgrip.mount", "ActiveState"), "active");
+    assert_eq!(
+        c.property("run-microgrip.mount", "UnitFileState"),
+        "enabled"
+    );
+    let mnt = c.ok(&["findmnt", "-n", "-o", "FSTYPE,OPTIONS", "/run/microgrip"]);
+    let ids = |what: &str| c.ok(&["id", what, "microgrip"]);
+    for part in [
+        "tmpfs ".to_string(),
+        "nosuid".into(),
+        "nodev".into(),
+        "noexec".into(),
+        "size=65536k".into(),
+        "nr_inodes=16384".into(),
+        "mode=2770".into(),
+        format!("uid={}", ids("-u")),
+        format!("gid={}", ids("-g")),
+    ] {
+        assert!(
+            mnt.contains(&part),
+            "{part} not in the domain's mount: {mnt}"
+        );
+    }
 
     // READY=1 only after the set-up: `systemctl start` of a Type=notify unit returns then, and
     // a member reaches the gripper at once.
@@ -231,6 +256,14 @@ fn the_installed_unit_under_a_real_systemd() {
     );
     let user = c.ok(&["ps", "-o", "user=", "-p", &main_pid.to_string()]);
     assert_eq!(user, "microgrip");
+    // Its shared memory lives in the domain, none in /dev/shm.
+    let files = c.ok(&["find", "/run/microgrip", "-type", "f"]);
+    assert!(files.lines().count() > 5, "{files}");
+    let shm = c.ok(&["ls", "-a", "/dev/shm"]);
+    assert!(
+        !shm.contains("iox2"),
+        "iceoryx2 resources in /dev/shm: {shm}"
+    );
     t.mark("real time: sched-fifo and mlockall active as user microgrip");
 
     // systemctl status shows the daemon's STATUS= line.

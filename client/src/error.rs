@@ -32,6 +32,9 @@ pub enum ConnectError {
     /// The gripper's domain cannot be trusted or used.
     #[error("{0}")]
     Domain(String),
+    /// The domain's file system has no room for this client's shared memory.
+    #[error("{0}")]
+    DomainFull(String),
     #[error(transparent)]
     Ipc(#[from] IpcError),
 }
@@ -67,6 +70,9 @@ pub enum ClientError {
     /// The gripper's domain cannot be trusted or used.
     #[error("{0}")]
     Domain(String),
+    /// The domain's file system has no room for this client's shared memory.
+    #[error("{0}")]
+    DomainFull(String),
     #[error(transparent)]
     Ipc(#[from] IpcError),
 }
@@ -82,6 +88,7 @@ impl From<ConnectError> for ClientError {
             ConnectError::Full { gripper, what } => ClientError::Full { gripper, what },
             ConnectError::NotPermitted(m) => ClientError::NotPermitted(m),
             ConnectError::Domain(m) => ClientError::Domain(m),
+            ConnectError::DomainFull(m) => ClientError::DomainFull(m),
             ConnectError::Ipc(e) => ClientError::Ipc(e),
         }
     }

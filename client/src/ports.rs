@@ -11,10 +11,12 @@ use iceoryx2::port::notifier::NotifierCreateError;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::subscriber::SubscriberCreateError;
 use iceoryx2::prelude::*;
+use iceoryx2::service::Service as IoxService;
 use iceoryx2::service::builder::event::EventOpenError;
 use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
 use iceoryx2::service::builder::request_response::RequestResponseOpenError;
 use iceoryx2::service::port_factory::client::ClientCreateError;
+use microgrip_wire::domain_service::DomainService;
 use microgrip_wire::services::{STOP_EVENT_ID, Service, service_path};
 use microgrip_wire::{Command, Reply, State, TelemetryBatch, WIRE_VERSION, WIRE_VERSION_KEY};
 
@@ -34,18 +36,44 @@ fn name(gripper: &str, s: Service) -> Result<ServiceName, IpcError> {
     ServiceName::new(&service_path(gripper, s)).map_err(ipc("service name"))
 }
 
-type CmdClient = Client<ipc::Service, Command, (), Reply, ()>;
-pub type PendingReply = PendingResponse<ipc::Service, Command, (), Reply, ()>;
+type CmdClient<S> = Client<S, Command, (), Reply, ()>;
 
-/// The client's ports.
-pub struct ClientPorts {
-    node: Node<ipc::Service>,
+/// The client's ports, on one iceoryx2 service type: `ipc::Service` in the default domain,
+/// `DomainService` in a deployed one (microgrip_wire::domain_service).
+struct Ports<S: IoxService> {
+    node: Node<S>,
     gripper: String,
-    state: Subscriber<ipc::Service, State, ()>,
-    listener: Listener<ipc::Service>,
-    command: CmdClient,
+    state: Subscriber<S, State, ()>,
+    listener: Listener<S>,
+    command: CmdClient<S>,
     /// Wakes the daemon's IPC thread after each request.
-    command_notifier: iceoryx2::port::notifier::Notifier<ipc::Service>,
+    command_notifier: iceoryx2::port::notifier::Notifier<S>,
+}
+
+/// The client's ports, whichever the domain's service type.
+pub struct ClientPorts(AnyPorts);
+
+enum AnyPorts {
+    Posix(Ports<ipc::Service>),
+    Domain(Ports<DomainService>),
+}
+
+/// A request in flight.
+pub struct PendingReply(AnyPending);
+
+enum AnyPending {
+    Posix(PendingResponse<ipc::Service, Command, (), Reply, ()>),
+    Domain(PendingResponse<DomainService, Command, (), Reply, ()>),
+}
+
+/// Runs `$e` with `$p` bound to the ports of either service type.
+macro_rules! each {
+    ($self:expr, $p:ident => $e:expr) => {
+        match &$self.0 {
+            AnyPorts::Posix($p) => $e,
+            AnyPorts::Domain($p) => $e,
+        }
+    };
 }
 
 /// The wire version a service advertises (None: it advertises none, an older daemon).
@@ -56,19 +84,21 @@ fn advertised_version(attrs: &iceoryx2::service::attribute::AttributeSet) -> Opt
         .and_then(|a| a.value().to_string().parse().ok())
 }
 
-/// The iceoryx2 configuration of `gripper`'s domain (docs/deployment.md).
-fn domain_config(gripper: &str) -> Result<iceoryx2::config::Config, ConnectError> {
+/// `gripper`'s domain (docs/deployment.md) and its iceoryx2 configuration.
+fn domain_config(
+    gripper: &str,
+) -> Result<(microgrip_wire::domain::Domain, iceoryx2::config::Config), ConnectError> {
     use microgrip_wire::domain::{Domain, DomainError};
-    Domain::for_client()
-        .client_config(gripper)
-        .map_err(|e| match e {
-            DomainError::NotServed { .. } => ConnectError::DaemonNotRunning(gripper.to_string()),
-            DomainError::NotPermitted { .. } => ConnectError::NotPermitted(e.to_string()),
-            other => ConnectError::Domain(other.to_string()),
-        })
+    let domain = Domain::for_client();
+    let config = domain.client_config(gripper).map_err(|e| match e {
+        DomainError::NotServed { .. } => ConnectError::DaemonNotRunning(gripper.to_string()),
+        DomainError::NotPermitted { .. } => ConnectError::NotPermitted(e.to_string()),
+        other => ConnectError::Domain(other.to_string()),
+    })?;
+    Ok((domain, config))
 }
 
-fn node_for_client(config: &iceoryx2::config::Config) -> Result<Node<ipc::Service>, IpcError> {
+fn node_for_client<S: IoxService>(config: &iceoryx2::config::Config) -> Result<Node<S>, IpcError> {
     // Quiet by default (the "no config file" warning); IOX2_LOG_LEVEL overrides.
     set_log_level_from_env_or(LogLevel::Error);
     static N: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
@@ -81,20 +111,71 @@ fn node_for_client(config: &iceoryx2::config::Config) -> Result<Node<ipc::Servic
         .name(&node_name)
         .config(config)
         .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
+        .create::<S>()
         .map_err(ipc("create node"))
 }
 
 impl ClientPorts {
     /// The gripper these ports reach.
     pub fn gripper(&self) -> &str {
-        &self.gripper
+        each!(self, p => &p.gripper)
     }
 
     pub fn connect(gripper: &str) -> Result<Self, ConnectError> {
         microgrip_wire::services::check_gripper_name(gripper).map_err(ConnectError::BadName)?;
-        let config = domain_config(gripper)?;
-        let node = node_for_client(&config)?;
+        let (domain, config) = domain_config(gripper)?;
+        match &domain {
+            microgrip_wire::domain::Domain::Default => Ok(ClientPorts(AnyPorts::Posix(
+                Ports::connect(gripper, &config)?,
+            ))),
+            microgrip_wire::domain::Domain::Dir(dir) => {
+                match Ports::connect(gripper, &config) {
+                    Ok(p) => Ok(ClientPorts(AnyPorts::Domain(p))),
+                    // A full tmpfs is why this client's segments could not be made: say so.
+                    Err(ConnectError::Ipc(e)) => Err(microgrip_wire::domain::full_message(dir)
+                        .map_or(ConnectError::Ipc(e), ConnectError::DomainFull)),
+                    Err(e) => Err(e),
+                }
+            }
+        }
+    }
+
+    /// The newest state received so far, draining the buffer.
+    pub fn latest_state(&self) -> Result<Option<State>, IpcError> {
+        each!(self, p => p.latest_state())
+    }
+
+    /// Blocks (no spinning) until the daemon signals new state or `timeout` passes.
+    pub fn wait_for_state_event(&self, timeout: Duration) -> Result<(), IpcError> {
+        each!(self, p => p.wait_for_state_event(timeout))
+    }
+
+    /// Sends a request and wakes the daemon's IPC thread for it.
+    pub fn send(&self, c: Command) -> Result<PendingReply, IpcError> {
+        Ok(PendingReply(match &self.0 {
+            AnyPorts::Posix(p) => AnyPending::Posix(p.send(c)?),
+            AnyPorts::Domain(p) => AnyPending::Domain(p.send(c)?),
+        }))
+    }
+
+    pub fn receive_reply(pending: &PendingReply) -> Result<Option<Reply>, IpcError> {
+        Ok(match &pending.0 {
+            AnyPending::Posix(r) => r.receive().map_err(ipc("receive reply"))?.map(|r| *r),
+            AnyPending::Domain(r) => r.receive().map_err(ipc("receive reply"))?.map(|r| *r),
+        })
+    }
+
+    pub fn telemetry(&self) -> Result<TelemetrySubscriber, ConnectError> {
+        Ok(TelemetrySubscriber(match &self.0 {
+            AnyPorts::Posix(p) => AnySubscriber::Posix(p.telemetry()?),
+            AnyPorts::Domain(p) => AnySubscriber::Domain(p.telemetry()?),
+        }))
+    }
+}
+
+impl<S: IoxService> Ports<S> {
+    fn connect(gripper: &str, config: &iceoryx2::config::Config) -> Result<Self, ConnectError> {
+        let node = node_for_client::<S>(config)?;
         let not_running = || ConnectError::DaemonNotRunning(gripper.to_string());
         let full = |what| ConnectError::Full {
             gripper: gripper.to_string(),
@@ -173,7 +254,7 @@ impl ClientPorts {
             }
             other => ipc("command notifier")(other).into(),
         })?;
-        Ok(ClientPorts {
+        Ok(Ports {
             node,
             gripper: gripper.to_string(),
             state,
@@ -183,8 +264,7 @@ impl ClientPorts {
         })
     }
 
-    /// The newest state received so far, draining the buffer.
-    pub fn latest_state(&self) -> Result<Option<State>, IpcError> {
+    fn latest_state(&self) -> Result<Option<State>, IpcError> {
         let mut last = None;
         while let Some(s) = self.state.receive().map_err(ipc("receive state"))? {
             last = Some(*s);
@@ -192,16 +272,14 @@ impl ClientPorts {
         Ok(last)
     }
 
-    /// Blocks (no spinning) until the daemon signals new state or `timeout` passes.
-    pub fn wait_for_state_event(&self, timeout: Duration) -> Result<(), IpcError> {
+    fn wait_for_state_event(&self, timeout: Duration) -> Result<(), IpcError> {
         self.listener
             .timed_wait(|_| {}, timeout)
             .map_err(ipc("wait for state"))?;
         Ok(())
     }
 
-    /// Sends a request and wakes the daemon's IPC thread for it.
-    pub fn send(&self, c: Command) -> Result<PendingReply, IpcError> {
+    fn send(&self, c: Command) -> Result<PendingResponse<S, Command, (), Reply, ()>, IpcError> {
         let pending = self.command.send_copy(c).map_err(ipc("send command"))?;
         self.command_notifier
             .notify()
@@ -209,11 +287,7 @@ impl ClientPorts {
         Ok(pending)
     }
 
-    pub fn receive_reply(pending: &PendingReply) -> Result<Option<Reply>, IpcError> {
-        Ok(pending.receive().map_err(ipc("receive reply"))?.map(|r| *r))
-    }
-
-    pub fn telemetry(&self) -> Result<TelemetrySubscriber, ConnectError> {
+    fn telemetry(&self) -> Result<Subscriber<S, TelemetryBatch, ()>, ConnectError> {
         let full = |what| ConnectError::Full {
             gripper: self.gripper.clone(),
             what,
@@ -239,22 +313,25 @@ impl ClientPorts {
                 }
                 other => ipc("telemetry subscriber")(other).into(),
             })?;
-        Ok(TelemetrySubscriber { sub })
+        Ok(sub)
     }
 }
 
 /// Full-rate telemetry, in batches.
-pub struct TelemetrySubscriber {
-    sub: Subscriber<ipc::Service, TelemetryBatch, ()>,
+pub struct TelemetrySubscriber(AnySubscriber);
+
+enum AnySubscriber {
+    Posix(Subscriber<ipc::Service, TelemetryBatch, ()>),
+    Domain(Subscriber<DomainService, TelemetryBatch, ()>),
 }
 
 impl TelemetrySubscriber {
     pub fn receive(&self) -> Result<Option<TelemetryBatch>, IpcError> {
-        Ok(self
-            .sub
-            .receive()
-            .map_err(ipc("receive telemetry"))?
-            .map(|s| *s))
+        let r = ipc("receive telemetry");
+        Ok(match &self.0 {
+            AnySubscriber::Posix(s) => s.receive().map_err(r)?.map(|s| *s),
+            AnySubscriber::Domain(s) => s.receive().map_err(r)?.map(|s| *s),
+        })
     }
 }
 
@@ -264,8 +341,18 @@ impl TelemetrySubscriber {
 /// ramp then runs as for a `Stop` command (a stop while stopping keeps the running ramp).
 pub fn notify_stop(gripper: &str) -> Result<(), ConnectError> {
     microgrip_wire::services::check_gripper_name(gripper).map_err(ConnectError::BadName)?;
-    let config = domain_config(gripper)?;
-    let node = node_for_client(&config)?;
+    let (domain, config) = domain_config(gripper)?;
+    match domain {
+        microgrip_wire::domain::Domain::Default => notify_stop_on::<ipc::Service>(gripper, &config),
+        microgrip_wire::domain::Domain::Dir(_) => notify_stop_on::<DomainService>(gripper, &config),
+    }
+}
+
+fn notify_stop_on<S: IoxService>(
+    gripper: &str,
+    config: &iceoryx2::config::Config,
+) -> Result<(), ConnectError> {
+    let node = node_for_client::<S>(config)?;
     let full = |what| ConnectError::Full {
         gripper: gripper.to_string(),
         what,

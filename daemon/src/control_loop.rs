@@ -122,6 +122,7 @@ pub fn run<B: Backend>(
     let mut pacer = Pacer::new(p.period_ns, p.spin_ns);
     let (mut missed, mut consecutive) = (0u64, 0u32);
     let catch_up = tick.backend().clock() == BackendClock::Real;
+    crate::fault_signals::mark_control_thread();
     let mut stopping = false;
     let mut n = 0u64;
     loop {

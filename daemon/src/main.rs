@@ -25,6 +25,8 @@ use std::sync::atomic::Ordering;
 use std::time::Duration;
 
 const EX_CONFIG: u8 = 78;
+/// EX_USAGE (sysexits.h): the command line is incomplete.
+const EX_USAGE: u8 = 64;
 /// How long the exit waits for the IPC threads to publish the last samples and end.
 const IPC_EXIT_BOUND: Duration = Duration::from_secs(2);
 
@@ -81,6 +83,23 @@ struct UnitArgs {
     /// The CPUs the service may use (CPUAffinity=; default: this machine's online CPUs).
     #[arg(long, value_name = "LIST")]
     cpus: Option<String>,
+    /// Print the mount unit of the domain's own tmpfs instead (needs --uid and --gid).
+    #[arg(long)]
+    mount: bool,
+    /// The service user's numeric id (the domain tmpfs's owner).
+    #[arg(long, requires = "mount")]
+    uid: Option<u32>,
+    /// The service group's numeric id (the domain tmpfs's group).
+    #[arg(long, requires = "mount")]
+    gid: Option<u32>,
+    /// The domain tmpfs's size bound, MiB.
+    #[arg(long, requires = "mount", default_value_t = microgripd::unit::DEFAULT_DOMAIN_SIZE_MIB,
+          value_parser = clap::value_parser!(u32).range(4..=4096))]
+    size_mib: u32,
+    /// The domain tmpfs's bound on files.
+    #[arg(long, requires = "mount", default_value_t = microgripd::unit::DEFAULT_DOMAIN_INODES,
+          value_parser = clap::value_parser!(u32).range(256..=1_048_576))]
+    inodes: u32,
 }
 
 #[derive(Args, Clone)]
@@ -280,6 +299,28 @@ fn unit(a: &UnitArgs) -> ExitCode {
         Ok(s) => s,
         Err(e) => return config_failure(&e),
     };
+    if a.mount {
+        let (Some(uid), Some(gid)) = (a.uid, a.gid) else {
+            eprintln!("microgripd: unit --mount: give the service's --uid and --gid (numbers)");
+            return ExitCode::from(EX_USAGE);
+        };
+        let m = microgripd::unit::MountParams {
+            uid,
+            gid,
+            size_mib: a.size_mib,
+            inodes: a.inodes,
+        };
+        return match microgripd::unit::render_mount(&spec, &m) {
+            Ok(text) => {
+                print!("{text}");
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("microgripd: unit: {e}");
+                ExitCode::from(EX_CONFIG)
+            }
+        };
+    }
     let cpus = a.cpus.clone().unwrap_or_else(|| {
         std::fs::read_to_string("/sys/devices/system/cpu/online")
             .map(|s| s.trim().to_string())
@@ -329,6 +370,10 @@ fn run_daemon(args: RunArgs) -> ExitCode {
     );
     if let Err(e) = install_signal_handlers() {
         eprintln!("microgripd: cannot install the SIGTERM/SIGINT handlers: {e}");
+        return ExitCode::FAILURE;
+    }
+    if let Err(e) = microgripd::fault_signals::install(&LIFE) {
+        eprintln!("microgripd: cannot install the SIGBUS/SIGSEGV handler: {e}");
         return ExitCode::FAILURE;
     }
 

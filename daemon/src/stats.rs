@@ -31,6 +31,13 @@ pub struct SharedStats {
     /// Cycles of the IPC thread (it cycles at least every `ipc::EVENT_INTERVAL`): the
     /// watchdog's evidence that it works.
     pub ipc_cycles: AtomicU64,
+    /// Connections to clients the IPC thread could not make at once and dropped (iceoryx2's
+    /// degradation handler; `State::connections_dropped`).
+    pub connections_dropped: AtomicU64,
+    /// Dead clients whose ports and files the IPC thread removed, and the looks that failed
+    /// to remove some.
+    pub clients_reclaimed: AtomicU64,
+    pub reclaim_failures: AtomicU64,
     /// Stop notifications received by the stop thread; the control thread stops when it
     /// sees the count move (the stop does not go through the IPC thread).
     pub stop_notifications: AtomicU64,

@@ -1,8 +1,9 @@
 //! The systemd unit of a deployed gripper, rendered from its configuration so that the two
 //! cannot disagree: the CPU the control thread pins must be in `CPUAffinity=`, its SCHED_FIFO
 //! priority within `LimitRTPRIO=`, the Comedi device the only one `DeviceAllow=` admits, and
-//! the domain directory the one the unit creates. `config/microgripd.service` is this output
-//! for `config/rig.ron` (daemon/tests/systemd_unit.rs checks it and every setting).
+//! the domain directory the one its mount unit mounts. `config/microgripd.service` and
+//! `config/run-microgrip.mount` are this output for `config/rig.ron`
+//! (daemon/tests/systemd_unit.rs checks them and every setting).
 
 use microgrip_config::{BackendSpec, Spec};
 use microgrip_wire::domain::Domain;
@@ -23,6 +24,25 @@ pub struct UnitParams {
     pub cpus: String,
 }
 
+/// The domain's own tmpfs: what `microgripd unit --mount` renders.
+#[derive(Clone, Debug)]
+pub struct MountParams {
+    /// The service user's and group's numeric ids (tmpfs takes no names).
+    pub uid: u32,
+    pub gid: u32,
+    /// `size=`: the most the group's members can fill (MiB).
+    pub size_mib: u32,
+    /// `nr_inodes=`: the most files they can make.
+    pub inodes: u32,
+}
+
+/// The deployed domain's default size: a daemon with the shipped capacities (128 clients, a
+/// 256-batch telemetry ring) uses 24 MiB, each client about 90 KiB (docs/deployment.md,
+/// measured), so 128 clients fit with room for a restart's overlap.
+pub const DEFAULT_DOMAIN_SIZE_MIB: u32 = 64;
+/// The deployed domain's default file count: a daemon makes 40, each client about 17.
+pub const DEFAULT_DOMAIN_INODES: u32 = 16384;
+
 /// Why no unit can be written for a configuration.
 #[derive(Debug, thiserror::Error)]
 pub enum UnitError {
@@ -31,7 +51,7 @@ pub enum UnitError {
     #[error("CPU list {0:?} is not of the form 0-3,5")]
     BadCpuList(String),
     #[error(
-        "ipc.domain must be Dir(\"/run/<name>\") for a deployed gripper (the unit creates it as RuntimeDirectory): {0}"
+        "ipc.domain must be Dir(\"/run/<name>\") for a deployed gripper (a tmpfs of its own is mounted there; <name> of letters, digits and _): {0}"
     )]
     Domain(String),
     #[error("{what} {value:?} contains characters a unit file cannot carry")]
@@ -73,6 +93,65 @@ fn plain(what: &'static str, v: &str) -> Result<(), UnitError> {
     }
 }
 
+/// The deployed domain directory, `/run/<name>`, `<name>` plain enough that its mount unit's
+/// name is `run-<name>.mount` with nothing to escape.
+pub fn deployed_domain(spec: &Spec) -> Result<String, UnitError> {
+    match &spec.ipc.domain {
+        Domain::Dir(d) => d
+            .strip_prefix("/run/")
+            .ok()
+            .map(|r| r.display().to_string())
+            .filter(|r| !r.is_empty() && r.chars().all(|c| c.is_ascii_alphanumeric() || c == '_'))
+            .map(|r| format!("/run/{r}"))
+            .ok_or_else(|| UnitError::Domain(d.display().to_string())),
+        Domain::Default => Err(UnitError::Domain("Default".into())),
+    }
+}
+
+/// The name of the mount unit of the domain directory `dir` (`/run/microgrip` →
+/// `run-microgrip.mount`, as systemd names it).
+pub fn mount_unit_name(dir: &str) -> String {
+    format!("{}.mount", dir.trim_start_matches('/').replace('/', "-"))
+}
+
+/// The mount unit of the deployed domain: a tmpfs of its own, the group's only, bounded in
+/// size and files, so that members can fill no storage but the domain's and nobody else can
+/// list, create or read anything in it (docs/deployment.md).
+pub fn render_mount(spec: &Spec, m: &MountParams) -> Result<String, UnitError> {
+    let dir = deployed_domain(spec)?;
+    let mut u = String::new();
+    let mut line = |s: &str| {
+        u.push_str(s);
+        u.push('\n');
+    };
+    line("# The domain of the microgripd gripper: its shared memory, the service group's only.");
+    line(&format!(
+        "# Rendered by `microgripd unit --mount --config {}` (deploy/install.sh).",
+        spec.origin
+    ));
+    line("[Unit]");
+    line("Description=microgrip domain (the gripper's shared memory, the group's only)");
+    line("Documentation=file:///usr/local/share/doc/microgrip/deployment.md");
+    line("");
+    line("[Mount]");
+    line("What=tmpfs");
+    line(&format!("Where={dir}"));
+    line("Type=tmpfs");
+    line(
+        "# 2770: the service user and its group only; set-group-ID, so every file is the group's.",
+    );
+    line("# size= and nr_inodes=: a member can fill this and nothing else (the daemon and its");
+    line("# clients report a full domain instead of dying).");
+    line(&format!(
+        "Options=mode=2770,uid={},gid={},size={}m,nr_inodes={},nosuid,nodev,noexec",
+        m.uid, m.gid, m.size_mib, m.inodes
+    ));
+    line("");
+    line("[Install]");
+    line("WantedBy=multi-user.target");
+    Ok(u)
+}
+
 /// The unit text.
 pub fn render(spec: &Spec, p: &UnitParams) -> Result<String, UnitError> {
     plain("binary path", &p.bin)?;
@@ -86,15 +165,7 @@ pub fn render(spec: &Spec, p: &UnitParams) -> Result<String, UnitError> {
             cpus: p.cpus.clone(),
         });
     }
-    let runtime_dir = match &spec.ipc.domain {
-        Domain::Dir(d) => d
-            .strip_prefix("/run/")
-            .ok()
-            .map(|r| r.display().to_string())
-            .filter(|r| !r.is_empty() && !r.contains('/'))
-            .ok_or_else(|| UnitError::Domain(d.display().to_string()))?,
-        Domain::Default => return Err(UnitError::Domain("Default".into())),
-    };
+    let domain_dir = deployed_domain(spec)?;
     let device = match &spec.backend {
         BackendSpec::Comedi(c) => {
             plain("device", &c.device)?;
@@ -122,6 +193,12 @@ pub fn render(spec: &Spec, p: &UnitParams) -> Result<String, UnitError> {
     line("Description=microgrip real-time control daemon (piezo microgripper, 20 kHz)");
     line("Documentation=file:///usr/local/share/doc/microgrip/deployment.md");
     line("After=local-fs.target");
+    line(&format!(
+        "# The domain's own tmpfs ({}): mounted before the daemon starts and",
+        mount_unit_name(&domain_dir)
+    ));
+    line("# kept across its restarts, so clients never look for the gripper elsewhere.");
+    line(&format!("RequiresMountsFor={domain_dir}"));
     line("");
     line("[Service]");
     line("# READY=1 once the real-time set-up, the backend and the services are up.");
@@ -171,16 +248,9 @@ pub fn render(spec: &Spec, p: &UnitParams) -> Result<String, UnitError> {
     line("ProtectKernelModules=yes");
     line("ProtectControlGroups=yes");
     line("LockPersonality=yes");
-    line(
-        "# The domain: only the group reaches it (docs/deployment.md; the daemon makes set-group-ID",
-    );
-    line("# directories there, so no RestrictSUIDSGID=). Kept across restarts, so");
-    line("# clients never fall back to another domain while the daemon restarts.");
-    line(&format!("RuntimeDirectory={runtime_dir}"));
-    line("RuntimeDirectoryMode=2770");
-    line("RuntimeDirectoryPreserve=yes");
-    line("# iceoryx2's shared memory.");
-    line("ReadWritePaths=/dev/shm");
+    line("# The domain (docs/deployment.md): the only place it writes. The daemon makes");
+    line("# set-group-ID directories there, so no RestrictSUIDSGID=.");
+    line(&format!("ReadWritePaths={domain_dir}"));
     line("UMask=0007");
     line("");
     line("[Install]");

@@ -1,7 +1,7 @@
-//! The shipped unit (`config/microgripd.service`) is exactly what `microgripd unit` renders for
-//! `config/rig.ron`, carries every setting the deployment relies on (a unit missing any of
-//! them fails here), agrees with its config, and is valid for systemd (`systemd-analyze
-//! verify`).
+//! The shipped units (`config/microgripd.service`, `config/run-microgrip.mount`) are exactly
+//! what `microgripd unit` renders for `config/rig.ron`, carry every setting the deployment
+//! relies on (a unit missing any of them fails here), agree with their config, and are valid
+//! for systemd (`systemd-analyze verify`).
 
 use std::process::Command;
 
@@ -49,16 +49,35 @@ const REQUIRED: &[(&str, &str, &str)] = &[
     ("PrivateDevices", "yes", "hardening"),
     ("DeviceAllow", "", "the configured Comedi device"),
     ("BindPaths", "", "the device in the private /dev"),
-    ("RuntimeDirectory", "microgrip", "the domain directory"),
-    ("RuntimeDirectoryMode", "2770", "the group only"),
     (
-        "RuntimeDirectoryPreserve",
-        "yes",
-        "no fall-back domain during a restart",
+        "RequiresMountsFor",
+        "/run/microgrip",
+        "the domain's own tmpfs, mounted first",
     ),
-    ("ReadWritePaths", "/dev/shm", "iceoryx2's shared memory"),
+    (
+        "ReadWritePaths",
+        "/run/microgrip",
+        "the domain, the only place it writes",
+    ),
     ("UMask", "0007", "nothing for others"),
 ];
+
+/// The domain's mount unit's settings, as REQUIRED.
+const REQUIRED_MOUNT: &[(&str, &str, &str)] = &[
+    ("What", "tmpfs", "memory, never a disk"),
+    ("Type", "tmpfs", "memory, never a disk"),
+    ("Where", "/run/microgrip", "the config's domain"),
+    (
+        "Options",
+        "mode=2770,uid=990,gid=990,size=64m,nr_inodes=16384,nosuid,nodev,noexec",
+        "the group only, bounded in bytes and files",
+    ),
+    ("WantedBy", "multi-user.target", "there from boot"),
+];
+
+fn shipped_mount() -> String {
+    std::fs::read_to_string(format!("{ROOT}/config/run-microgrip.mount")).unwrap()
+}
 
 fn value<'a>(unit: &'a str, key: &str) -> Option<&'a str> {
     unit.lines()
@@ -66,9 +85,9 @@ fn value<'a>(unit: &'a str, key: &str) -> Option<&'a str> {
         .find_map(|l| l.strip_prefix(key)?.strip_prefix('='))
 }
 
-/// The settings of REQUIRED that `unit` lacks or gets wrong.
-fn missing(unit: &str) -> Vec<String> {
-    REQUIRED
+/// The settings of `required` that `unit` lacks or gets wrong.
+fn missing_of(required: &[(&str, &str, &str)], unit: &str) -> Vec<String> {
+    required
         .iter()
         .filter(|(k, v, _)| match value(unit, k) {
             None => true,
@@ -98,19 +117,90 @@ fn the_shipped_unit_is_the_rendered_one() {
 }
 
 #[test]
-fn every_setting_is_there_and_a_unit_without_one_fails() {
-    let unit = shipped();
-    assert_eq!(missing(&unit), Vec::<String>::new());
-    for (k, _, _) in REQUIRED {
-        let without: String = unit
-            .lines()
-            .filter(|l| !l.starts_with(&format!("{k}=")))
-            .map(|l| format!("{l}\n"))
-            .collect();
-        assert!(
-            missing(&without).iter().any(|m| m.starts_with(k)),
-            "removing {k} went unnoticed"
+fn the_shipped_mount_unit_is_the_rendered_one() {
+    let out = Command::new(env!("CARGO_BIN_EXE_microgripd"))
+        .args([
+            "unit",
+            "--mount",
+            "--config",
+            "config/rig.ron",
+            "--uid",
+            "990",
+            "--gid",
+            "990",
+        ])
+        .current_dir(ROOT)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_eq!(
+        String::from_utf8(out.stdout).unwrap(),
+        shipped_mount(),
+        "config/run-microgrip.mount is stale: regenerate it with `cargo run -p microgripd -- unit --mount --config config/rig.ron --uid 990 --gid 990 > config/run-microgrip.mount`"
+    );
+    // The service's unit asks for exactly this mount.
+    assert_eq!(
+        microgripd::unit::mount_unit_name(value(&shipped(), "RequiresMountsFor").unwrap()),
+        "run-microgrip.mount"
+    );
+    // Without the ids there is no mount unit, and the command line says what is missing.
+    let out = Command::new(env!("CARGO_BIN_EXE_microgripd"))
+        .args(["unit", "--mount", "--config", "config/rig.ron"])
+        .current_dir(ROOT)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(64));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--uid and --gid"));
+    // A domain name that would need escaping in a unit name gets no units.
+    let cfg = std::env::temp_dir().join(format!("mg-unit-dash-{}.ron", std::process::id()));
+    std::fs::write(
+        &cfg,
+        std::fs::read_to_string(format!("{ROOT}/config/rig.ron"))
+            .unwrap()
+            .replacen("Dir(\"/run/microgrip\")", "Dir(\"/run/micro-grip\")", 1),
+    )
+    .unwrap();
+    for mount in [true, false] {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_microgripd"));
+        c.args(["unit", "--config"])
+            .arg(&cfg)
+            .args(["--cpus", "0-1"]);
+        if mount {
+            c.args(["--mount", "--uid", "1", "--gid", "1"]);
+        }
+        let out = c.output().unwrap();
+        assert_eq!(
+            out.status.code(),
+            Some(78),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
         );
+        assert!(String::from_utf8_lossy(&out.stderr).contains("/run/micro-grip"));
+    }
+    let _ = std::fs::remove_file(cfg);
+}
+
+#[test]
+fn every_setting_is_there_and_a_unit_without_one_fails() {
+    for (required, unit) in [(REQUIRED, shipped()), (REQUIRED_MOUNT, shipped_mount())] {
+        assert_eq!(missing_of(required, &unit), Vec::<String>::new());
+        for (k, _, _) in required {
+            let without: String = unit
+                .lines()
+                .filter(|l| !l.starts_with(&format!("{k}=")))
+                .map(|l| format!("{l}\n"))
+                .collect();
+            assert!(
+                missing_of(required, &without)
+                    .iter()
+                    .any(|m| m.starts_with(k)),
+                "removing {k} went unnoticed"
+            );
+        }
     }
 }
 
@@ -179,8 +269,15 @@ fn systemd_verifies_the_unit() {
         .replace("Group=microgrip", "Group=root");
     let path = dir.join("microgripd.service");
     std::fs::write(&path, local).unwrap();
+    let mount = dir.join("run-microgrip.mount");
+    std::fs::write(&mount, shipped_mount()).unwrap();
     let out = Command::new("systemd-analyze")
-        .args(["verify", "--man=no", path.to_str().unwrap()])
+        .args([
+            "verify",
+            "--man=no",
+            path.to_str().unwrap(),
+            mount.to_str().unwrap(),
+        ])
         .output()
         .expect("systemd-analyze (package systemd; .ci/setup installs it)");
     let text = format!(

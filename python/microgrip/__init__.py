@@ -12,6 +12,7 @@ from .client import (
     ClientError,
     DaemonGone,
     DaemonNotRunning,
+    DomainUnsupported,
     Gripper,
     NotPermitted,
     Rejected,

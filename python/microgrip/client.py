@@ -42,6 +42,11 @@ class NotPermitted(ClientError):
     pass
 
 
+class DomainUnsupported(ClientError):
+    """The gripper is deployed (a domain directory): its shared memory is files under that
+    directory (microgrip's DomainService), which the iceoryx2 wheel cannot open."""
+
+
 class Rejected(ClientError):
     """The daemon refused the command; the loop keeps controlling as before."""
 
@@ -86,14 +91,17 @@ def _domain_config(gripper: str):
         raise DaemonNotRunning(f"no microgripd serves gripper {gripper!r} in the domain {d}")
     except PermissionError as e:
         raise NotPermitted(f"the gripper domain {d} is not accessible ({e})")
-    prefix = next(
-        (l[len("prefix="):].strip() for l in text.splitlines() if l.startswith("prefix=")), None
-    )
-    if not prefix:
+    if not any(l.startswith("prefix=") for l in text.splitlines()):
         raise ClientError(f"{path} is malformed")
-    cfg.global_cfg.prefix = iox2.FileName.new(prefix)
-    cfg.global_cfg.root_path = iox2.Path.new(os.path.join(d, "iox2") + "/")
-    return cfg
+    # A member, and a daemon there: but a deployed gripper's resources are files under the
+    # domain (wire/src/domain_service.rs), and the wheel is iceoryx2's ipc::Service, whose
+    # segments are in /dev/shm. Say so, instead of failing later as if the daemon hung.
+    raise DomainUnsupported(
+        f"gripper {gripper!r} is deployed in the domain {d}, whose shared memory is files under "
+        "it; the iceoryx2 wheel speaks only iceoryx2's default service type, so Python "
+        "reaches a daemon in the default domain only (docs/deployment.md). Use gripctl or "
+        "the Rust client (microgrip-client) for this gripper."
+    )
 
 
 def _service(gripper: str, leaf: str):

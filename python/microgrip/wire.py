@@ -8,7 +8,7 @@ against that file. Bump WIRE_VERSION with the Rust one.
 import ctypes
 import enum
 
-WIRE_VERSION = 4
+WIRE_VERSION = 5
 WIRE_VERSION_KEY = "microgrip.wire-version"
 TELEMETRY_BATCH = 64
 
@@ -104,6 +104,8 @@ class State(_Record):
         ("commands_rejected", ctypes.c_uint64),
         ("samples_dropped", ctypes.c_uint64),
         ("rest_gap_um", ctypes.c_double),
+        ("connections_dropped", ctypes.c_uint64),
+        ("clients_reclaimed", ctypes.c_uint64),
     ]
 
 

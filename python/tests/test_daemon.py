@@ -121,5 +121,54 @@ class AgainstTheDaemon(unittest.TestCase):
             microgrip.connect(f"nobody-{os.getpid()}")
 
 
+@unittest.skipUnless(BIN_DIR, "MICROGRIP_BIN_DIR (the directory of microgripd) is not set")
+class AgainstADeployedDaemon(unittest.TestCase):
+    """A daemon in a domain directory (as deployed): the wheel cannot speak its service type,
+    and the client says so at once instead of failing as if the daemon hung."""
+
+    def test_a_deployed_gripper_is_refused_with_what_to_use(self):
+        root = os.path.join(os.path.dirname(__file__), "..", "..")
+        name = f"pyd-{os.getpid()}"
+        domain = f"/dev/shm/mg-pydomain-{os.getpid()}"
+        os.makedirs(domain, exist_ok=True)
+        os.chmod(domain, 0o2770)
+        with open(os.path.join(root, "config", "sim.ron")) as f:
+            text = f.read()
+        marker = '        name: "default",\n'
+        self.assertIn(marker, text)
+        text = text.replace(
+            marker, f'        name: "{name}",\n        domain: Dir("{domain}"),\n', 1
+        )
+        cfg = os.path.join(domain, "..", f"mg-pydomain-{os.getpid()}.ron")
+        with open(cfg, "w") as f:
+            f.write(text)
+        daemon = subprocess.Popen(
+            [os.path.join(BIN_DIR, "microgripd"), "--config", cfg, "--status-interval-s", "60"],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        old = os.environ.get("MICROGRIP_DOMAIN")
+        os.environ["MICROGRIP_DOMAIN"] = domain
+        try:
+            start = time.monotonic()
+            while not os.path.exists(os.path.join(domain, f"{name}.domain")):
+                self.assertIsNone(daemon.poll(), "the daemon exited")
+                self.assertLess(time.monotonic() - start, 20, "no domain file")
+                time.sleep(0.05)
+            with self.assertRaises(microgrip.DomainUnsupported) as e:
+                microgrip.connect(name)
+            self.assertIn("gripctl or the Rust client", str(e.exception))
+            self.assertIn(domain, str(e.exception))
+        finally:
+            if old is None:
+                del os.environ["MICROGRIP_DOMAIN"]
+            else:
+                os.environ["MICROGRIP_DOMAIN"] = old
+            daemon.terminate()
+            daemon.wait(10)
+            os.remove(cfg)
+            subprocess.run(["rm", "-rf", domain])
+
+
 if __name__ == "__main__":
     unittest.main()

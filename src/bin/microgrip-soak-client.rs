@@ -3,6 +3,11 @@
 //! line of counts. Used by `tests/soak.rs`.
 //!
 //! microgrip-soak-client --gripper NAME --seconds S [--seed K]
+//!
+//! With `--heartbeat`, it sends nothing: it follows the daemon's state for S seconds and
+//! prints the longest gap between two states (by the daemon's `published_ns`, so its own wake
+//! lateness adds at most its own), and how many it saw (`tests/access.rs`: no client may stall
+//! the daemon's IPC thread).
 
 use microgrip_client::{ClientError, Command, Gripper, Reason};
 use std::time::{Duration, Instant};
@@ -19,6 +24,31 @@ impl Rng {
     fn unit(&mut self) -> f64 {
         self.next() as f64 / (1u64 << 31) as f64
     }
+}
+
+/// Follows the state for `seconds`: the longest gap between the daemon's publications.
+fn heartbeat(g: &mut Gripper, seconds: f64) {
+    let start = Instant::now();
+    let (mut last, mut max_gap_ns, mut states) = (None::<u64>, 0u64, 0u64);
+    while start.elapsed() < Duration::from_secs_f64(seconds) {
+        match g.next_state(Duration::from_secs(2)) {
+            Ok(s) => {
+                if let Some(l) = last {
+                    max_gap_ns = max_gap_ns.max(s.published_ns.saturating_sub(l));
+                }
+                last = Some(s.published_ns);
+                states += 1;
+            }
+            Err(e) => {
+                eprintln!("soak-client: heartbeat: {e}");
+                std::process::exit(4);
+            }
+        }
+    }
+    println!(
+        "{}",
+        serde_json::json!({ "max_gap_ms": max_gap_ns as f64 / 1e6, "states": states })
+    );
 }
 
 fn main() {
@@ -39,6 +69,10 @@ fn main() {
             std::process::exit(4);
         }
     };
+    if args.iter().any(|a| a == "--heartbeat") {
+        heartbeat(&mut g, seconds);
+        return;
+    }
     let (mut sent, mut accepted, mut rejected_ok, mut wrong, mut timeouts, mut errors) =
         (0u64, 0u64, 0u64, 0u64, 0u64, 0u64);
     let start = Instant::now();

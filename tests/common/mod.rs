@@ -1,6 +1,7 @@
 //! Helpers for tests that run microgripd and gripctl as real processes.
 #![allow(dead_code)]
 
+pub mod domain;
 pub mod nspawn;
 pub mod ptrace;
 pub mod users;

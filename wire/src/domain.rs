@@ -2,13 +2,16 @@
 //!
 //! - [`Domain::Default`]: iceoryx2's own defaults (`/tmp/iceoryx2`, prefix `iox2_`). For a
 //!   development machine where the daemon and its clients are one user.
-//! - [`Domain::Dir`]: a deployed gripper. Every file of the domain lives under one directory
-//!   (`/run/microgrip` when deployed by the unit) that belongs to the gripper's group, has the
-//!   set-group-ID bit and no access for others: only members reach it. iceoryx2's root is
-//!   `<dir>/iox2/`; its POSIX shared memory (which must live in `/dev/shm`) takes the
-//!   directory's group and mode 0660 (the patched iceoryx2-cal, vendor/README.md). Each daemon
-//!   start draws a new random prefix and publishes it in `<dir>/<gripper>.domain` (readable
-//!   by members only): nobody else can predict, squat or tamper with its names.
+//! - [`Domain::Dir`]: a deployed gripper. Every resource of the domain is a file under one
+//!   directory (`/run/microgrip` when deployed: a tmpfs of its own, with a size bound) that
+//!   belongs to the gripper's group, has the set-group-ID bit and no access for others: only
+//!   members can list its names, create files in it or fill it. iceoryx2's root is
+//!   `<dir>/iox2/`, and its services are of the file-backed type
+//!   [`crate::domain_service::DomainService`]: nothing lives in the world-listable,
+//!   world-writable `/dev/shm`. The files are owner+group (the patched iceoryx2-cal,
+//!   vendor/README.md), and the directory is not sticky, so the daemon removes what dead or
+//!   departed clients of any member leave. Each daemon start draws a new random prefix and
+//!   publishes it in `<dir>/<gripper>.domain` (readable by members only).
 //!
 //! Clients find the domain in `MICROGRIP_DOMAIN` (a directory), else in
 //! [`DEPLOYED_DOMAIN_DIR`] if it exists, else use the default.
@@ -67,11 +70,14 @@ pub enum DomainError {
 impl std::fmt::Display for DomainError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {
-            DomainError::NotPermitted { dir, group, why } => write!(
-                f,
-                "the gripper domain {} is not accessible ({why}): only members of its group (gid {group}) may use it; ask an administrator to add you (usermod -aG <group> $USER, then log in again)",
-                dir.display()
-            ),
+            DomainError::NotPermitted { dir, group, why } => {
+                let name = group_name(*group).unwrap_or_else(|| format!("gid {group}"));
+                write!(
+                    f,
+                    "the gripper domain {} is not accessible ({why}): only members of its group {name} (gid {group}) may use it; ask an administrator to add you (sudo usermod -aG {name} $USER, then log in again)",
+                    dir.display()
+                )
+            }
             DomainError::Unsafe { dir, why } => {
                 write!(f, "refusing the gripper domain {}: {why}", dir.display())
             }
@@ -86,6 +92,57 @@ impl std::fmt::Display for DomainError {
 }
 
 impl std::error::Error for DomainError {}
+
+/// The name of group `gid` (None when it has none).
+pub fn group_name(gid: u32) -> Option<String> {
+    let mut buf = vec![0u8; 4096];
+    // SAFETY: a zeroed group is a valid out-buffer; getgrgid_r writes into it and into `buf`
+    // (of the length given) and sets `out` to it, or to NULL when there is no such group.
+    let mut grp: libc::group = unsafe { core::mem::zeroed() };
+    let mut out: *mut libc::group = core::ptr::null_mut();
+    // SAFETY: as above: every pointer is to a live local of the right type and length.
+    let r =
+        unsafe { libc::getgrgid_r(gid, &mut grp, buf.as_mut_ptr().cast(), buf.len(), &mut out) };
+    if r != 0 || out.is_null() || grp.gr_name.is_null() {
+        return None;
+    }
+    // SAFETY: gr_name points into `buf`, NUL-terminated by getgrgid_r.
+    Some(
+        unsafe { std::ffi::CStr::from_ptr(grp.gr_name) }
+            .to_string_lossy()
+            .into_owned(),
+    )
+}
+
+/// Below this many free bytes a domain's tmpfs counts as full: too little for a client's
+/// segments (a few hundred KiB), let alone a daemon's.
+pub const FULL_BELOW_BYTES: u64 = 4 << 20;
+
+/// When `dir`'s file system is full (less than [`FULL_BELOW_BYTES`] free), what to say:
+/// how much is free of how much, and what to do. None while there is room, or when it cannot
+/// be told.
+pub fn full_message(dir: &Path) -> Option<String> {
+    use std::os::unix::ffi::OsStrExt;
+    let c = std::ffi::CString::new(dir.as_os_str().as_bytes()).ok()?;
+    // SAFETY: a zeroed statvfs is a valid out-buffer; statvfs writes it through a valid
+    // pointer for a NUL-terminated path.
+    let mut st: libc::statvfs = unsafe { core::mem::zeroed() };
+    // SAFETY: `c` is NUL-terminated and `st` a live statvfs.
+    if unsafe { libc::statvfs(c.as_ptr(), &mut st) } != 0 {
+        return None;
+    }
+    let free = st.f_bavail as u64 * st.f_frsize as u64;
+    let total = st.f_blocks as u64 * st.f_frsize as u64;
+    (free < FULL_BELOW_BYTES).then(|| {
+        format!(
+            "the gripper domain {} is full ({} KiB free of {} KiB): no room for the shared memory of a connection; find what fills it (du -ah {}) and remove it",
+            dir.display(),
+            free / 1024,
+            total / 1024,
+            dir.display()
+        )
+    })
+}
 
 #[cfg(feature = "ipc")]
 fn io(what: impl Into<String>) -> impl FnOnce(std::io::Error) -> DomainError {
@@ -202,17 +259,23 @@ impl Domain {
         &self,
         gripper: &str,
         fixed_prefix: Option<&str>,
-    ) -> Result<Config, DomainError> {
+    ) -> Result<DaemonDomain, DomainError> {
         let dir = match self {
-            Domain::Default => return Ok(default_config()),
+            Domain::Default => {
+                return Ok(DaemonDomain {
+                    config: default_config(),
+                    notes: Vec::new(),
+                });
+            }
             Domain::Dir(d) => d,
         };
-        check_daemon_dir(dir)?;
+        let notes = check_daemon_dir(dir)?;
+        let root = dir.join("iox2");
         let file = domain_file(dir, gripper);
         if let Ok(old) = std::fs::read_to_string(&file)
             && let Some(prefix) = parse_domain_file(&old)
         {
-            remove_own_segments(&prefix);
+            remove_earlier_run(&root, &prefix);
         }
         let prefix = match fixed_prefix {
             None => format!("mg{}_", random_hex(8)?),
@@ -223,8 +286,7 @@ impl Domain {
                 })?
             }
         };
-        refuse_foreign_segments(dir, &prefix)?;
-        let root = dir.join("iox2");
+        refuse_foreign_files(dir, &root, &prefix)?;
         std::fs::create_dir_all(&root).map_err(io("create the iceoryx2 root"))?;
         // Members create their nodes' files and listener sockets in it.
         std::fs::set_permissions(&root, std::fs::Permissions::from_mode(0o2770))
@@ -236,9 +298,28 @@ impl Domain {
         std::fs::set_permissions(&tmp, std::fs::Permissions::from_mode(0o640))
             .map_err(io("set the domain file's mode"))?;
         std::fs::rename(&tmp, &file).map_err(io(format!("publish {}", file.display())))?;
-        config_for(dir, &prefix)
+        let mut config = config_for(dir, &prefix)?;
+        // Never wait for a resource a client is (or claims to be) still initializing: a
+        // client's broken or foreign segment held the daemon's IPC thread for the whole 2 s of
+        // the default timeout at every attempt (issue #22). A connection that cannot be made
+        // at once is dropped and counted (`ipc::server`), and made at the client's next change.
+        config.global.creation_timeout = DAEMON_CREATION_TIMEOUT;
+        Ok(DaemonDomain { config, notes })
     }
 }
+
+/// The daemon's domain: its iceoryx2 configuration, and what the checks of the directory
+/// have to say that is not a refusal (for its log).
+#[cfg(feature = "ipc")]
+pub struct DaemonDomain {
+    pub config: Config,
+    pub notes: Vec<String>,
+}
+
+/// How long the daemon waits for a resource another process is still initializing: not at
+/// all in a deployed domain (a client's resources are its own business; the daemon's own
+/// are created, not opened).
+pub const DAEMON_CREATION_TIMEOUT: std::time::Duration = std::time::Duration::ZERO;
 
 #[cfg(feature = "ipc")]
 fn parse_domain_file(text: &str) -> Option<String> {
@@ -253,16 +334,27 @@ fn parse_domain_file(text: &str) -> Option<String> {
 }
 
 /// A daemon's domain directory: a directory (not a symlink) owned by the daemon's user or by
-/// root, in a group the daemon is in, with no access for others. The daemon sets the
-/// set-group-ID bit itself when it owns the directory.
+/// root, in a group the daemon is in, with no access for others, on a tmpfs (its files are
+/// shared memory: on a disk they would be written out). The daemon sets the set-group-ID bit
+/// itself when it owns the directory. A directory that shares its tmpfs with the rest of the
+/// system (not a mount of its own) is used, with a note: whoever fills that tmpfs starves the
+/// gripper, and a member can fill it for everyone.
 #[cfg(feature = "ipc")]
-fn check_daemon_dir(dir: &Path) -> Result<(), DomainError> {
+fn check_daemon_dir(dir: &Path) -> Result<Vec<String>, DomainError> {
     let unsafe_ = |why: String| DomainError::Unsafe {
         dir: dir.to_path_buf(),
         why,
     };
-    let meta = std::fs::symlink_metadata(dir)
-        .map_err(|e| unsafe_(format!("it cannot be examined ({e})")))?;
+    let meta = std::fs::symlink_metadata(dir).map_err(|e| {
+        unsafe_(format!(
+            "it cannot be examined ({e}){}",
+            if e.kind() == std::io::ErrorKind::NotFound {
+                ": on a lab PC, deploy/install.sh creates it (a tmpfs for the gripper's group); on a development machine, drop `ipc.domain` (the default domain) or create the directory (mode 2770, on a tmpfs)"
+            } else {
+                ""
+            }
+        ))
+    })?;
     if !meta.file_type().is_dir() {
         return Err(unsafe_("it is not a directory (a symlink?)".into()));
     }
@@ -287,6 +379,21 @@ fn check_daemon_dir(dir: &Path) -> Result<(), DomainError> {
             meta.gid()
         )));
     }
+    let fs = filesystem_type(dir)
+        .map_err(|e| unsafe_(format!("its file system cannot be examined ({e})")))?;
+    if fs != TMPFS_MAGIC {
+        return Err(unsafe_(format!(
+            "it is not on a tmpfs (file system type {fs:#x}): its files are the gripper's shared memory and would be written to disk; mount a tmpfs there (deploy/install.sh does: mode 2770, the group's, with a size bound)"
+        )));
+    }
+    let mut notes = Vec::new();
+    let parent = dir.parent().and_then(|p| std::fs::metadata(p).ok());
+    if parent.is_some_and(|p| p.dev() == meta.dev()) {
+        notes.push(format!(
+            "the gripper domain {} shares its tmpfs with its parent directory: whoever fills that tmpfs starves the gripper; a tmpfs of its own with a size= bound keeps the group's memory apart (deploy/install.sh mounts one)",
+            dir.display()
+        ));
+    }
     if mode & 0o2000 == 0 {
         if meta.uid() != me {
             return Err(unsafe_(format!(
@@ -297,7 +404,26 @@ fn check_daemon_dir(dir: &Path) -> Result<(), DomainError> {
         std::fs::set_permissions(dir, std::fs::Permissions::from_mode(0o2770))
             .map_err(io("set the domain directory's mode to 2770"))?;
     }
-    Ok(())
+    Ok(notes)
+}
+
+/// statfs's `f_type` of a tmpfs.
+#[cfg(feature = "ipc")]
+const TMPFS_MAGIC: i64 = 0x0102_1994;
+
+/// The file system type (`statfs`'s `f_type`) of `dir`.
+#[cfg(feature = "ipc")]
+fn filesystem_type(dir: &Path) -> std::io::Result<i64> {
+    use std::os::unix::ffi::OsStrExt;
+    let c = std::ffi::CString::new(dir.as_os_str().as_bytes())?;
+    // SAFETY: a zeroed statfs is a valid out-buffer; statfs writes it through a valid pointer
+    // for a NUL-terminated path.
+    let mut st: libc::statfs = unsafe { core::mem::zeroed() };
+    // SAFETY: `c` is NUL-terminated and `st` a live statfs.
+    if unsafe { libc::statfs(c.as_ptr(), &mut st) } != 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    Ok(st.f_type as i64)
 }
 
 #[cfg(feature = "ipc")]
@@ -323,52 +449,64 @@ fn random_hex(bytes: usize) -> Result<String, DomainError> {
     Ok(b.iter().map(|x| format!("{x:02x}")).collect())
 }
 
-/// Shared memory under the domain's prefix that someone else put there (a squatter who
-/// learnt the prefix) would be opened as the domain's own: refuse to start instead, naming it.
+/// Files under the domain's new prefix that someone else put there would be opened as the
+/// daemon's own: refuse to start instead, naming them. In a 2770 directory only members can
+/// create files, and the prefix is new, so this is a member's damage (or a test's).
 #[cfg(feature = "ipc")]
-fn refuse_foreign_segments(dir: &Path, prefix: &str) -> Result<(), DomainError> {
-    // SAFETY: geteuid has no preconditions.
-    let me = unsafe { libc::geteuid() };
-    let group = std::fs::metadata(dir).map(|m| m.gid()).ok();
-    let Ok(entries) = std::fs::read_dir("/dev/shm") else {
-        return Ok(());
-    };
-    for e in entries.flatten() {
-        if !e.file_name().to_string_lossy().starts_with(prefix) {
-            continue;
+fn refuse_foreign_files(dir: &Path, root: &Path, prefix: &str) -> Result<(), DomainError> {
+    let mut found = None;
+    walk(root, &mut |path, name| {
+        if found.is_none() && name.starts_with(prefix) {
+            found = Some(path.to_path_buf());
         }
-        let Ok(m) = e.metadata() else { continue };
-        let ours = (m.uid() == me || Some(m.gid()) == group) && m.mode() & 0o007 == 0;
-        if !ours {
-            return Err(DomainError::Unsafe {
+    });
+    match found {
+        None => Ok(()),
+        Some(f) => {
+            let m = std::fs::symlink_metadata(&f).ok();
+            Err(DomainError::Unsafe {
                 dir: dir.to_path_buf(),
                 why: format!(
-                    "{} (uid {}, gid {}, mode {:04o}) is not the domain's: someone else created it under the domain's prefix; remove it as root",
-                    e.path().display(),
-                    m.uid(),
-                    m.gid(),
-                    m.mode() & 0o7777
+                    "{} (uid {}, mode {:04o}) is not the domain's: someone put it there under the daemon's new prefix; remove it",
+                    f.display(),
+                    m.as_ref().map_or(0, |m| m.uid()),
+                    m.as_ref().map_or(0, |m| m.mode() & 0o7777)
                 ),
-            });
+            })
         }
     }
-    Ok(())
 }
 
-/// Removes this user's shared-memory segments of an earlier prefix (a SIGKILLed daemon leaves
-/// them; with a new prefix nothing would clean them up).
+/// Every file below `root` (depth first), with its name; directories are entered.
 #[cfg(feature = "ipc")]
-fn remove_own_segments(prefix: &str) {
-    // SAFETY: geteuid has no preconditions.
-    let me = unsafe { libc::geteuid() };
-    let Ok(entries) = std::fs::read_dir("/dev/shm") else {
+fn walk(root: &Path, f: &mut dyn FnMut(&Path, &str)) {
+    let Ok(entries) = std::fs::read_dir(root) else {
         return;
     };
     for e in entries.flatten() {
-        let name = e.file_name();
-        let owned = e.metadata().is_ok_and(|m| m.uid() == me);
-        if owned && name.to_string_lossy().starts_with(prefix) {
-            let _ = std::fs::remove_file(e.path());
+        let path = e.path();
+        if e.file_type().is_ok_and(|t| t.is_dir()) {
+            walk(&path, f);
+        } else {
+            f(&path, &e.file_name().to_string_lossy());
+        }
+    }
+}
+
+/// Removes what an earlier run of this gripper (its prefix) left under the iceoryx2 root: a
+/// SIGKILLed daemon's resources and its clients' (any member's: the directory is not sticky),
+/// which nothing would clean up under a new prefix, then the node directories they emptied.
+#[cfg(feature = "ipc")]
+fn remove_earlier_run(root: &Path, prefix: &str) {
+    walk(root, &mut |path, name| {
+        if name.starts_with(prefix) {
+            let _ = std::fs::remove_file(path);
+        }
+    });
+    if let Ok(entries) = std::fs::read_dir(root.join("nodes")) {
+        for e in entries.flatten() {
+            // Fails (and is left alone) unless it is empty.
+            let _ = std::fs::remove_dir(e.path());
         }
     }
 }

@@ -18,6 +18,8 @@
 //! only.
 
 pub mod domain;
+#[cfg(feature = "ipc")]
+pub mod domain_service;
 pub mod file;
 pub mod layout;
 pub mod records;

@@ -170,7 +170,7 @@ impl TelemetryBatch {
 
 wire_record! {
     /// The latest state, published as a latest-value service.
-    #[type_name = "microgrip::State", size = 296, align = 8]
+    #[type_name = "microgrip::State", size = 312, align = 8]
     #[derive(Default)]
     pub struct State {
         /// The newest tick the control thread handed over.
@@ -206,6 +206,11 @@ wire_record! {
         pub samples_dropped: u64 = 280,
         /// The gripper's rest gap (um).
         pub rest_gap_um: f64 = 288,
+        /// Connections to clients the daemon could not make at once and dropped (a client's
+        /// resource unreadable, damaged or not yet made): never waited for, counted here.
+        pub connections_dropped: u64 = 296,
+        /// Dead or departed clients whose connection slots and resources the daemon freed.
+        pub clients_reclaimed: u64 = 304,
     }
 }
 

@@ -4,7 +4,7 @@
 //!
 //! Exit codes: 0 ok, 1 failure, 2 usage, 3 rejected, 4 daemon not running or gone, 5 timeout,
 //! 6 wire version mismatch, 7 the daemon is at its client capacity, 8 not permitted (not in
-//! the group of the gripper's domain). `gripctl stop` goes through the stop event service
+//! the group of the gripper's domain), 9 the domain's file system is full. `gripctl stop` goes through the stop event service
 //! first, which needs no connection and reaches the daemon's control loop even when its IPC
 //! thread does not answer: it exits 0 once the stop is delivered, and says when no
 //! acknowledgement came.
@@ -169,6 +169,8 @@ struct StatusJson {
     commands_accepted: u64,
     commands_rejected: u64,
     samples_dropped: u64,
+    connections_dropped: u64,
+    clients_reclaimed: u64,
 }
 
 fn arm_json(a: &ArmSample) -> ArmJson {
@@ -223,6 +225,8 @@ fn json(s: &State) -> StatusJson {
         commands_accepted: s.commands_accepted,
         commands_rejected: s.commands_rejected,
         samples_dropped: s.samples_dropped,
+        connections_dropped: s.connections_dropped,
+        clients_reclaimed: s.clients_reclaimed,
     }
 }
 
@@ -430,6 +434,7 @@ fn main() -> ExitCode {
                 ClientError::BadName(_) => 2,
                 ClientError::Full { .. } => 7,
                 ClientError::NotPermitted(_) => 8,
+                ClientError::DomainFull(_) => 9,
                 ClientError::Domain(_) => 1,
                 ClientError::Ipc(_) => 1,
             })

@@ -16,8 +16,10 @@ use crate::rt_link::{IpcEnd, LinkCommand};
 use crate::stats::SharedStats;
 use crate::tick::TickRefusal;
 use iceoryx2::prelude::{CallbackProgression, SignalHandlingMode, WaitSetBuilder};
+use iceoryx2::service::Service as IoxService;
 use microgrip_config::Spec;
 use microgrip_config::command::{CommandLimits, validate};
+use microgrip_wire::domain_service::DomainService;
 use microgrip_wire::{
     Lifecycle as WireLifecycle, Reason, Reply, State, TELEMETRY_BATCH, TelemetryBatch,
     TelemetrySample, WIRE_VERSION, rt_flags,
@@ -123,6 +125,8 @@ fn state(
         commands_rejected: c.rejected,
         samples_dropped: g(&shared.samples_dropped),
         rest_gap_um: p.limits.gripper.rest_gap_um,
+        connections_dropped: g(&shared.connections_dropped),
+        clients_reclaimed: g(&shared.clients_reclaimed),
     }
 }
 
@@ -137,7 +141,12 @@ fn outcome(r: Result<u64, TickRefusal>) -> Result<u64, Reason> {
 struct Cycle {
     batch: TelemetryBatch,
     counters: Counters,
+    /// When dead clients were last looked for.
+    reclaimed_at: std::time::Instant,
 }
+
+/// How often the IPC thread looks for dead clients to reclaim (`DaemonPorts::reclaim_dead_clients`).
+pub const RECLAIM_INTERVAL: Duration = Duration::from_millis(500);
 
 fn report(what: &str, e: &dyn std::fmt::Display) {
     eprintln!("microgripd: ipc: {what}: {e}");
@@ -147,9 +156,9 @@ impl Cycle {
     /// One pass: samples into telemetry and state, acknowledgements into replies, new
     /// requests into the command ring (stop notifications are the stop thread's,
     /// [`stop_thread`]). True once the loop finished and every sample is out.
-    fn run(
+    fn run<S: IoxService>(
         &mut self,
-        ports: &mut DaemonPorts,
+        ports: &mut DaemonPorts<S>,
         p: &IpcParams,
         end: &mut IpcEnd,
         shared: &SharedStats,
@@ -158,6 +167,19 @@ impl Cycle {
         // The watchdog's evidence that this thread works.
         shared.ipc_cycles.fetch_add(1, Ordering::Relaxed);
         let finished = life.is_finished();
+        if self.reclaimed_at.elapsed() >= RECLAIM_INTERVAL {
+            self.reclaimed_at = std::time::Instant::now();
+            let (cleaned, failed) = ports.reclaim_dead_clients();
+            shared
+                .clients_reclaimed
+                .fetch_add(cleaned, Ordering::Relaxed);
+            if failed > 0 && shared.reclaim_failures.fetch_add(1, Ordering::Relaxed) == 0 {
+                report(
+                    "dead clients",
+                    &format!("{failed} could not be cleaned up (reported once)"),
+                );
+            }
+        }
         // Requests first: a woken IPC thread hands a command to the control thread before
         // it spends time publishing.
         loop {
@@ -236,20 +258,24 @@ impl Cycle {
 /// thread naps this long between looks instead of sleeping to its interval.
 pub const ACK_NAP: Duration = Duration::from_micros(20);
 
-fn run(
-    ports: &mut DaemonPorts,
-    wake: &Wakeups,
+fn run<S: IoxService>(
+    ports: &mut DaemonPorts<S>,
+    wake: &Wakeups<S>,
     p: &IpcParams,
     mut end: IpcEnd,
     shared: &SharedStats,
     life: &Lifecycle,
-) -> Result<(), server::IpcError> {
+) -> Result<(), server::IpcError>
+where
+    iceoryx2::port::listener::Listener<S>: iceoryx2::prelude::SynchronousMultiplexing,
+{
     let mut cycle = Cycle {
         batch: TelemetryBatch::default(),
         counters: Counters {
             accepted: 0,
             rejected: 0,
         },
+        reclaimed_at: std::time::Instant::now(),
     };
     match p.wake {
         Wake::Poll(period) => {
@@ -260,7 +286,7 @@ fn run(
         Wake::Events(interval) => {
             let ws = WaitSetBuilder::new()
                 .signal_handling_mode(SignalHandlingMode::Disabled)
-                .create::<iceoryx2::service::ipc::Service>()
+                .create::<S>()
                 .map_err(server::ipc("create the WaitSet"))?;
             let command = ws
                 .attach_notification(&wake.command)
@@ -301,7 +327,11 @@ const STOP_WAIT: Duration = Duration::from_millis(100);
 /// thread's priority. A notification adds one to `SharedStats::stop_notifications`, which
 /// the control thread reads every tick: a stop gets through while the IPC thread is stalled
 /// or gone (issue #21: with only the IPC thread stopped, `gripctl stop` was lost).
-fn stop_thread(stop: server::StopListener, shared: &SharedStats, life: &Lifecycle) {
+fn stop_thread<S: IoxService>(
+    stop: server::StopListener<S>,
+    shared: &SharedStats,
+    life: &Lifecycle,
+) {
     while !life.is_finished() {
         match stop.wait(STOP_WAIT) {
             Ok(true) => {
@@ -317,7 +347,7 @@ fn stop_thread(stop: server::StopListener, shared: &SharedStats, life: &Lifecycl
 }
 
 /// Starts the stop thread on `config` (the daemon's domain) for `gripper`.
-fn spawn_stop_thread(
+fn spawn_stop_thread<S: IoxService>(
     config: iceoryx2::config::Config,
     p: &IpcParams,
     shared: Arc<SharedStats>,
@@ -330,7 +360,7 @@ fn spawn_stop_thread(
         .spawn(move || {
             crate::rt::set_timer_slack_ns(1);
             crate::rt::setup_ipc_thread(cpu, prio, "stop thread");
-            match server::StopListener::create(&config, &gripper) {
+            match server::StopListener::<S>::create(&config, &gripper) {
                 Ok(l) => {
                     let _ = ready_tx.send(Ok(()));
                     stop_thread(l, &shared, life);
@@ -403,15 +433,33 @@ fn wait_ready<T>(
     }
 }
 
-/// Creates the daemon's ports on a new thread and runs it, and starts the stop thread.
-/// Returns once the ports exist, or the reason they could not be created (e.g. another
-/// daemon serves the same name).
+/// Creates the daemon's ports on a new thread and runs it, and starts the stop thread: with
+/// iceoryx2's `ipc::Service` in the default domain, with [`DomainService`] (every resource a
+/// file under the domain directory) in a deployed one. Returns once the ports exist, or the
+/// reason they could not be created (e.g. another daemon serves the same name).
 pub fn spawn(
     p: IpcParams,
     end: IpcEnd,
     shared: Arc<SharedStats>,
     life: &'static Lifecycle,
 ) -> Result<IpcThreads, PortsError> {
+    match p.domain {
+        microgrip_wire::domain::Domain::Default => {
+            spawn_on::<iceoryx2::service::ipc::Service>(p, end, shared, life)
+        }
+        microgrip_wire::domain::Domain::Dir(_) => spawn_on::<DomainService>(p, end, shared, life),
+    }
+}
+
+fn spawn_on<S: IoxService>(
+    p: IpcParams,
+    end: IpcEnd,
+    shared: Arc<SharedStats>,
+    life: &'static Lifecycle,
+) -> Result<IpcThreads, PortsError>
+where
+    iceoryx2::port::listener::Listener<S>: iceoryx2::prelude::SynchronousMultiplexing,
+{
     let (ready_tx, ready_rx) = mpsc::channel();
     let params = p.clone();
     let ipc_shared = Arc::clone(&shared);
@@ -427,17 +475,26 @@ pub fn spawn(
                 crate::rt::setup_ipc_thread(p.cpu, p.fifo_priority, "IPC thread"),
                 Ordering::Relaxed,
             );
-            let (mut ports, wake) = match DaemonPorts::create(
+            let (mut ports, wake) = match DaemonPorts::<S>::create(
                 &p.gripper_name,
                 p.capacity,
                 &p.domain,
                 p.fixed_prefix.as_deref(),
+                Arc::clone(&shared),
             ) {
                 Ok((ports, wake, config)) => {
                     let _ = ready_tx.send(Ok(config));
                     (ports, wake)
                 }
                 Err(e) => {
+                    // A full tmpfs is why the services could not be made: say so.
+                    let e = match (&e, &p.domain) {
+                        (PortsError::Ipc(_), microgrip_wire::domain::Domain::Dir(dir)) => {
+                            microgrip_wire::domain::full_message(dir)
+                                .map_or(e, PortsError::DomainFull)
+                        }
+                        _ => e,
+                    };
                     let _ = ready_tx.send(Err(e));
                     return;
                 }
@@ -472,6 +529,6 @@ pub fn spawn(
             return Err(e);
         }
     };
-    let stop = spawn_stop_thread(config, &params, shared, life)?;
+    let stop = spawn_stop_thread::<S>(config, &params, shared, life)?;
     Ok(IpcThreads { ipc: handle, stop })
 }

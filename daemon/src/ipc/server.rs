@@ -9,6 +9,7 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::server::Server;
 use iceoryx2::prelude::*;
+use iceoryx2::service::Service as IoxService;
 use iceoryx2::service::attribute::{AttributeKey, AttributeValue};
 use microgrip_wire::services::{MAX_STOPPERS, STOP_EVENT_ID, Service, service_path};
 use microgrip_wire::{Command, Reply, State, TelemetryBatch, WIRE_VERSION, WIRE_VERSION_KEY};
@@ -65,6 +66,9 @@ pub enum PortsError {
     /// The domain directory cannot be trusted or used.
     #[error("{0}")]
     Domain(#[from] microgrip_wire::domain::DomainError),
+    /// The domain's file system has no room for the services' shared memory.
+    #[error("{0}")]
+    DomainFull(String),
     /// A stop (SIGTERM) came during start-up.
     #[error("stopped during start-up")]
     Interrupted,
@@ -77,16 +81,20 @@ pub enum PortsError {
     Ipc(#[from] IpcError),
 }
 
-type CommandServer = Server<ipc::Service, Command, (), Reply, ()>;
-type HeldRequest = ActiveRequest<ipc::Service, Command, (), Reply, ()>;
+/// The default domain's iceoryx2 service type (a deployed one uses
+/// `microgrip_wire::domain_service::DomainService`).
+pub type DefaultService = ipc::Service;
+
+type CommandServer<S> = Server<S, Command, (), Reply, ()>;
+type HeldRequest<S> = ActiveRequest<S, Command, (), Reply, ()>;
 
 /// What wakes the IPC thread: clients notify `command` after sending a request. Kept apart
 /// from [`DaemonPorts`] so that a WaitSet can borrow it while the ports are used mutably.
-pub struct Wakeups {
-    pub command: Listener<ipc::Service>,
+pub struct Wakeups<S: IoxService> {
+    pub command: Listener<S>,
 }
 
-impl Wakeups {
+impl<S: IoxService> Wakeups<S> {
     /// Drains the command listener's notifications (the requests themselves are read from the
     /// server).
     pub fn drain_command(&self) -> Result<(), IpcError> {
@@ -99,12 +107,12 @@ impl Wakeups {
 
 /// The `stop` event's listener, on a node of its own (the stop thread's, `ipc::stop_thread`):
 /// stoppers notify it without a connection, and nothing else runs on its thread.
-pub struct StopListener {
-    _node: Node<ipc::Service>,
-    listener: Listener<ipc::Service>,
+pub struct StopListener<S: IoxService> {
+    _node: Node<S>,
+    listener: Listener<S>,
 }
 
-impl StopListener {
+impl<S: IoxService> StopListener<S> {
     /// Opens the daemon's `stop` service (created by [`DaemonPorts::create`]) in `config`'s
     /// domain and becomes its listener.
     pub fn create(config: &iceoryx2::config::Config, gripper: &str) -> Result<Self, PortsError> {
@@ -116,7 +124,7 @@ impl StopListener {
             .name(&node_name)
             .config(config)
             .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<ipc::Service>()
+            .create::<S>()
             .map_err(ipc("create the stop node"))?;
         let svc = node
             .service_builder(&name(gripper, Service::Stop)?)
@@ -143,16 +151,16 @@ impl StopListener {
     }
 }
 
-pub struct DaemonPorts {
-    _node: Node<ipc::Service>,
-    _stop: iceoryx2::service::port_factory::event::PortFactory<ipc::Service>,
-    state: Publisher<ipc::Service, State, ()>,
-    state_notifier: Notifier<ipc::Service>,
-    telemetry: Publisher<ipc::Service, TelemetryBatch, ()>,
-    server: CommandServer,
+pub struct DaemonPorts<S: IoxService> {
+    _node: Node<S>,
+    _stop: iceoryx2::service::port_factory::event::PortFactory<S>,
+    state: Publisher<S, State, ()>,
+    state_notifier: Notifier<S>,
+    telemetry: Publisher<S, TelemetryBatch, ()>,
+    server: CommandServer<S>,
     /// The one table of requests handed to the control thread, by token, with when the
     /// request was taken and when it was handed over (`Reply::received_ns`, `handed_ns`).
-    held: HashMap<u64, (HeldRequest, u64, u64)>,
+    held: HashMap<u64, (HeldRequest<S>, u64, u64)>,
     next_token: u64,
 }
 
@@ -172,25 +180,42 @@ fn version() -> Result<AttributeVerifier, IpcError> {
         .map_err(ipc("attribute"))
 }
 
-impl DaemonPorts {
+impl<S: IoxService> DaemonPorts<S> {
     pub fn create(
         gripper: &str,
         cap: Capacity,
         domain: &microgrip_wire::domain::Domain,
         fixed_prefix: Option<&str>,
-    ) -> Result<(Self, Wakeups, iceoryx2::config::Config), PortsError> {
+        shared: std::sync::Arc<crate::stats::SharedStats>,
+    ) -> Result<(Self, Wakeups<S>, iceoryx2::config::Config), PortsError> {
+        // A connection to a client that cannot be made at once (its resource unreadable,
+        // damaged, or not finished) is dropped and counted, never waited for or logged at
+        // every attempt: the client's next change of its ports retries it.
+        let dropped = |shared: &std::sync::Arc<crate::stats::SharedStats>| {
+            let shared = std::sync::Arc::clone(shared);
+            move |_: iceoryx2::port::DegradationCause, _: &iceoryx2::port::DegradationInfo| {
+                shared
+                    .connections_dropped
+                    .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                iceoryx2::port::DegradationAction::Ignore
+            }
+        };
         // Quiet by default (the "no config file" warning); IOX2_LOG_LEVEL overrides.
         set_log_level_from_env_or(LogLevel::Error);
         let node_name: NodeName = format!("microgripd-{gripper}")
             .as_str()
             .try_into()
             .map_err(ipc("node name"))?;
-        let config = domain.daemon_config(gripper, fixed_prefix)?;
+        let microgrip_wire::domain::DaemonDomain { config, notes } =
+            domain.daemon_config(gripper, fixed_prefix)?;
+        for n in notes {
+            eprintln!("microgripd: note: {n}");
+        }
         let node = NodeBuilder::new()
             .name(&node_name)
             .config(&config)
             .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<ipc::Service>()
+            .create::<S>()
             .map_err(ipc("create node"))?;
         // Node creation already removed the resources of dead nodes (e.g. a SIGKILLed daemon).
         let _ = node.try_cleanup_dead_nodes();
@@ -208,6 +233,7 @@ impl DaemonPorts {
             .map_err(ipc("state service"))?;
         let state = state_svc
             .publisher_builder()
+            .set_degradation_handler(dropped(&shared))
             .create()
             .map_err(|e| match e {
                 iceoryx2::port::publisher::PublisherCreateError::ExceedsMaxSupportedPublishers => {
@@ -240,6 +266,7 @@ impl DaemonPorts {
             .map_err(ipc("telemetry service"))?;
         let telemetry = tel_svc
             .publisher_builder()
+            .set_degradation_handler(dropped(&shared))
             .create()
             .map_err(ipc("telemetry publisher"))?;
         let cmd_svc = node
@@ -251,7 +278,12 @@ impl DaemonPorts {
             .max_nodes(cap.nodes())
             .open_or_create_with_attributes(&v)
             .map_err(ipc("command service"))?;
-        let server = cmd_svc.server_builder().create().map_err(|e| match e {
+        let server = cmd_svc
+            .server_builder()
+            .set_request_degradation_handler(dropped(&shared))
+            .set_response_degradation_handler(dropped(&shared))
+            .create()
+            .map_err(|e| match e {
             iceoryx2::service::port_factory::server::ServerCreateError::ExceedsMaxSupportedServers => {
                 PortsError::AlreadyRunning(gripper.to_string())
             }
@@ -369,5 +401,15 @@ impl DaemonPorts {
     /// Requests waiting for the control loop's acknowledgement.
     pub fn pending_replies(&self) -> usize {
         self.held.len()
+    }
+
+    /// Removes what dead clients left: their ports (so their connection slots count no more)
+    /// and their files, whichever member's they were (the deployed domain's directory is not
+    /// sticky: the daemon may unlink any member's file). A node is dead when its monitor's
+    /// file lock is free: its process is gone, however it ended. Non-blocking file
+    /// operations only. Returns (cleaned, failed).
+    pub fn reclaim_dead_clients(&self) -> (u64, u64) {
+        let c = self._node.try_cleanup_dead_nodes();
+        (c.cleanups, c.failed_cleanups)
     }
 }
