@@ -9,18 +9,18 @@ fn main() -> Result<(), ClientError> {
     let name = std::env::args().nth(1).unwrap_or_else(|| "default".into());
     let g = Gripper::connect(&name)?;
     let sub = g.telemetry()?;
-    let (mut samples, mut lost, mut last_seq) = (0u64, 0u64, None);
+    let mut samples = 0u64;
     let start = Instant::now();
     while start.elapsed() < Duration::from_secs(1) {
         while let Some(b) = sub.receive()? {
-            if let Some(prev) = last_seq {
-                lost += b.seq - prev - 1;
-            }
-            last_seq = Some(b.seq);
             samples += b.count as u64;
         }
         std::thread::sleep(Duration::from_millis(1));
     }
-    println!("{samples} samples in 1 s, {lost} batches lost");
+    // The subscriber counts the batches numbered but never received.
+    println!(
+        "{samples} samples in 1 s, {} batches lost",
+        sub.lost_batches()
+    );
     Ok(())
 }

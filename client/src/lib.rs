@@ -26,7 +26,7 @@ pub use microgrip_wire::{
     Arm, ArmSample, Command, CommandKind, Fault, FaultCode, Mode, Reason, Reply, Shaping, State,
     TELEMETRY_BATCH, TelemetryBatch, TelemetrySample, WIRE_VERSION,
 };
-pub use ports::{TelemetrySubscriber, notify_stop};
+pub use ports::{TELEMETRY_BUFFER, TelemetrySubscriber, notify_stop};
 
 use ports::ClientPorts;
 use std::time::{Duration, Instant};

@@ -19,6 +19,7 @@ use iceoryx2::service::port_factory::client::ClientCreateError;
 use microgrip_wire::domain_service::DomainService;
 use microgrip_wire::services::{STOP_EVENT_ID, Service, service_path};
 use microgrip_wire::{Command, Reply, State, TelemetryBatch, WIRE_VERSION, WIRE_VERSION_KEY};
+use std::cell::Cell;
 
 /// Telemetry messages this client may hold (the daemon's buffer).
 pub const TELEMETRY_BUFFER: usize = 256;
@@ -166,10 +167,14 @@ impl ClientPorts {
     }
 
     pub fn telemetry(&self) -> Result<TelemetrySubscriber, ConnectError> {
-        Ok(TelemetrySubscriber(match &self.0 {
-            AnyPorts::Posix(p) => AnySubscriber::Posix(p.telemetry()?),
-            AnyPorts::Domain(p) => AnySubscriber::Domain(p.telemetry()?),
-        }))
+        Ok(TelemetrySubscriber {
+            sub: match &self.0 {
+                AnyPorts::Posix(p) => AnySubscriber::Posix(p.telemetry()?),
+                AnyPorts::Domain(p) => AnySubscriber::Domain(p.telemetry()?),
+            },
+            last_seq: Cell::new(None),
+            lost: Cell::new(0),
+        })
     }
 }
 
@@ -317,8 +322,17 @@ impl<S: IoxService> Ports<S> {
     }
 }
 
-/// Full-rate telemetry, in batches.
-pub struct TelemetrySubscriber(AnySubscriber);
+/// Full-rate telemetry, in batches, with the count of batches lost.
+///
+/// Each subscriber's buffer holds [`TELEMETRY_BUFFER`] batches (of 64 ticks: 0.82 s at 20 kHz);
+/// a consumer that stalls longer loses the oldest. Nothing is lost silently:
+/// every batch is numbered, and [`TelemetrySubscriber::lost_batches`] counts the numbers that
+/// never arrived.
+pub struct TelemetrySubscriber {
+    sub: AnySubscriber,
+    last_seq: Cell<Option<u64>>,
+    lost: Cell<u64>,
+}
 
 enum AnySubscriber {
     Posix(Subscriber<ipc::Service, TelemetryBatch, ()>),
@@ -326,12 +340,27 @@ enum AnySubscriber {
 }
 
 impl TelemetrySubscriber {
+    /// The next batch, if one is there.
     pub fn receive(&self) -> Result<Option<TelemetryBatch>, IpcError> {
         let r = ipc("receive telemetry");
-        Ok(match &self.0 {
+        let b = match &self.sub {
             AnySubscriber::Posix(s) => s.receive().map_err(r)?.map(|s| *s),
             AnySubscriber::Domain(s) => s.receive().map_err(r)?.map(|s| *s),
-        })
+        };
+        if let Some(b) = &b {
+            if let Some(prev) = self.last_seq.get() {
+                self.lost
+                    .set(self.lost.get() + b.seq.saturating_sub(prev.saturating_add(1)));
+            }
+            self.last_seq.set(Some(b.seq));
+        }
+        Ok(b)
+    }
+
+    /// Batches that never reached this subscriber since it was made (the gaps in `seq`
+    /// between the batches it received).
+    pub fn lost_batches(&self) -> u64 {
+        self.lost.get()
     }
 }
 

@@ -272,18 +272,11 @@ fn record(g: &mut Gripper, seconds: f64, out: &std::path::Path) -> Result<(), Fa
     let mut f = std::io::BufWriter::new(std::fs::File::create(out).map_err(io)?);
     f.write_all(b"tick,time_s,mode,fault,opening_um,left_setpoint_um,left_reference_um,left_measured_um,left_command_v,right_setpoint_um,right_reference_um,right_measured_um,right_command_v\n").map_err(io)?;
     let start = Instant::now();
-    let (mut batches, mut samples, mut gaps, mut last_seq): (u64, u64, u64, Option<u64>) =
-        (0, 0, 0, None);
+    let (mut batches, mut samples) = (0u64, 0u64);
     while start.elapsed().as_secs_f64() < seconds {
         let mut got = false;
         while let Some(b) = sub.receive().map_err(ClientError::from)? {
             got = true;
-            if let Some(prev) = last_seq
-                && b.seq != prev + 1
-            {
-                gaps += b.seq.saturating_sub(prev + 1);
-            }
-            last_seq = Some(b.seq);
             batches += 1;
             for s in b.samples() {
                 samples += 1;
@@ -315,6 +308,7 @@ fn record(g: &mut Gripper, seconds: f64, out: &std::path::Path) -> Result<(), Fa
         }
     }
     f.flush().map_err(io)?;
+    let gaps = sub.lost_batches();
     eprintln!(
         "gripctl: recorded {samples} samples in {batches} batches to {shown}, {gaps} batches lost"
     );
