@@ -591,6 +591,22 @@ fn a_thousand_client_runs_leave_nothing_behind() {
         "{:?}",
         s.files_of(&s.member)
     );
+    // Nor anywhere else a client could have put something (iceoryx2's default places).
+    let member = uid_of(&s.member);
+    let elsewhere: Vec<PathBuf> = ["/dev/shm", "/tmp/iceoryx2"]
+        .iter()
+        .flat_map(|d| files_below(Path::new(d)))
+        .filter(|f| std::fs::symlink_metadata(f).is_ok_and(|m| m.uid() == member))
+        .collect();
+    assert!(
+        elsewhere.is_empty(),
+        "the member's clients left {elsewhere:?}"
+    );
+    eprintln!(
+        "{runs} client runs: {} files in the domain before, {} after",
+        before,
+        count(&s)
+    );
     stop(daemon);
     // After the daemon's clean exit: only its persistent node counter is left.
     let left: Vec<_> = s

@@ -37,12 +37,19 @@ fn a_stalled_consumer_loses_the_oldest_batches_and_counts_them() {
     let span_s = TELEMETRY_BUFFER as f64 * 64.0 / 20_000.0;
     std::thread::sleep(Duration::from_secs_f64(2.0 * span_s));
     let mut after = Vec::new();
+    let drain_start = Instant::now();
     while let Some(b) = sub.receive().unwrap() {
         after.push(b.seq);
     }
+    // The daemon keeps publishing while we drain (one batch per 3.2 ms, and on two cores the
+    // control thread can preempt the drain), so the drain may also see batches that arrived
+    // after the stall ended.
+    let batch_period_s = 64.0 / 20_000.0;
+    let arrived_while_draining =
+        (drain_start.elapsed().as_secs_f64() / batch_period_s).ceil() as usize + 1;
     let lost = sub.lost_batches();
     eprintln!(
-        "a {:.2} s stall: {} batches kept of a {TELEMETRY_BUFFER}-batch buffer, {lost} lost",
+        "a {:.2} s stall: {} batches kept of a {TELEMETRY_BUFFER}-batch buffer ({arrived_while_draining} may have arrived while draining), {lost} lost",
         2.0 * span_s,
         after.len()
     );
@@ -52,9 +59,14 @@ fn a_stalled_consumer_loses_the_oldest_batches_and_counts_them() {
     received += after.len() as u64;
     let last = *after.last().unwrap();
     assert_eq!(received + lost, last - first_seq.unwrap() + 1);
-    // What survived is the newest, contiguous, and at most a buffer's worth.
+    // What survived is the newest, contiguous, and at most a buffer's worth (plus what
+    // arrived during the drain).
     assert!(after.windows(2).all(|w| w[1] == w[0] + 1), "{after:?}");
-    assert!(after.len() <= TELEMETRY_BUFFER, "{}", after.len());
+    assert!(
+        after.len() <= TELEMETRY_BUFFER + arrived_while_draining,
+        "{} kept, {arrived_while_draining} could have arrived while draining",
+        after.len()
+    );
     assert!(
         after[0] > last_seq + 1,
         "the oldest were kept, not the newest"
