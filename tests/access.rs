@@ -12,6 +12,7 @@ mod common;
 use common::domain::{TmpfsDomain, files_below};
 use common::users::{LocalUsers, as_user, public_bins, root_or_skip};
 use std::os::unix::fs::{MetadataExt, PermissionsExt};
+use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
@@ -478,17 +479,26 @@ fn dead_and_departed_clients_of_any_member_are_reclaimed() {
         // Fill the slots with the other member's watchers, then end them.
         let mut watchers: Vec<Child> = (0..3)
             .map(|_| {
-                s.client(&s.other, "gripctl")
-                    .args(["--gripper", &s.name, "watch", "--interval-ms", "50"])
+                let mut c = s.client(&s.other, "gripctl");
+                c.args(["--gripper", &s.name, "watch", "--interval-ms", "50"])
                     .args(if *how == "clean" {
                         &["--count", "3"][..]
                     } else {
                         &[][..]
                     })
                     .stdout(Stdio::null())
-                    .stderr(Stdio::null())
-                    .spawn()
-                    .unwrap()
+                    .stderr(Stdio::null());
+                // Ctrl-C as a terminal delivers it: SIGINT at its default action. A test run
+                // in the background (a non-interactive shell's `&`) inherits SIGINT ignored,
+                // and the watcher would never end.
+                // SAFETY: signal() is async-signal-safe, as pre_exec requires.
+                unsafe {
+                    c.pre_exec(|| {
+                        libc::signal(libc::SIGINT, libc::SIG_DFL);
+                        Ok(())
+                    });
+                }
+                c.spawn().unwrap()
             })
             .collect();
         std::thread::sleep(Duration::from_millis(400));
@@ -503,7 +513,14 @@ fn dead_and_departed_clients_of_any_member_are_reclaimed() {
                 },
                 _ => {}
             }
-            let _ = w.wait();
+            let t = Instant::now();
+            while w.try_wait().unwrap().is_none() {
+                if t.elapsed() > Duration::from_secs(5) {
+                    let _ = w.kill();
+                    panic!("round {round}: a watcher did not end on {how}");
+                }
+                std::thread::sleep(Duration::from_millis(20));
+            }
         }
         // The daemon reclaims within its half-second look, with no other client about:
         // the other member's files go (a departed client removes its own).
