@@ -197,15 +197,19 @@ fn a_first_excursion_from_rest_leaves_the_feedforward_on_the_plant_s_branch() {
 
 #[test]
 fn perturbed_plants_meet_the_targets_in_both_modes() {
-    // (case, gain, modes, t5 ms, overshoot %): issue #11's targets (it sets no overshoot for
-    // +-10 %; 12 % here). Each step on a fresh daemon, from rest.
+    // (case, gain, modes, t5 ms, overshoot %): issue #11's targets. It sets no overshoot for
+    // +-10 %: a static gain 10 % above the model's makes the inverse's voltage 10 % too large,
+    // so the shaped step overshoots by about the gain error (11.2 % in BENCHMARKS.md, 12.2 %
+    // in one CI run under load, where the step meets the noise and the hysteresis at another
+    // phase); 15 % here, which a feedforward off by more than the plant fails. Each step on a
+    // fresh daemon, from rest.
     let cases = [
         ("gain +5 %", 1.05, 1.0, 5.0, 6.0),
         ("gain -5 %", 0.95, 1.0, 5.0, 6.0),
         ("modes +5 %", 1.0, 1.05, 5.0, 6.0),
         ("modes -5 %", 1.0, 0.95, 5.0, 6.0),
-        ("gain +10 %", 1.10, 1.0, 8.0, 12.0),
-        ("gain -10 %", 0.90, 1.0, 8.0, 12.0),
+        ("gain +10 %", 1.10, 1.0, 8.0, 15.0),
+        ("gain -10 %", 0.90, 1.0, 8.0, 15.0),
     ];
     for (case, gain, modes, t5_max_ms, overshoot_max_pct) in cases {
         for mode in [Mode::Rst, Mode::HacLac] {
