@@ -3,6 +3,7 @@
 //! workspace's end-to-end tests and benches.
 
 pub mod closed_loop;
+pub mod commission;
 pub mod config_setup;
 pub mod design;
 /// The quadrilateral fit lives with the plant it identifies.
@@ -10,3 +11,4 @@ pub use microgrip_plant_sim::quadrilateral as hysteresis;
 pub mod identify;
 pub mod plots;
 pub mod svg;
+pub mod tune_fragment;

@@ -113,8 +113,8 @@ fn the_ron_fragment_is_a_design_model_the_config_accepts() {
             1,
         );
     let s = Config::from_ron(&text, "identified.ron").unwrap_or_else(|e| panic!("{e}\n{text}"));
-    assert!((s.controller.alpha0_um_v - 0.0637).abs() < 0.0005);
-    let Dynamics::Modal([m1, m2]) = s.controller.dynamics else {
+    assert!((s.controller.designs[0].alpha0_um_v - 0.0637).abs() < 0.0005);
+    let Dynamics::Modal([m1, m2]) = s.controller.designs[0].dynamics else {
         panic!("modal")
     };
     assert!((m1.wn_rad_s / 1597.1 - 1.0).abs() < 0.01 && (m2.wn_rad_s / 5934.1 - 1.0).abs() < 0.01);

@@ -53,6 +53,15 @@ impl Config {
         Config::from_ron(&read_config_file(path)?, path)
     }
 
+    /// A config to commission from (`microgrip-design commission`, issue #17): validated like
+    /// any, except that its controllers are not checked against the simulated plant's truth,
+    /// which commissioning identifies and designs them for (a gripper off the paper's by tens
+    /// of percent is exactly what the shared design need not hold). The commissioned config
+    /// is validated in full.
+    pub fn from_file_for_commissioning(path: &str) -> Result<Spec, ConfigError> {
+        Config::parse(&read_config_file(path)?, path)?.validate_with(path, TruthChecks::Skip)
+    }
+
     pub fn embedded_default() -> Spec {
         Config::from_ron(EMBEDDED_SIM_RON, "<embedded config/sim.ron>")
             .expect("the embedded config is valid (tested)")

@@ -3,7 +3,9 @@
 //! simulated plant, an emulated card and a real card alike.
 
 pub use microgrip_control::models::DynamicsConfig;
-pub use microgrip_plant_sim::config::{ConverterConfig, ObjectConfig, PlantModelConfig, SimConfig};
+pub use microgrip_plant_sim::config::{
+    ArmTruthConfig, ConverterConfig, ObjectConfig, PlantModelConfig, SimConfig,
+};
 use serde::{Deserialize, Serialize};
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -151,6 +153,58 @@ pub struct ControllerConfig {
     /// so that older configs still read), or `Some((..))`.
     #[serde(default)]
     pub feedforward: Option<FeedforwardConfig>,
+    /// One arm's own design, replacing the shared one above for that arm (issue #17: the two
+    /// arms of one gripper differ): `None` (the default: the arm uses the section's design)
+    /// or `Some((..))`, complete in itself.
+    #[serde(default)]
+    pub left: Option<ArmDesignConfig>,
+    #[serde(default)]
+    pub right: Option<ArmDesignConfig>,
+}
+
+/// What one arm's controllers are designed from and with: its model (static gain and its
+/// uncertainty, D(s)), its PPF, HAC and RST, and its feedforward.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ArmDesignConfig {
+    pub alpha0_um_v: f64,
+    pub alpha_e_um_v: f64,
+    pub dynamics: DynamicsConfig,
+    pub ppf: PpfConfig,
+    pub hac: HacConfig,
+    pub rst: RstConfig,
+    /// `None` here means no feedforward for this arm; both arms must agree on having one.
+    #[serde(default)]
+    pub feedforward: Option<FeedforwardConfig>,
+}
+
+impl ControllerConfig {
+    /// The design both arms share unless one has its own.
+    pub fn shared_design(&self) -> ArmDesignConfig {
+        ArmDesignConfig {
+            alpha0_um_v: self.alpha0_um_v,
+            alpha_e_um_v: self.alpha_e_um_v,
+            dynamics: self.dynamics.clone(),
+            ppf: self.ppf,
+            hac: self.hac,
+            rst: self.rst,
+            feedforward: self.feedforward,
+        }
+    }
+
+    /// Arm `i`'s design (0 left, 1 right), and where it is written: `Some("left")` for an
+    /// arm's own section, `None` for the shared one.
+    pub fn arm_design(&self, i: usize) -> (ArmDesignConfig, Option<&'static str>) {
+        let (own, name) = if i == 0 {
+            (&self.left, "left")
+        } else {
+            (&self.right, "right")
+        };
+        match own {
+            Some(d) => (d.clone(), Some(name)),
+            None => (self.shared_design(), None),
+        }
+    }
 }
 
 /// A reference trajectory and an approximate inverse of the plant beside the unchanged loops,

@@ -164,16 +164,25 @@ pub struct ComediSpec {
     pub loop_rate_hz: u32,
 }
 
-/// The controllers of both arms and their design model.
+/// One arm's design model and the loops designed on it.
 #[derive(Clone, Debug)]
-pub struct ControllerSpec {
-    pub start_mode: Mode,
+pub struct ArmDesignSpec {
     pub dynamics: Dynamics,
     pub alpha0_um_v: f64,
     pub alpha_e_um_v: f64,
     pub ppf: PpfParams,
     pub hac: HacParams,
     pub rst: RstDesign,
+    /// Where it is written: `controller` (shared) or `controller.left` / `controller.right`.
+    pub section: String,
+}
+
+/// The controllers of both arms and their design models (left, right: issue #17, the arms
+/// of one gripper differ).
+#[derive(Clone, Debug)]
+pub struct ControllerSpec {
+    pub start_mode: Mode,
+    pub designs: [ArmDesignSpec; 2],
     pub arms: [ArmControllerParams; 2],
     pub max_speed_um_s: f64,
     /// The modes whose motion commands go through the feedforward by default.
@@ -379,6 +388,85 @@ fn controller(
         .start_mode
         .parse()
         .map_err(|e: String| c.err("start_mode", e))?;
+    c.range("max_speed_um_s", k.max_speed_um_s, 1e-3, 1e6, "um/s")?;
+    c.range("bumpless_fade_ms", k.bumpless_fade_ms, 0.1, 1e4, "ms")?;
+    let mut designs: Vec<(ArmDesignSpec, Option<FeedforwardSpec>)> = Vec::with_capacity(2);
+    let mut arms = Vec::with_capacity(2);
+    for (i, name) in ["left", "right"].iter().enumerate() {
+        let (config, own) = k.arm_design(i);
+        // An arm's own section is checked under its own name (`controller.left.ppf`), the
+        // shared one under the section's (`controller.ppf`), so that a message names the
+        // field as it is written; the shared one is designed once.
+        let d = match (own, designs.first()) {
+            (None, Some(first)) if first.0.section == c.prefix => first.clone(),
+            (None, _) => design(c, &config, tick_s)?,
+            (Some(n), _) => design(&c.sub(n), &config, tick_s)?,
+        };
+        arms.push(arm_controller(
+            &d.0,
+            &d.1,
+            &gripper.arms[i],
+            name,
+            safety,
+            k,
+            tick_s,
+        )?);
+        designs.push(d);
+    }
+    let shaping: Vec<Option<ShapingDefault>> = designs
+        .iter()
+        .map(|(_, f)| f.as_ref().map(|f| f.default_on))
+        .collect();
+    // A command shapes both arms or neither: the arms agree on having a feedforward, and on
+    // which modes use it by default.
+    if shaping[0] != shaping[1] {
+        let field = if k.right.is_some() {
+            "right.feedforward"
+        } else {
+            "left.feedforward"
+        };
+        return Err(c.err(
+            field,
+            format!(
+                "the arms disagree on the feedforward (left: {}, right: {}): a motion command shapes both arms or neither, so both have one with the same by_default, or neither",
+                describe_shaping(shaping[0]),
+                describe_shaping(shaping[1])
+            ),
+        ));
+    }
+    let [d0, d1]: [ArmDesignSpec; 2] = designs
+        .into_iter()
+        .map(|(d, _)| d)
+        .collect::<Vec<_>>()
+        .try_into()
+        .expect("two arms");
+    let [a0, a1]: [ArmControllerParams; 2] = arms.try_into().expect("two arms");
+    Ok(ControllerSpec {
+        start_mode,
+        designs: [d0, d1],
+        arms: [a0, a1],
+        max_speed_um_s: k.max_speed_um_s,
+        shaping_default: shaping[0].unwrap_or_default(),
+    })
+}
+
+fn describe_shaping(s: Option<ShapingDefault>) -> String {
+    match s {
+        None => "none".into(),
+        Some(d) => format!(
+            "one, by default in hac-lac {} and in rst {}",
+            d.hac_lac, d.rst
+        ),
+    }
+}
+
+/// A design: its model checked, its loops checked with margins over its static-gain range,
+/// its feedforward built. `c` names the section the design is written in.
+fn design(
+    c: &Checker,
+    k: &ArmDesignConfig,
+    tick_s: f64,
+) -> Result<(ArmDesignSpec, Option<FeedforwardSpec>), FieldError> {
     let dynamics = k.dynamics.build(&c.sub("dynamics"))?;
     c.range("alpha0_um_v", k.alpha0_um_v, 1e-3, 10.0, "um/V")?;
     c.range(
@@ -402,8 +490,6 @@ fn controller(
     hac.validate().map_err(|e| c.err("hac", e.to_string()))?;
     c.range("rst.tc_ms", k.rst.tc_ms, 1e-3, 1e4, "ms")?;
     c.range("rst.tf_ms", k.rst.tf_ms, 1e-3, 1e7, "ms")?;
-    c.range("max_speed_um_s", k.max_speed_um_s, 1e-3, 1e6, "um/s")?;
-    c.range("bumpless_fade_ms", k.bumpless_fade_ms, 0.1, 1e4, "ms")?;
 
     // Every loop must be stable with margins over the whole static-gain range (eq 14), with
     // the runtime's delays in it (the hold's half sample and the card's one-tick exchange).
@@ -434,58 +520,67 @@ fn controller(
             tick_s,
         )?),
     };
-    // The stroke must be reachable inside the voltage limits after any history, or holding an
-    // edge saturates: on the branches of the controllers' hysteresis model when there is one,
-    // else at the quadrilateral's lowest static gain.
-    let model = feedforward.as_ref().and_then(|f| f.arm.hysteresis);
-    for (name, a) in ["left", "right"].iter().zip(&gripper.arms) {
-        check_stroke_reach(
-            &Checker::new(format!("gripper.{name}")),
-            a,
-            match model {
-                Some(h) => StrokeModel::Hysteresis(
-                    h,
-                    1.0,
-                    "the controllers' hysteresis model (controller.feedforward.hysteresis)",
-                ),
-                None => StrokeModel::Linear(k.alpha0_um_v - k.alpha_e_um_v),
-            },
-        )?;
-    }
-    let guard_speed = no_integral_speed_um_s(&dynamics, safety.stroke_margin_um, k.max_speed_um_s);
-    let arm_params = |i: usize| ArmControllerParams {
-        tick_s,
-        alpha0_um_v: k.alpha0_um_v,
-        ppf,
-        hac,
-        rst: rst.clone(),
-        limits: gripper.arms[i].limits,
-        guard: no_integral_guard(
-            &gripper.arms[i],
-            k.alpha0_um_v + k.alpha_e_um_v,
-            guard_speed,
-        ),
-        bumpless_fade_s: k.bumpless_fade_ms * 1e-3,
-        feedforward: feedforward.as_ref().map(|f| f.arm.clone()),
-    };
-    Ok(ControllerSpec {
-        start_mode,
+    let design = ArmDesignSpec {
         dynamics,
         alpha0_um_v: k.alpha0_um_v,
         alpha_e_um_v: k.alpha_e_um_v,
         ppf,
         hac,
-        arms: [arm_params(0), arm_params(1)],
         rst,
-        max_speed_um_s: k.max_speed_um_s,
-        shaping_default: feedforward.map(|f| f.default_on).unwrap_or_default(),
+        section: c.prefix.clone(),
+    };
+    Ok((design, feedforward))
+}
+
+/// One arm's controller from its design: its stroke checked for reach, its no-integral guard,
+/// its limits. `name` is the arm's.
+fn arm_controller(
+    d: &ArmDesignSpec,
+    feedforward: &Option<FeedforwardSpec>,
+    arm: &ArmSpec,
+    name: &str,
+    safety: &SafetySpec,
+    shared: &ControllerConfig,
+    tick_s: f64,
+) -> Result<ArmControllerParams, FieldError> {
+    // The stroke must be reachable inside the voltage limits after any history, or holding an
+    // edge saturates: on the branches of the controllers' hysteresis model when there is one,
+    // else at the quadrilateral's lowest static gain.
+    let model = feedforward.as_ref().and_then(|f| f.arm.hysteresis);
+    check_stroke_reach(
+        &Checker::new(format!("gripper.{name}")),
+        arm,
+        match model {
+            Some(h) => StrokeModel::Hysteresis(
+                h,
+                1.0,
+                format!(
+                    "the controllers' hysteresis model ({}.feedforward.hysteresis)",
+                    d.section
+                ),
+            ),
+            None => StrokeModel::Linear(d.alpha0_um_v - d.alpha_e_um_v),
+        },
+    )?;
+    let guard_speed =
+        no_integral_speed_um_s(&d.dynamics, safety.stroke_margin_um, shared.max_speed_um_s);
+    Ok(ArmControllerParams {
+        tick_s,
+        alpha0_um_v: d.alpha0_um_v,
+        ppf: d.ppf,
+        hac: d.hac,
+        rst: d.rst.clone(),
+        limits: arm.limits,
+        guard: no_integral_guard(arm, d.alpha0_um_v + d.alpha_e_um_v, guard_speed),
+        bumpless_fade_s: shared.bumpless_fade_ms * 1e-3,
+        feedforward: feedforward.as_ref().map(|f| f.arm.clone()),
     })
 }
 
 /// What a stroke's reach is checked on.
 enum StrokeModel {
     /// A hysteresis model with its static gain's scale, and what it is (for the message).
-    Hysteresis(HysteresisParams, f64, &'static str),
+    Hysteresis(HysteresisParams, f64, String),
     /// A linear static gain (um/V): the quadrilateral's lowest, `alpha0 - alphaE`.
     Linear(f64),
 }
@@ -575,6 +670,7 @@ fn no_integral_speed_um_s(d: &Dynamics, margin_um: f64, max_speed_um_s: f64) -> 
 }
 
 /// A validated feedforward: the arms' parameters and the modes that shape by default.
+#[derive(Clone, Debug)]
 struct FeedforwardSpec {
     arm: ArmFeedforwardParams,
     default_on: ShapingDefault,
@@ -726,7 +822,6 @@ fn check_loops(
 /// with the daemon's rate limit and one-tick exchange. A plant the feedforward does not fit is
 /// refused, naming the mode, the arm and how far it went.
 fn check_shaped_moves_on_the_simulated_plant(
-    c: &Checker,
     sim: &microgrip_plant_sim::config::PlantModelConfig,
     plant: &microgrip_plant_sim::gripper::GripperPlantParams,
     gripper: &GripperSpec,
@@ -740,6 +835,7 @@ fn check_shaped_moves_on_the_simulated_plant(
         return Ok(());
     }
     for (i, name) in ["left", "right"].iter().enumerate() {
+        let c = Checker::new(format!("{}.feedforward", ctl.designs[i].section));
         let stroke = &gripper.arms[i];
         let (lo, hi) = (
             stroke.min_deflection_um - safety.stroke_margin_um,
@@ -804,15 +900,26 @@ fn check_loops_on_the_simulated_plant(
         .zip(&plant.arms)
         .zip(ctl.arms.iter().map(|a| a.limits))
     {
-        // Its reach: the stroke held after any history, on the plant's own branches.
+        // Its reach: the stroke held after any history, on the plant's own branches. The
+        // stroke is measured: a sensor off its calibration (an arm's `sensor_scale`) scales
+        // what the loop sees of the plant's gain.
         let stroke = &gripper.arms[if *name == "left" { 0 } else { 1 }];
+        let sensed = arm.sensor.v_per_um / stroke.physics.sensor_v_per_um;
+        if sensed <= 0.0 {
+            return Err(c.err(
+                &format!("{name}.sensor_scale"),
+                format!(
+                    "the {name} arm's simulated sensor is reversed against its calibration: no controller holds it (`microgrip-design commission` refuses it with the reason)"
+                ),
+            ));
+        }
         check_stroke_reach(
             &Checker::new(format!("gripper.{name}")),
             &ArmSpec { limits, ..*stroke },
             StrokeModel::Hysteresis(
                 arm.coleman.into(),
-                arm.gain_scale,
-                "the simulated plant's hysteresis (backend.Sim.plant, with its gain_scale)",
+                arm.gain_scale * sensed,
+                "the simulated plant's hysteresis (backend.Sim.plant, with its gain_scale)".into(),
             ),
         )
         .map_err(|e| c.err("", e.to_string()))?;
@@ -820,15 +927,24 @@ fn check_loops_on_the_simulated_plant(
             arm.coleman,
             arm.amplifier_max_v,
         );
-        let (lo, hi) = (lo * arm.gain_scale, hi * arm.gain_scale);
+        let (lo, hi) = (lo * arm.gain_scale * sensed, hi * arm.gain_scale * sensed);
         let alphas = [lo, (lo + hi) / 2.0, hi];
-        check_loops(&arm.dynamics, alphas, &ctl.ppf, &ctl.hac, &ctl.rst, tick_s, tau).map_err(
+        let d = &ctl.designs[if *name == "left" { 0 } else { 1 }];
+        let own_truth = if *name == "left" {
+            sim.left.is_some()
+        } else {
+            sim.right.is_some()
+        };
+        check_loops(&arm.dynamics, alphas, &d.ppf, &d.hac, &d.rst, tick_s, tau).map_err(
             |(field, problem)| {
                 c.err(
                     "",
                     format!(
-                        "controller.{field} does not hold the simulated plant of the {name} arm (gain_scale {}, frequency_scale {}: static gain {lo:.4} to {hi:.4} um/V): {problem}",
-                        sim.gain_scale, sim.frequency_scale
+                        "{}.{field} does not hold the simulated plant of the {name} arm (gain_scale {}, frequency_scale {}{}: static gain {lo:.4} to {hi:.4} um/V): {problem}",
+                        d.section,
+                        sim.gain_scale,
+                        sim.frequency_scale,
+                        if own_truth { ", with the arm's own truth" } else { "" }
                     ),
                 )
             },
@@ -856,9 +972,21 @@ fn allowed_cpus() -> Vec<usize> {
     }
 }
 
+/// Whether validation checks the controllers against the simulated plant's truth.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TruthChecks {
+    Check,
+    /// Only for a config that is about to be commissioned (its controllers replaced).
+    Skip,
+}
+
 impl Config {
     pub fn validate(self, file: &str) -> Result<Spec, ConfigError> {
-        self.checked()
+        self.validate_with(file, TruthChecks::Check)
+    }
+
+    pub fn validate_with(self, file: &str, truth: TruthChecks) -> Result<Spec, ConfigError> {
+        self.checked(truth)
             .map_err(|e| ConfigError::at(file, e))
             .map(|(parts, config)| Spec {
                 origin: file.to_string(),
@@ -875,6 +1003,7 @@ impl Config {
     #[allow(clippy::type_complexity)]
     fn checked(
         self,
+        truth: TruthChecks,
     ) -> Result<
         (
             (
@@ -1091,7 +1220,9 @@ impl Config {
             &safety,
             tick_s,
         )?;
-        if let (BackendSpec::Sim(plant), BackendConfig::Sim(sim)) = (&backend, &self.backend) {
+        if let (BackendSpec::Sim(plant), BackendConfig::Sim(sim), TruthChecks::Check) =
+            (&backend, &self.backend, truth)
+        {
             check_loops_on_the_simulated_plant(
                 &top.sub("backend.Sim.plant"),
                 &sim.plant,
@@ -1101,7 +1232,6 @@ impl Config {
                 tick_s,
             )?;
             check_shaped_moves_on_the_simulated_plant(
-                &top.sub("controller.feedforward"),
                 &sim.plant,
                 plant,
                 &gripper,

@@ -25,7 +25,8 @@ fn embedded_default_is_valid() {
     let c = Config::embedded_default();
     assert_eq!(c.tick_s(), 50e-6);
     assert_eq!(c.controller.start_mode.name(), "hac-lac");
-    assert_eq!(c.controller.rst.order(), 9);
+    assert_eq!(c.controller.designs[0].rst.order(), 9);
+    assert_eq!(c.controller.designs[1].rst.order(), 9);
     assert_eq!(c.backend.name(), "sim");
     assert_eq!(c.safety.stop_ramp_ticks, 4000);
 }
@@ -33,27 +34,30 @@ fn embedded_default_is_valid() {
 #[test]
 fn the_paper_values_in_sim_ron_are_those_of_paper_rs() {
     let c = Config::embedded_default();
-    let k = &c.controller;
-    assert_eq!(k.alpha0_um_v, paper::ALPHA0_UM_V, "section IV.C");
-    assert_eq!(k.alpha_e_um_v, paper::ALPHA_E_UM_V, "section IV.C");
-    assert_eq!(
-        (k.ppf.gain, k.ppf.wf_rad_s, k.ppf.zeta),
-        (paper::PPF_GAIN, paper::PPF_WF_RAD_S, paper::PPF_ZETA),
-        "eq (13)"
-    );
-    assert_eq!(
-        (k.hac.gain_per_s, k.hac.lead_s, k.hac.lag_s),
-        (paper::HAC_GAIN_PER_S, paper::HAC_LEAD_S, paper::HAC_LAG_S),
-        "eq (16)"
-    );
+    // Both arms share the paper's design in sim.ron.
+    for k in &c.controller.designs {
+        assert_eq!(k.section, "controller");
+        assert_eq!(k.alpha0_um_v, paper::ALPHA0_UM_V, "section IV.C");
+        assert_eq!(k.alpha_e_um_v, paper::ALPHA_E_UM_V, "section IV.C");
+        assert_eq!(
+            (k.ppf.gain, k.ppf.wf_rad_s, k.ppf.zeta),
+            (paper::PPF_GAIN, paper::PPF_WF_RAD_S, paper::PPF_ZETA),
+            "eq (13)"
+        );
+        assert_eq!(
+            (k.hac.gain_per_s, k.hac.lead_s, k.hac.lag_s),
+            (paper::HAC_GAIN_PER_S, paper::HAC_LEAD_S, paper::HAC_LAG_S),
+            "eq (16)"
+        );
+        assert_eq!(
+            k.dynamics,
+            Dynamics::paper(PlantVariant::Modal),
+            "Table I, eq (4)"
+        );
+    }
     assert!(
         (c.config.controller.rst.tc_ms * 1e-3 - paper::RST_TC_S).abs() < 1e-15,
         "section VI"
-    );
-    assert_eq!(
-        k.dynamics,
-        Dynamics::paper(PlantVariant::Modal),
-        "Table I, eq (4)"
     );
     assert_eq!(
         c.loop_.rate_hz as f64,

@@ -11,6 +11,7 @@
 
 pub mod analysis;
 pub mod arm;
+pub mod autotune;
 pub mod bezout;
 pub mod check;
 pub mod error;

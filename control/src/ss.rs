@@ -239,11 +239,21 @@ impl StateSpace {
         Ok(StateSpace::new(a, b, c, DMatrix::zeros(1, 1)))
     }
 
+    /// The eigenvalues of A, after balancing: a composed system (series, feedback) mixes
+    /// states of very different scales (a lag's 1e-4 s against a mode's 1e-7 s^2), whose
+    /// unbalanced eigenvalues can be off by hundreds of rad/s (a slow real pole wrongly in
+    /// the right half-plane).
     pub fn poles(&self) -> Vec<Complex> {
         if self.order() == 0 {
             return Vec::new();
         }
-        self.a.complex_eigenvalues().iter().copied().collect()
+        self.clone()
+            .balanced()
+            .a
+            .complex_eigenvalues()
+            .iter()
+            .copied()
+            .collect()
     }
 
     /// Transfer from input `input` to output 0 at complex frequency `x` (s or z):

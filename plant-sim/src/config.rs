@@ -6,7 +6,7 @@ use crate::arm::{ArmPlantParams, Converter, SensorParams};
 use crate::coleman::{ColemanParams, ColemanReading};
 use crate::gripper::{ContactObject, GripperPlantParams, MAX_CONTACT_LOOP_GAIN};
 use microgrip_control::check::{Checker, FieldError};
-use microgrip_control::models::DynamicsConfig;
+use microgrip_control::models::{Dynamics, DynamicsConfig};
 use microgrip_control::paper;
 use serde::{Deserialize, Serialize};
 
@@ -37,6 +37,81 @@ pub struct PlantModelConfig {
     pub sensor_noise_rms_um: f64,
     pub seed: u64,
     pub object: Option<ObjectConfig>,
+    /// How one arm's truth departs from the shared one above (issue #17: fabrication spreads
+    /// the two arms of one gripper apart): `None` (the default: as above) or `Some((..))`.
+    #[serde(default)]
+    pub left: Option<ArmTruthConfig>,
+    #[serde(default)]
+    pub right: Option<ArmTruthConfig>,
+}
+
+/// One arm's truth, as factors on top of the shared plant (1 = as shared).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ArmTruthConfig {
+    /// Multiplies this arm's static gain, its hysteresis loop with it (on top of
+    /// `gain_scale`).
+    pub gain_scale: f64,
+    /// Multiply the frequencies of the first and the second mode (on top of
+    /// `frequency_scale`; modal dynamics only).
+    pub mode_frequency_scales: [f64; 2],
+    /// Multiply the damping ratios of the first and the second mode (modal dynamics only).
+    pub mode_damping_scales: [f64; 2],
+    /// The sensor's true V/um against the calibration the gripper section gives (1 = as
+    /// calibrated; 1.1 reads 10 % more deflection than there is; -1 a sensor wired reversed).
+    pub sensor_scale: f64,
+}
+
+impl ArmTruthConfig {
+    /// The shared truth, unchanged.
+    pub const AS_SHARED: ArmTruthConfig = ArmTruthConfig {
+        gain_scale: 1.0,
+        mode_frequency_scales: [1.0, 1.0],
+        mode_damping_scales: [1.0, 1.0],
+        sensor_scale: 1.0,
+    };
+
+    fn validate(&self, c: &Checker, dynamics: &Dynamics) -> Result<(), FieldError> {
+        c.range("gain_scale", self.gain_scale, 0.5, 2.0, "")?;
+        for (i, k) in self.mode_frequency_scales.iter().enumerate() {
+            c.range(&format!("mode_frequency_scales[{i}]"), *k, 0.5, 2.0, "")?;
+        }
+        for (i, k) in self.mode_damping_scales.iter().enumerate() {
+            c.range(&format!("mode_damping_scales[{i}]"), *k, 0.1, 10.0, "")?;
+        }
+        // Negative: the sensor's wiring reversed (what commissioning must refuse).
+        c.range(
+            "sensor_scale",
+            self.sensor_scale.abs(),
+            0.5,
+            2.0,
+            "(its magnitude)",
+        )?;
+        let per_mode =
+            self.mode_frequency_scales != [1.0, 1.0] || self.mode_damping_scales != [1.0, 1.0];
+        if per_mode && !matches!(dynamics, Dynamics::Modal(_)) {
+            return Err(c.err(
+                "mode_frequency_scales",
+                "per-mode factors need modal dynamics (`dynamics: Modal([..])` or `Paper(\"modal\")`)",
+            ));
+        }
+        Ok(())
+    }
+
+    /// `dynamics` with this arm's modes.
+    fn apply(&self, dynamics: Dynamics) -> Dynamics {
+        match dynamics {
+            Dynamics::Modal(terms) => {
+                let mut out = terms;
+                for (i, t) in out.iter_mut().enumerate() {
+                    t.wn_rad_s *= self.mode_frequency_scales[i];
+                    t.zeta *= self.mode_damping_scales[i];
+                }
+                Dynamics::Modal(out)
+            }
+            rational => rational,
+        }
+    }
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -123,11 +198,21 @@ impl PlantModelConfig {
                 })
             }
         };
-        let arm = |a: &ArmPhysics, seed: u64| ArmPlantParams {
+        let truths = [
+            self.left.unwrap_or(ArmTruthConfig::AS_SHARED),
+            self.right.unwrap_or(ArmTruthConfig::AS_SHARED),
+        ];
+        for (name, t) in ["left", "right"].iter().zip(&truths) {
+            t.validate(&c.sub(name), &dynamics)?;
+            let d = t.apply(dynamics.frequency_scaled(self.frequency_scale));
+            d.validate()
+                .map_err(|e| c.err(name, format!("this arm's modes are not a plant: {e}")))?;
+        }
+        let arm = |a: &ArmPhysics, seed: u64, t: &ArmTruthConfig| ArmPlantParams {
             tick_s,
-            dynamics: dynamics.frequency_scaled(self.frequency_scale),
+            dynamics: t.apply(dynamics.frequency_scaled(self.frequency_scale)),
             coleman: ColemanParams::paper(coleman),
-            gain_scale: self.gain_scale,
+            gain_scale: self.gain_scale * t.gain_scale,
             amplifier_gain: a.amplifier_gain,
             amplifier_max_v: a.amplifier_max_v,
             dac,
@@ -135,7 +220,7 @@ impl PlantModelConfig {
             sensor: SensorParams {
                 resolution_um: paper::SENSOR_RESOLUTION_UM,
                 noise_rms_um: self.sensor_noise_rms_um,
-                v_per_um: a.sensor_v_per_um,
+                v_per_um: a.sensor_v_per_um * t.sensor_scale,
                 offset_v: a.sensor_offset_v,
                 seed,
             },
@@ -145,8 +230,8 @@ impl PlantModelConfig {
         };
         Ok(GripperPlantParams {
             arms: [
-                arm(&arms[0], self.seed),
-                arm(&arms[1], self.seed.wrapping_add(1)),
+                arm(&arms[0], self.seed, &truths[0]),
+                arm(&arms[1], self.seed.wrapping_add(1), &truths[1]),
             ],
             rest_gap_um,
             object,

@@ -41,6 +41,36 @@ enum Cmd {
         #[command(flatten)]
         setup: SetupArgs,
     },
+    /// The automatic design (issue #17) of the setup's model (the paper's, or one arm's of a
+    /// config): the PPF, the HAC and the RST's horizon, each with the criterion that chose
+    /// it, beside the setup's own design; `--out` writes the arm's section as RON.
+    Tune {
+        #[command(flatten)]
+        setup: SetupArgs,
+        /// Write `left: Some((..))` / `right: Some((..))` (the arm of --arm) for the
+        /// `controller: (..)` section, with the setup's feedforward.
+        #[arg(long, value_name = "FILE")]
+        out: Option<std::path::PathBuf>,
+    },
+    /// Commission a gripper (issue #17) on the backend its config names: per arm, a sanity
+    /// check of the wiring, the identification, the automatic design and closed-loop steps
+    /// measured against the design; writes the config with each arm's own design, validated.
+    Commission {
+        #[arg(long, value_name = "FILE")]
+        config: String,
+        /// The commissioned config.
+        #[arg(long, value_name = "FILE")]
+        out: std::path::PathBuf,
+        /// Coarse frequencies of the swept sine (as `identify --points`).
+        #[arg(long, default_value_t = 120, value_parser = clap::value_parser!(u32).range(20..=2000))]
+        points: u32,
+        /// No progress output.
+        #[arg(long)]
+        quiet: bool,
+        /// Drive the card even though another process holds its lock file.
+        #[arg(long)]
+        force: bool,
+    },
     /// Identify the plant on the configured backend (section IV).
     Identify {
         /// The configuration whose backend and gripper to use (default: the embedded sim).
@@ -83,6 +113,9 @@ struct SetupArgs {
     /// Take the design model and controllers from a microgripd config.
     #[arg(long, value_name = "FILE")]
     config: Option<String>,
+    /// With --config: the arm whose design to take (its own section, or the shared one).
+    #[arg(long, value_parser = ["left", "right"], default_value = "left", requires = "config")]
+    arm: String,
 }
 
 /// A parser of a number in `[lo, hi]`: the range a config's field of the same meaning has
@@ -97,7 +130,9 @@ fn in_range(lo: f64, hi: f64) -> impl Fn(&str) -> Result<f64, String> + Clone {
 impl SetupArgs {
     fn setup(&self) -> Result<DesignSetup, String> {
         let mut s = match &self.config {
-            Some(path) => microgrip::config_setup::from_config_file(path)?,
+            Some(path) => {
+                microgrip::config_setup::from_config_file(path, usize::from(self.arm == "right"))?
+            }
             None => DesignSetup::default(),
         };
         // Explicit flags override the config file.
@@ -308,7 +343,7 @@ fn identify(
         q.periods, q.alpha_max_um_v, q.alpha_min_um_v, q.alpha0_um_v, q.alpha_e_um_v
     );
     let m = identify_modes(&mut d, 2.0, points as usize, quiet)?;
-    let configured = oscillatory_modes(&spec.controller.dynamics.tf().poles());
+    let configured = oscillatory_modes(&spec.controller.designs[arm_i].dynamics.tf().poles());
     println!(
         "swept sine, +-2 V, F(s) compensated: small-signal static gain {:.4} um/V, antiresonance {} rad/s",
         m.static_gain_um_v,
@@ -356,6 +391,179 @@ fn identify(
     Ok(())
 }
 
+/// `commission`: both arms, then the config, then the steps on the tuned config.
+fn commission(
+    config: &str,
+    out: &std::path::Path,
+    points: u32,
+    quiet: bool,
+    force: bool,
+) -> Result<(), String> {
+    use microgrip::commission::{
+        commission_arm, commissioned_config, first_mode_rad_s, verify_step,
+    };
+    use microgrip_control::arm::Mode;
+    let spec = Config::from_file_for_commissioning(config).map_err(|e| e.to_string())?;
+    let options = microgripd::backend::comedi::OpenOptions {
+        ownership: if force {
+            microgripd::backend::comedi::Ownership::Force
+        } else {
+            microgripd::backend::comedi::Ownership::Exclusive
+        },
+        check_clock: true,
+    };
+    let mut b = backend::open_with(&spec, options).map_err(|e| e.to_string())?;
+    println!("commission: {} on backend {}", spec.origin, b.name());
+    if b.clock() == microgripd::backend::BackendClock::Real {
+        let rt =
+            microgripd::rt::setup_current_thread(spec.loop_.cpu, spec.loop_.sched_fifo_priority);
+        if !rt.is_realtime() {
+            eprintln!(
+                "commission: WARNING: NOT REAL-TIME ({}); late wake-ups add noise to the measurement",
+                rt.failures().join("; ")
+            );
+        }
+    }
+    let mut arms = Vec::new();
+    for i in 0..2 {
+        let a = commission_arm(&mut b, &spec, i, points as usize, quiet)?;
+        let t = &a.tuning;
+        println!(
+            "{} arm: sanity: +-{} V gives {:.4} um/V, noise {:.4} um rms",
+            a.name, a.sanity.step_v, a.sanity.gain_um_v, a.sanity.noise_um
+        );
+        println!(
+            "  model: alpha0 {:.4} +- {:.4} um/V, first mode {:.0} rad/s",
+            a.model.alpha0_um_v,
+            a.model.alpha_e_um_v,
+            first_mode_rad_s(&a.model.dynamics)
+        );
+        println!(
+            "  PPF g {:.4} wf {:.1} rad/s zeta {:.4}: {}",
+            t.ppf.params.gain, t.ppf.params.wf_rad_s, t.ppf.params.zeta, t.ppf.why
+        );
+        println!(
+            "  HAC k {:.1} /s lead {:.3e} s lag {:.3e} s: {}",
+            t.hac.params.gain_per_s, t.hac.params.lead_s, t.hac.params.lag_s, t.hac.why
+        );
+        println!("  RST tc {:.4} ms: {}", t.rst.tc_s * 1e3, t.rst.why);
+        arms.push(a);
+    }
+    let mut arms: [microgrip::commission::ArmCommissioning; 2] =
+        arms.try_into().map_err(|_| "two arms".to_string())?;
+    let file = out.display().to_string();
+    let (text, tuned) = commissioned_config(&spec, &arms, &file)?;
+    for (i, a) in arms.iter_mut().enumerate() {
+        let t = std::time::Instant::now();
+        for mode in [Mode::HacLac, Mode::Rst] {
+            let c = verify_step(&mut b, &tuned, i, mode)?;
+            println!(
+                "{} arm, {}: 2.5 um step, t5 {} ms (predicted {}), overshoot {:.1} % (predicted {:.1} %)",
+                a.name,
+                mode.name(),
+                opt(c.t5_ms, 2),
+                opt(c.predicted_t5_ms, 2),
+                c.overshoot_pct,
+                c.predicted_overshoot_pct
+            );
+            a.steps.push(c);
+        }
+        a.phases_s.push(("verification", t.elapsed().as_secs_f64()));
+        println!(
+            "{} arm, time by phase: {}",
+            a.name,
+            a.phases_s
+                .iter()
+                .map(|(p, s)| format!("{p} {s:.2} s"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+    }
+    b.close().map_err(|e| e.to_string())?;
+    std::fs::write(out, text).map_err(|e| format!("{}: {e}", out.display()))?;
+    println!("wrote {}", out.display());
+    Ok(())
+}
+
+/// `tune`: the automatic design of the setup's model, printed choice by choice with its
+/// criterion, the setup's own design measured by the same criteria beside it.
+fn tune(setup: &SetupArgs, out: &Option<std::path::PathBuf>) -> Result<(), String> {
+    use microgrip_control::autotune::{
+        ArmModel, TuneTargets, hac_margins, ppf_worst_damping, tune_arm,
+    };
+    let s = &setup.setup()?;
+    let arm_i = usize::from(setup.arm == "right");
+    let model = ArmModel {
+        alpha0_um_v: s.alpha0_um_v,
+        alpha_e_um_v: s.alpha_e_um_v,
+        dynamics: s.dynamics,
+    };
+    let targets = TuneTargets::default();
+    let tick_s = 1.0 / s.rate_hz;
+    let t0 = std::time::Instant::now();
+    let t = tune_arm(&model, &targets, tick_s).map_err(|e| e.to_string())?;
+    let took = t0.elapsed().as_secs_f64();
+    println!(
+        "model: alpha0 {:.4} +- {:.4} um/V, D(s) {} ({:.1} s to design)",
+        s.alpha0_um_v, s.alpha_e_um_v, s.dynamics_name, took
+    );
+    let p = t.ppf.params;
+    println!(
+        "PPF  g {:.4}  wf {:.1} rad/s  zeta {:.4}\n     {}",
+        p.gain, p.wf_rad_s, p.zeta, t.ppf.why
+    );
+    let h = t.hac.params;
+    println!(
+        "HAC  k {:.1} /s  lead {:.3e} s  lag {:.3e} s\n     {}",
+        h.gain_per_s, h.lead_s, h.lag_s, t.hac.why
+    );
+    println!(
+        "RST  tc {:.4} ms  tf {:.0} ms (order {})\n     {}",
+        t.rst.tc_s * 1e3,
+        t.rst.tf_s * 1e3,
+        t.rst.design.order(),
+        t.rst.why
+    );
+    // The setup's own design by the same criteria.
+    let hand_damping = ppf_worst_damping(&model, &targets, &s.ppf);
+    let hand = hac_margins(&model, &s.ppf, &s.hac, tick_s);
+    println!(
+        "the setup's design by the same criteria: PPF least first-mode damping {} (automatic {:.3}); HAC least GM {} dB, PM {} deg, lowest crossover {} rad/s (automatic {:.1} dB, {:.1} deg, {:.0} rad/s)",
+        hand_damping.map_or("none (not stable over the whole set)".into(), |z| format!(
+            "{z:.3}"
+        )),
+        t.ppf.worst_damping,
+        hand.map_or("-".into(), |m| format!("{:.1}", m.0)),
+        hand.map_or("-".into(), |m| format!("{:.1}", m.1)),
+        hand.map_or("-".into(), |m| format!("{:.0}", m.2)),
+        t.hac.gain_margin_db,
+        t.hac.phase_margin_deg,
+        t.hac.crossover_rad_s
+    );
+    if let Some(path) = out {
+        // The feedforward is the config's for that arm (it is designed from the arm's model
+        // at validation), none without a config.
+        let feedforward = match &setup.config {
+            Some(file) => {
+                Config::from_file(file)
+                    .map_err(|e| e.to_string())?
+                    .config
+                    .controller
+                    .arm_design(arm_i)
+                    .0
+                    .feedforward
+            }
+            None => None,
+        };
+        let design =
+            microgrip::tune_fragment::arm_design(&model, &s.dynamics_name, &t, feedforward)?;
+        let text = microgrip::tune_fragment::arm_section(&setup.arm, &design)?;
+        std::fs::write(path, text).map_err(|e| format!("{}: {e}", path.display()))?;
+        println!("wrote {}", path.display());
+    }
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match &cli.command {
@@ -374,6 +582,14 @@ fn main() -> ExitCode {
         Cmd::Plot { out, setup } => setup
             .setup()
             .and_then(|s| microgrip::plots::write_all(&s, out)),
+        Cmd::Tune { setup, out } => tune(setup, out),
+        Cmd::Commission {
+            config,
+            out,
+            points,
+            quiet,
+            force,
+        } => commission(config, out, *points, *quiet, *force),
         Cmd::Identify {
             config,
             arm,

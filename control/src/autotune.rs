@@ -1,0 +1,463 @@
+//! The paper's design method as a tool (issue #17): on one arm's model (alpha0 +- alphaE and
+//! D(s)), the PPF that damps the first mode most over the model's uncertainty, the HAC with
+//! the largest crossover that keeps the required margins over the static-gain range, and the
+//! RST's horizon by a stated rule. Every choice carries the criterion that made it (`why`).
+//! Design time only (allocates freely).
+
+use crate::analysis::{Mode, is_stable_continuous, oscillatory_modes};
+use crate::bezout::{RstDesign, design_rst};
+use crate::error::DesignError;
+use crate::loops;
+use crate::models::{Dynamics, HacParams, PpfParams, damped_plant_ss, plant_tf};
+use crate::optimize::nelder_mead;
+use crate::paper;
+use core::fmt;
+
+/// What a design must hold, over the model's uncertainty.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TuneTargets {
+    /// HAC/LAC margins at every static gain of alpha0 +- alphaE (runtime delay included).
+    pub min_gain_margin_db: f64,
+    pub min_phase_margin_deg: f64,
+    /// The relative uncertainty of the modal frequencies the PPF must be robust to.
+    pub frequency_spread: f64,
+    /// The PPF's distance (dB) to its negative-imaginary DC condition `g alpha < 1` at the
+    /// highest static gain alpha0 + alphaE.
+    pub ppf_dc_margin_db: f64,
+    /// The lowest first mode the method handles (rad/s): below it the PPF's filter and the
+    /// integral's crossover meet.
+    pub min_first_mode_rad_s: f64,
+}
+
+impl Default for TuneTargets {
+    /// Issue #17's: 10 dB and 60 deg over alpha0 +- alphaE, +-10 % in the modal frequencies.
+    fn default() -> Self {
+        TuneTargets {
+            min_gain_margin_db: 10.0,
+            min_phase_margin_deg: 60.0,
+            frequency_spread: 0.10,
+            ppf_dc_margin_db: loops::MIN_PPF_GAIN_MARGIN_DB,
+            min_first_mode_rad_s: 500.0,
+        }
+    }
+}
+
+/// One arm's design model.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ArmModel {
+    pub alpha0_um_v: f64,
+    pub alpha_e_um_v: f64,
+    pub dynamics: Dynamics,
+}
+
+impl ArmModel {
+    /// The static gains the loops must hold: the quadrilateral's edges and its centre.
+    pub fn alphas(&self) -> [f64; 3] {
+        [
+            self.alpha0_um_v - self.alpha_e_um_v,
+            self.alpha0_um_v,
+            self.alpha0_um_v + self.alpha_e_um_v,
+        ]
+    }
+}
+
+/// Why the method cannot design for a model.
+#[derive(Clone, Debug, PartialEq)]
+pub enum TuneError {
+    /// The model is outside what the method handles, with what was found.
+    Unsupported(String),
+    /// No candidate met the targets, with the best that was found.
+    Infeasible(String),
+    Design(DesignError),
+}
+
+impl fmt::Display for TuneError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            TuneError::Unsupported(s) => write!(f, "the method cannot handle this arm: {s}"),
+            TuneError::Infeasible(s) => write!(f, "no design meets the targets: {s}"),
+            TuneError::Design(e) => write!(f, "{e}"),
+        }
+    }
+}
+
+impl std::error::Error for TuneError {}
+
+impl From<DesignError> for TuneError {
+    fn from(e: DesignError) -> Self {
+        TuneError::Design(e)
+    }
+}
+
+/// The PPF chosen, and why.
+#[derive(Clone, Debug)]
+pub struct PpfChoice {
+    pub params: PpfParams,
+    /// The least damping ratio of the first mode's band over the uncertainty set.
+    pub worst_damping: f64,
+    pub why: String,
+}
+
+/// The HAC chosen, and why.
+#[derive(Clone, Debug)]
+pub struct HacChoice {
+    pub params: HacParams,
+    /// The lowest gain crossover over alpha0 +- alphaE (rad/s).
+    pub crossover_rad_s: f64,
+    /// The least gain and phase margins over alpha0 +- alphaE.
+    pub gain_margin_db: f64,
+    pub phase_margin_deg: f64,
+    pub why: String,
+}
+
+/// The RST's horizons, and why.
+#[derive(Clone, Debug)]
+pub struct RstChoice {
+    pub tc_s: f64,
+    pub tf_s: f64,
+    pub design: RstDesign,
+    pub gain_margin_db: f64,
+    pub phase_margin_deg: f64,
+    pub why: String,
+}
+
+/// A whole arm's automatic design.
+#[derive(Clone, Debug)]
+pub struct ArmTuning {
+    pub ppf: PpfChoice,
+    pub hac: HacChoice,
+    pub rst: RstChoice,
+}
+
+/// The first mode's natural frequency and the second's, when the model has two distinct
+/// lightly damped modes the method can work with.
+fn first_modes(m: &ArmModel, t: &TuneTargets) -> Result<(f64, f64), TuneError> {
+    if !(m.alpha0_um_v > 0.0 && m.alpha_e_um_v >= 0.0 && m.alpha_e_um_v < m.alpha0_um_v) {
+        return Err(TuneError::Unsupported(format!(
+            "the static gain alpha0 = {} um/V, alphaE = {} um/V is not a positive quadrilateral (a sign reversal, or no response)",
+            m.alpha0_um_v, m.alpha_e_um_v
+        )));
+    }
+    let modes = oscillatory_modes(&m.dynamics.tf().poles());
+    let w: Vec<f64> = modes.iter().map(|p| p.wn_rad_s).collect();
+    let (w1, w2) = match w.as_slice() {
+        [w1, w2, ..] => (*w1, *w2),
+        [w1] => (*w1, f64::INFINITY),
+        [] => {
+            return Err(TuneError::Unsupported(
+                "the model has no lightly damped mode for the PPF to damp".into(),
+            ));
+        }
+    };
+    if w1 < t.min_first_mode_rad_s {
+        return Err(TuneError::Unsupported(format!(
+            "its first mode is at {w1:.0} rad/s, under {} rad/s: the PPF's filter would sit on the tracking loop's crossover",
+            t.min_first_mode_rad_s
+        )));
+    }
+    if w2 / w1 < 1.5 {
+        return Err(TuneError::Unsupported(format!(
+            "a second mode at {w2:.0} rad/s is within a factor 1.5 of the first ({w1:.0} rad/s): one PPF cannot damp the first without exciting the other"
+        )));
+    }
+    Ok((w1, w2))
+}
+
+/// The plants the PPF must hold: each static gain of the range with the modal frequencies at
+/// their nominal value and at +- the spread.
+fn uncertainty_set(m: &ArmModel, t: &TuneTargets) -> Vec<(f64, Dynamics)> {
+    let mut set = Vec::new();
+    for k in [1.0 - t.frequency_spread, 1.0, 1.0 + t.frequency_spread] {
+        let d = m.dynamics.frequency_scaled(k);
+        for a in m.alphas() {
+            set.push((a, d));
+        }
+    }
+    set
+}
+
+/// The least damping ratio of the closed-loop poles in the first mode's band (the first
+/// mode and the PPF's filter, which couple: everything up to halfway to the second mode, so
+/// that a filter tuned low cannot hide a lightly damped pole under the band), or `None` when
+/// the damped plant is unstable.
+fn band_damping(a: f64, d: &Dynamics, ppf: &PpfParams, band: (f64, f64)) -> Option<f64> {
+    let poles = damped_plant_ss(a, d, ppf).ok()?.poles();
+    if !is_stable_continuous(&poles) {
+        return None;
+    }
+    let least = poles
+        .iter()
+        .map(|p| Mode::of_pole(*p))
+        .filter(|m| m.wn_rad_s >= band.0 && m.wn_rad_s <= band.1 && m.zeta < 1.0)
+        .map(|m| m.zeta)
+        .fold(1.0, f64::min);
+    Some(least)
+}
+
+/// The worst first-mode damping of `ppf` over the uncertainty set (`None`: unstable
+/// somewhere).
+fn worst_damping(
+    set: &[(f64, Dynamics)],
+    ppf: &PpfParams,
+    w1: f64,
+    w2: f64,
+    spread: f64,
+) -> Option<f64> {
+    let band = (0.0, 0.5 * (w1 + w2.min(4.0 * w1)) * (1.0 + spread));
+    let mut worst = f64::INFINITY;
+    for (a, d) in set {
+        worst = worst.min(band_damping(*a, d, ppf, band)?);
+    }
+    Some(worst)
+}
+
+/// The PPF (wf, zeta_f, g) that maximises the first mode's worst closed-loop damping over
+/// alpha0 +- alphaE and +- the modal spread, under the negative-imaginary DC condition
+/// `g (alpha0 + alphaE) < 1` with `ppf_dc_margin_db`, and the PPF loop's gain margin with
+/// the runtime's delay at every plant of the set. A grid over (wf / w1, zeta_f, g / g_max),
+/// then Nelder-Mead from the best point.
+pub fn design_ppf(m: &ArmModel, t: &TuneTargets, tick_s: f64) -> Result<PpfChoice, TuneError> {
+    let (w1, w2) = first_modes(m, t)?;
+    let set = uncertainty_set(m, t);
+    let alpha_max = m.alpha0_um_v + m.alpha_e_um_v;
+    let g_max = 10f64.powf(-t.ppf_dc_margin_db / 20.0) / alpha_max;
+    let tau = loops::runtime_delay_s(tick_s, 1);
+    // x = (ln(wf / w1), ln zeta_f, ln(g / g_max)); the value to minimise is -worst damping.
+    let params = |x: &[f64]| PpfParams {
+        wf_rad_s: w1 * x[0].exp(),
+        zeta: x[1].exp(),
+        gain: g_max * x[2].exp().min(1.0),
+    };
+    let cost = |x: &[f64]| -> f64 {
+        let p = params(x);
+        if !(0.1..=1.2).contains(&p.zeta) || !(0.5..=3.0).contains(&(p.wf_rad_s / w1)) {
+            return 1.0;
+        }
+        match worst_damping(&set, &p, w1, w2, t.frequency_spread) {
+            Some(z) => -z,
+            None => 1.0,
+        }
+    };
+    // The PPF loop itself, with the runtime's delay, at every plant of the set: what the
+    // damping alone does not see (a filter so sharp that the delay takes its margin).
+    let holds = |p: &PpfParams| {
+        set.iter().all(|(a, d)| {
+            loops::check_ppf(*a, d, p, tick_s, tau).holds(loops::MIN_PPF_GAIN_MARGIN_DB, -180.0)
+        })
+    };
+    let mut ranked: Vec<(f64, Vec<f64>)> = Vec::new();
+    for i in 0..12 {
+        let r = 0.5 * (3.0f64 / 0.5).powf(i as f64 / 11.0);
+        for j in 0..8 {
+            let z = 0.1 * (1.2f64 / 0.1).powf(j as f64 / 7.0);
+            for k in 0..8 {
+                let gr = 0.1 * (1.0f64 / 0.1).powf(k as f64 / 7.0);
+                let x = vec![r.ln(), z.ln(), gr.ln()];
+                let c = cost(x.as_slice());
+                if c < 0.0 {
+                    ranked.push((c, x));
+                }
+            }
+        }
+    }
+    ranked.sort_by(|a, b| a.0.total_cmp(&b.0));
+    // The best grid point whose loop holds, then Nelder-Mead from it among points whose loop
+    // holds too (checked only for a point that would be an improvement).
+    let Some((c0, x0)) = ranked.iter().find(|(_, x)| holds(&params(x))).cloned() else {
+        return Err(TuneError::Infeasible(
+            "no PPF of the grid keeps every plant of the uncertainty set stable with its loop's gain margin".into(),
+        ));
+    };
+    let refined = |x: &[f64]| -> f64 {
+        let c = cost(x);
+        if c < c0 && !holds(&params(x)) { 1.0 } else { c }
+    };
+    let (x, c) = nelder_mead(refined, &x0, &[0.1, 0.1, 0.1], 1e-6, 150);
+    let (x, c) = if c < c0 { (x, c) } else { (x0, c0) };
+    let p = params(&x);
+    let why = format!(
+        "maximises the first mode's least closed-loop damping ({:.3}) over alpha0 +- alphaE = {:.4} +- {:.4} um/V and modal frequencies +-{:.0} %; g = {:.3} keeps g (alpha0 + alphaE) = {:.3} < 1 by {:.1} dB (the negative-imaginary DC condition); wf = {:.2} x the first mode ({w1:.0} rad/s)",
+        -c,
+        m.alpha0_um_v,
+        m.alpha_e_um_v,
+        100.0 * t.frequency_spread,
+        p.gain,
+        p.gain * alpha_max,
+        -20.0 * (p.gain * alpha_max).log10(),
+        p.wf_rad_s / w1
+    );
+    Ok(PpfChoice {
+        params: p,
+        worst_damping: -c,
+        why,
+    })
+}
+
+/// The least margins of the HAC/LAC loop over alpha0 +- alphaE, and its lowest crossover;
+/// `None` when a loop is unstable or has no gain crossover.
+pub fn hac_margins(
+    m: &ArmModel,
+    ppf: &PpfParams,
+    hac: &HacParams,
+    tick_s: f64,
+) -> Option<(f64, f64, f64)> {
+    let tau = loops::runtime_delay_s(tick_s, 1);
+    let (mut gm, mut pm, mut wc) = (f64::INFINITY, f64::INFINITY, f64::INFINITY);
+    for a in m.alphas() {
+        let l = loops::check_hac_lac(a, &m.dynamics, ppf, hac, tick_s, tau);
+        if !l.stable {
+            return None;
+        }
+        let c = l.margins.phase_margin_deg?;
+        pm = pm.min(c.margin);
+        wc = wc.min(c.w_rad_s);
+        gm = gm.min(l.gain_margin_db().unwrap_or(f64::INFINITY));
+    }
+    Some((gm, pm, wc))
+}
+
+/// The HAC (eq. 16: k (1 + lead s) / (s (1 + lag s))) with the largest lowest crossover over
+/// alpha0 +- alphaE for which every loop of the range keeps `min_gain_margin_db` and
+/// `min_phase_margin_deg` with the runtime's delay. For each (lead, lag) of a grid, the
+/// largest such k by bisection (the margins fall as k rises).
+pub fn design_hac(
+    m: &ArmModel,
+    ppf: &PpfParams,
+    t: &TuneTargets,
+    tick_s: f64,
+) -> Result<HacChoice, TuneError> {
+    let (w1, _) = first_modes(m, t)?;
+    let meets = |h: &HacParams| {
+        hac_margins(m, ppf, h, tick_s)
+            .filter(|(gm, pm, _)| *gm >= t.min_gain_margin_db && *pm >= t.min_phase_margin_deg)
+    };
+    let mut best: Option<(HacParams, (f64, f64, f64))> = None;
+    // Lead and lag around the first mode's time scale (the paper's: 0.19 and 0.38 / w1).
+    let scale = 1.0 / w1;
+    for lead_k in [0.0, 0.05, 0.1, 0.2, 0.4, 0.8] {
+        for lag_k in [0.02, 0.05, 0.1, 0.2, 0.4, 0.8, 1.6] {
+            let shape = |k: f64| HacParams {
+                gain_per_s: k,
+                lead_s: lead_k * scale,
+                lag_s: lag_k * scale,
+            };
+            // Bisection on ln k between a gain whose crossover is far below the first mode
+            // (about w1 / 100: k alpha0 ~ the crossover) and one far above it.
+            let (mut lo, mut hi) = (
+                (0.01 * w1 / m.alpha0_um_v).ln(),
+                (100.0 * w1 / m.alpha0_um_v).ln(),
+            );
+            if meets(&shape(lo.exp())).is_none() {
+                continue;
+            }
+            for _ in 0..14 {
+                let mid = 0.5 * (lo + hi);
+                if meets(&shape(mid.exp())).is_some() {
+                    lo = mid;
+                } else {
+                    hi = mid;
+                }
+            }
+            let h = shape(lo.exp());
+            let Some(r) = meets(&h) else { continue };
+            if best.as_ref().is_none_or(|(_, b)| r.2 > b.2) {
+                best = Some((h, r));
+            }
+        }
+    }
+    let Some((h, (gm, pm, wc))) = best else {
+        return Err(TuneError::Infeasible(format!(
+            "no HAC keeps {} dB and {} deg over alpha0 +- alphaE with this PPF",
+            t.min_gain_margin_db, t.min_phase_margin_deg
+        )));
+    };
+    let why = format!(
+        "the largest lowest crossover ({wc:.0} rad/s) over alpha0 +- alphaE of the lead/lag grid with every loop at gain margin >= {} dB (least {gm:.1} dB) and phase margin >= {} deg (least {pm:.1} deg), the runtime's delay included; k = {:.0} /s by bisection, lead {:.2e} s, lag {:.2e} s",
+        t.min_gain_margin_db, t.min_phase_margin_deg, h.gain_per_s, h.lead_s, h.lag_s
+    );
+    Ok(HacChoice {
+        params: h,
+        crossover_rad_s: wc,
+        gain_margin_db: gm,
+        phase_margin_deg: pm,
+        why,
+    })
+}
+
+/// The RST's control horizon by a stated rule: the paper's horizon (section VI, 3.47 ms)
+/// scaled by the ratio of the paper's first mode to this arm's, so that the control poles
+/// keep the paper's place against the dynamics; if its loops miss the validation's margins
+/// (6 dB, 30 deg) anywhere on alpha0 +- alphaE, the horizon is lengthened by steps of 25 %
+/// until they hold. The filtering horizon stays the paper's 1e3 s (filter poles at the
+/// plant's).
+pub fn design_rst_horizon(
+    m: &ArmModel,
+    t: &TuneTargets,
+    tick_s: f64,
+) -> Result<RstChoice, TuneError> {
+    let (w1, _) = first_modes(m, t)?;
+    let tau = loops::runtime_delay_s(tick_s, 1);
+    let g = plant_tf(m.alpha0_um_v, &m.dynamics);
+    let tc0 = paper::RST_TC_S * paper::MODE1_WN_RAD_S / w1;
+    let tf = 1e3;
+    for step in 0..12 {
+        let tc = tc0 * 1.25f64.powi(step);
+        let design = design_rst(&g.den, &g.num, tc, tf, 5000.0)?;
+        let (mut gm, mut pm, mut ok) = (f64::INFINITY, f64::INFINITY, true);
+        for a in m.alphas() {
+            let l = loops::check_rst(a, &m.dynamics, &design, tick_s, tau)?;
+            if !l.holds(loops::MIN_GAIN_MARGIN_DB, loops::MIN_PHASE_MARGIN_DEG) {
+                ok = false;
+                break;
+            }
+            gm = gm.min(l.gain_margin_db().unwrap_or(f64::INFINITY));
+            pm = pm.min(l.phase_margin_deg().unwrap_or(f64::INFINITY));
+        }
+        if ok {
+            let why = format!(
+                "the paper's horizon {:.2} ms x (paper's first mode {:.0} / this arm's {w1:.0} rad/s) = {:.3} ms{}; margins over alpha0 +- alphaE: least {gm:.1} dB, {pm:.1} deg (validation needs {} dB, {} deg)",
+                paper::RST_TC_S * 1e3,
+                paper::MODE1_WN_RAD_S,
+                tc0 * 1e3,
+                if step == 0 {
+                    String::new()
+                } else {
+                    format!(
+                        ", lengthened {step} x 25 % to {:.3} ms for the margins",
+                        tc * 1e3
+                    )
+                },
+                loops::MIN_GAIN_MARGIN_DB,
+                loops::MIN_PHASE_MARGIN_DEG
+            );
+            return Ok(RstChoice {
+                tc_s: tc,
+                tf_s: tf,
+                design,
+                gain_margin_db: gm,
+                phase_margin_deg: pm,
+                why,
+            });
+        }
+    }
+    Err(TuneError::Infeasible(format!(
+        "no RST horizon from {:.3} ms to {:.3} ms holds the validation's margins",
+        tc0 * 1e3,
+        tc0 * 1e3 * 1.25f64.powi(11)
+    )))
+}
+
+/// The whole arm: PPF, then the HAC on the plant it damps, then the RST.
+pub fn tune_arm(m: &ArmModel, t: &TuneTargets, tick_s: f64) -> Result<ArmTuning, TuneError> {
+    let ppf = design_ppf(m, t, tick_s)?;
+    let hac = design_hac(m, &ppf.params, t, tick_s)?;
+    let rst = design_rst_horizon(m, t, tick_s)?;
+    Ok(ArmTuning { ppf, hac, rst })
+}
+
+/// The worst first-mode damping of a given PPF over the same uncertainty set the design
+/// maximises (to compare a hand design with the automatic one).
+pub fn ppf_worst_damping(m: &ArmModel, t: &TuneTargets, ppf: &PpfParams) -> Option<f64> {
+    let (w1, w2) = first_modes(m, t).ok()?;
+    worst_damping(&uncertainty_set(m, t), ppf, w1, w2, t.frequency_spread)
+}

@@ -1,0 +1,139 @@
+//! `microgrip-design commission` (issue #17) on simulated grippers whose arms are off the
+//! paper's and unequal: it identifies each arm, designs its controllers, verifies them with
+//! closed-loop steps and writes a config that validates in full (the controllers checked
+//! against the simulated truth); the daemon then runs on it. And a gripper wired wrong is
+//! refused with the reason, writing nothing.
+
+mod common;
+
+use common::{Daemon, daemon_command, sim_config, unique_name};
+use microgrip_client::Mode;
+use microgrip_config::Config;
+use std::path::Path;
+use std::process::{Command, Output};
+use std::time::Duration;
+
+const PLANT_END: &str = "object: None,";
+
+/// sim.ron with each arm's truth, and a stroke of +-3.5 um (that an arm 20 % softer than the
+/// paper's still holds inside +-100 V on its worst branch).
+fn gripper(tag: &str, left: &str, right: &str) -> std::path::PathBuf {
+    let truth = format!(
+        "{PLANT_END}\n            left: Some(({left})),\n            right: Some(({right})),"
+    );
+    sim_config(
+        tag,
+        &[
+            (PLANT_END, truth.as_str()),
+            ("min_deflection_um: -5.0,", "min_deflection_um: -3.5,"),
+            ("max_deflection_um: 5.0,", "max_deflection_um: 3.5,"),
+            ("min_deflection_um: -5.0,", "min_deflection_um: -3.5,"),
+            ("max_deflection_um: 5.0,", "max_deflection_um: 3.5,"),
+        ],
+    )
+}
+
+fn commission(config: &Path, out: &Path) -> (Output, String) {
+    let o = Command::new(common::bin("microgrip-design"))
+        .args(["commission", "--quiet", "--config"])
+        .arg(config)
+        .arg("--out")
+        .arg(out)
+        .output()
+        .unwrap();
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    (o, text)
+}
+
+#[test]
+fn two_off_nominal_grippers_with_unequal_arms_are_commissioned_and_run() {
+    let grippers = [
+        (
+            "gain_scale: 0.85, mode_frequency_scales: (1.15, 0.9), mode_damping_scales: (1.5, 0.8), sensor_scale: 1.0",
+            "gain_scale: 1.2, mode_frequency_scales: (0.85, 1.2), mode_damping_scales: (0.7, 1.3), sensor_scale: 1.05",
+        ),
+        (
+            "gain_scale: 1.3, mode_frequency_scales: (1.3, 1.3), mode_damping_scales: (0.6, 0.6), sensor_scale: 0.95",
+            "gain_scale: 1.1, mode_frequency_scales: (1.2, 1.25), mode_damping_scales: (0.8, 1.8), sensor_scale: 1.0",
+        ),
+    ];
+    for (k, (left, right)) in grippers.iter().enumerate() {
+        let cfg = gripper(&format!("comm{k}"), left, right);
+        // The paper's shared design does not hold these arms: the config as written is
+        // refused, which is what commissioning is for.
+        assert!(
+            Config::from_file(cfg.to_str().unwrap()).is_err(),
+            "gripper {k}: the shared design holds it (no test)"
+        );
+        let out = std::env::temp_dir().join(format!("{}.ron", unique_name("tuned")));
+        let (o, text) = commission(&cfg, &out);
+        eprintln!("gripper {k}:\n{text}");
+        assert!(o.status.success(), "gripper {k}: {text}");
+        for phase in [
+            "sanity",
+            "hysteresis",
+            "swept sine",
+            "design",
+            "verification",
+        ] {
+            assert!(text.contains(phase), "gripper {k}: no {phase}");
+        }
+        // Validated in full: each arm's own controllers against its simulated truth.
+        let spec =
+            Config::from_file(out.to_str().unwrap()).unwrap_or_else(|e| panic!("gripper {k}: {e}"));
+        let [l, r] = &spec.controller.designs;
+        assert_eq!(
+            (l.section.as_str(), r.section.as_str()),
+            ("controller.left", "controller.right")
+        );
+        assert!(l.alpha0_um_v != r.alpha0_um_v && l.ppf != r.ppf);
+        // The identified static gains follow the truths (the sensor's scale included).
+        let ratio = r.alpha0_um_v / l.alpha0_um_v;
+        let truth = if k == 0 {
+            1.2 * 1.05 / 0.85
+        } else {
+            1.1 / (1.3 * 0.95)
+        };
+        assert!(
+            (ratio / truth - 1.0).abs() < 0.1,
+            "gripper {k}: right/left alpha0 {ratio:.3}, truth {truth:.3}"
+        );
+        // The daemon on the commissioned config: 5 um steps in each integral mode settle.
+        let name = unique_name("commissioned");
+        let d = Daemon::spawn(&name, daemon_command(&name, Some(&out)));
+        let mut g = d.client();
+        for mode in [Mode::HacLac, Mode::Rst] {
+            g.set_mode(mode).unwrap();
+            for opening in [95.0, 100.0] {
+                g.set_opening_um(opening).unwrap();
+                let s = g
+                    .wait_settled(0.02, Duration::from_secs(5))
+                    .unwrap_or_else(|e| panic!("gripper {k} {mode} {opening}: {e}"));
+                assert!((s.sample.opening_um - opening).abs() < 0.05);
+            }
+        }
+        assert_eq!(g.state().unwrap().sample.fault(), None);
+        let _ = std::fs::remove_file(&out);
+        let _ = std::fs::remove_file(&cfg);
+    }
+}
+
+#[test]
+fn a_gripper_wired_wrong_is_refused_with_the_reason_and_nothing_is_written() {
+    // The right arm's sensor reversed: the calibration says +0.5 V/um, the truth -0.5.
+    let cfg = gripper(
+        "commrev",
+        "gain_scale: 1.0, mode_frequency_scales: (1.0, 1.0), mode_damping_scales: (1.0, 1.0), sensor_scale: 1.0",
+        "gain_scale: 1.0, mode_frequency_scales: (1.0, 1.0), mode_damping_scales: (1.0, 1.0), sensor_scale: -1.0",
+    );
+    let out = std::env::temp_dir().join(format!("{}.ron", unique_name("never")));
+    let (o, text) = commission(&cfg, &out);
+    assert!(!o.status.success(), "{text}");
+    assert!(text.contains("right arm's sign is reversed"), "{text}");
+    assert!(!out.exists(), "a config was written");
+    let _ = std::fs::remove_file(&cfg);
+}
