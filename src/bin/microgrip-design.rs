@@ -61,15 +61,8 @@ enum Cmd {
         /// The commissioned config.
         #[arg(long, value_name = "FILE")]
         out: std::path::PathBuf,
-        /// Coarse frequencies of the swept sine (as `identify --points`).
-        #[arg(long, default_value_t = 120, value_parser = clap::value_parser!(u32).range(20..=2000))]
-        points: u32,
-        /// No progress output.
-        #[arg(long)]
-        quiet: bool,
-        /// Drive the card even though another process holds its lock file.
-        #[arg(long)]
-        force: bool,
+        #[command(flatten)]
+        run: MeasureArgs,
     },
     /// Identify the plant on the configured backend (section IV).
     Identify {
@@ -82,17 +75,24 @@ enum Cmd {
         /// Write the fitted parameters as a RON fragment for `controller: (..)`.
         #[arg(long, value_name = "FILE")]
         out: Option<std::path::PathBuf>,
-        /// Coarse frequencies of the swept sine (log-spaced, 600 to 10^4 rad/s).
-        #[arg(long, default_value_t = 120, value_parser = clap::value_parser!(u32).range(20..=2000))]
-        points: u32,
-        /// No progress output.
-        #[arg(long)]
-        quiet: bool,
-        /// Drive the card even though another process holds its lock file (a daemon that owns
-        /// it is refused anyway by the driver's subdevice locks).
-        #[arg(long)]
-        force: bool,
+        #[command(flatten)]
+        run: MeasureArgs,
     },
+}
+
+/// How a measurement on a backend runs (identify, commission).
+#[derive(Args)]
+struct MeasureArgs {
+    /// Coarse frequencies of the swept sine (log-spaced, 600 to 10^4 rad/s).
+    #[arg(long, default_value_t = 120, value_parser = clap::value_parser!(u32).range(20..=2000))]
+    points: u32,
+    /// No progress output.
+    #[arg(long)]
+    quiet: bool,
+    /// Drive the card even though another process holds its lock file (a daemon that owns
+    /// it is refused anyway by the driver's subdevice locks).
+    #[arg(long)]
+    force: bool,
 }
 
 #[derive(Args)]
@@ -288,6 +288,39 @@ fn print_table(r: &Report) {
     }
 }
 
+/// The config's backend, owned exclusively unless `force`, its conversion clock checked.
+fn open_backend(spec: &Spec, force: bool) -> Result<backend::AnyBackend, String> {
+    let options = microgripd::backend::comedi::OpenOptions {
+        ownership: if force {
+            microgripd::backend::comedi::Ownership::Force
+        } else {
+            microgripd::backend::comedi::Ownership::Exclusive
+        },
+        check_clock: true,
+    };
+    backend::open_with(spec, options).map_err(|e| e.to_string())
+}
+
+/// A card's converters do not wait: drive it like the daemon does (pinned, SCHED_FIFO), or
+/// the excitation jitters with every late wake-up; said loudly when that is not possible.
+fn drive_like_the_daemon(spec: &Spec, b: &impl Backend, what: &str) {
+    if b.clock() != microgripd::backend::BackendClock::Real {
+        return;
+    }
+    let rt = microgripd::rt::setup_current_thread(spec.loop_.cpu, spec.loop_.sched_fifo_priority);
+    if rt.is_realtime() {
+        eprintln!(
+            "{what}: real-time set-up active (CPU {}, SCHED_FIFO {})",
+            spec.loop_.cpu, spec.loop_.sched_fifo_priority
+        );
+    } else {
+        eprintln!(
+            "{what}: WARNING: NOT REAL-TIME ({}); late wake-ups add noise to the measurement",
+            rt.failures().join("; ")
+        );
+    }
+}
+
 fn identify(
     config: &Option<String>,
     arm: &str,
@@ -301,38 +334,14 @@ fn identify(
         None => Config::embedded_default(),
     };
     let arm_i = if arm == "left" { 0 } else { 1 };
-    let options = microgripd::backend::comedi::OpenOptions {
-        ownership: if force {
-            microgripd::backend::comedi::Ownership::Force
-        } else {
-            microgripd::backend::comedi::Ownership::Exclusive
-        },
-        check_clock: true,
-    };
-    let mut b = backend::open_with(&spec, options).map_err(|e| e.to_string())?;
+    let mut b = open_backend(&spec, force)?;
     let header = format!(
         "// microgrip-design identify on {} (backend {}), {arm} arm.\n",
         spec.origin,
         b.name()
     );
     eprint!("{}", header.trim_start_matches("// "));
-    if b.clock() == microgripd::backend::BackendClock::Real {
-        // A card's converters do not wait: drive it like the daemon does, or the excitation
-        // jitters with every late wake-up.
-        let rt =
-            microgripd::rt::setup_current_thread(spec.loop_.cpu, spec.loop_.sched_fifo_priority);
-        if rt.is_realtime() {
-            eprintln!(
-                "identify: real-time set-up active (CPU {}, SCHED_FIFO {})",
-                spec.loop_.cpu, spec.loop_.sched_fifo_priority
-            );
-        } else {
-            eprintln!(
-                "identify: WARNING: NOT REAL-TIME ({}); late wake-ups add noise to the measurement",
-                rt.failures().join("; ")
-            );
-        }
-    }
+    drive_like_the_daemon(&spec, &b, "identify");
     let mut d = Driver::new(&mut b, &spec, arm_i);
     let amp = d
         .max_amplitude_v()
@@ -404,29 +413,12 @@ fn commission(
     };
     use microgrip_control::arm::Mode;
     let spec = Config::from_file_for_commissioning(config).map_err(|e| e.to_string())?;
-    let options = microgripd::backend::comedi::OpenOptions {
-        ownership: if force {
-            microgripd::backend::comedi::Ownership::Force
-        } else {
-            microgripd::backend::comedi::Ownership::Exclusive
-        },
-        check_clock: true,
-    };
-    let mut b = backend::open_with(&spec, options).map_err(|e| e.to_string())?;
+    let b = &mut open_backend(&spec, force)?;
     println!("commission: {} on backend {}", spec.origin, b.name());
-    if b.clock() == microgripd::backend::BackendClock::Real {
-        let rt =
-            microgripd::rt::setup_current_thread(spec.loop_.cpu, spec.loop_.sched_fifo_priority);
-        if !rt.is_realtime() {
-            eprintln!(
-                "commission: WARNING: NOT REAL-TIME ({}); late wake-ups add noise to the measurement",
-                rt.failures().join("; ")
-            );
-        }
-    }
+    drive_like_the_daemon(&spec, b, "commission");
     let mut arms = Vec::new();
     for i in 0..2 {
-        let a = commission_arm(&mut b, &spec, i, points as usize, quiet)?;
+        let a = commission_arm(b, &spec, i, points as usize, quiet)?;
         let t = &a.tuning;
         println!(
             "{} arm: sanity: +-{} V gives {:.4} um/V, noise {:.4} um rms",
@@ -456,7 +448,7 @@ fn commission(
     for (i, a) in arms.iter_mut().enumerate() {
         let t = std::time::Instant::now();
         for mode in [Mode::HacLac, Mode::Rst] {
-            let c = verify_step(&mut b, &tuned, i, mode)?;
+            let c = verify_step(b, &tuned, i, mode)?;
             println!(
                 "{} arm, {}: 2.5 um step, t5 {} ms (predicted {}), overshoot {:.1} % (predicted {:.1} %)",
                 a.name,
@@ -583,21 +575,15 @@ fn main() -> ExitCode {
             .setup()
             .and_then(|s| microgrip::plots::write_all(&s, out)),
         Cmd::Tune { setup, out } => tune(setup, out),
-        Cmd::Commission {
-            config,
-            out,
-            points,
-            quiet,
-            force,
-        } => commission(config, out, *points, *quiet, *force),
+        Cmd::Commission { config, out, run } => {
+            commission(config, out, run.points, run.quiet, run.force)
+        }
         Cmd::Identify {
             config,
             arm,
             out,
-            points,
-            quiet,
-            force,
-        } => identify(config, arm, out, *points, *quiet, *force),
+            run,
+        } => identify(config, arm, out, run.points, run.quiet, run.force),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
