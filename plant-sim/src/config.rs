@@ -45,7 +45,8 @@ pub struct PlantModelConfig {
     pub right: Option<ArmTruthConfig>,
 }
 
-/// One arm's truth, as factors on top of the shared plant (1 = as shared).
+/// One arm's truth, as factors on top of the shared plant (1 = as shared). RON writes each
+/// pair as a tuple: `mode_frequency_scales: (1.05, 0.95)`.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ArmTruthConfig {
