@@ -101,7 +101,8 @@ pub fn wire(data: &[u8]) {
     for t in samples {
         let _ = describe(t);
     }
-    if data.len() != 296 {
+    // Any other length is refused (the size follows the wire version: 312 bytes at v5).
+    if data.len() != size_of::<State>() {
         assert!(State::from_bytes(data).is_none());
     }
 }
