@@ -13,7 +13,7 @@
 //! The config with each arm's own design is validated before it is written, so a config that
 //! would not run is never written.
 
-use crate::design::{DesignSetup, discrete_report};
+use crate::design::discrete_report;
 use crate::identify::{Driver, identify_hysteresis, identify_modes};
 use microgrip_config::{
     ArmDesignConfig, ArmSpec, Config, FeedforwardConfig, HysteresisCompensationConfig, SafetySpec,
@@ -273,7 +273,7 @@ pub fn verify_step<B: Backend>(
         y: ys,
     };
     let measured = step_metrics_from(&r, y0, step_um, 0.0);
-    let setup = setup_of(tuned, i);
+    let setup = crate::config_setup::from_spec(tuned, i);
     let rst = setup.rst_design().map_err(|e| e.to_string())?;
     let predicted = discrete_report(&setup, &rst).map_err(|e| e.to_string())?;
     let loop_ = match mode {
@@ -287,11 +287,6 @@ pub fn verify_step<B: Backend>(
         predicted_t5_ms: loop_.t5_ms,
         predicted_overshoot_pct: loop_.overshoot_pct,
     })
-}
-
-/// The design setup of the tuned config's arm `i` (its own section).
-fn setup_of(tuned: &Spec, i: usize) -> DesignSetup {
-    crate::config_setup::from_spec(tuned, i)
 }
 
 /// The identified model's first mode (rad/s), for the report.

@@ -310,16 +310,7 @@ fn unit(a: &UnitArgs) -> ExitCode {
             size_mib: a.size_mib,
             inodes: a.inodes,
         };
-        return match microgripd::unit::render_mount(&spec, &m) {
-            Ok(text) => {
-                print!("{text}");
-                ExitCode::SUCCESS
-            }
-            Err(e) => {
-                eprintln!("microgripd: unit: {e}");
-                ExitCode::from(EX_CONFIG)
-            }
-        };
+        return print_rendered(microgripd::unit::render_mount(&spec, &m));
     }
     let cpus = a.cpus.clone().unwrap_or_else(|| {
         std::fs::read_to_string("/sys/devices/system/cpu/online")
@@ -333,7 +324,12 @@ fn unit(a: &UnitArgs) -> ExitCode {
         group: a.group.clone(),
         cpus,
     };
-    match microgripd::unit::render(&spec, &u) {
+    print_rendered(microgripd::unit::render(&spec, &u))
+}
+
+/// A rendered unit on stdout, or why it could not be rendered (exit 78).
+fn print_rendered<E: std::fmt::Display>(rendered: Result<String, E>) -> ExitCode {
+    match rendered {
         Ok(text) => {
             print!("{text}");
             ExitCode::SUCCESS

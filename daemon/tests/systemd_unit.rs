@@ -97,20 +97,30 @@ fn missing_of(required: &[(&str, &str, &str)], unit: &str) -> Vec<String> {
         .collect()
 }
 
-#[test]
-fn the_shipped_unit_is_the_rendered_one() {
-    let out = Command::new(env!("CARGO_BIN_EXE_microgripd"))
-        .args(["unit", "--config", "config/rig.ron", "--cpus", "0-1"])
+/// `microgripd ARGS`, run from the repository.
+fn microgripd(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_microgripd"))
+        .args(args)
         .current_dir(ROOT)
         .output()
-        .unwrap();
+        .unwrap()
+}
+
+/// What `microgripd ARGS` prints; it must succeed.
+fn rendered(args: &[&str]) -> String {
+    let out = microgripd(args);
     assert!(
         out.status.success(),
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    String::from_utf8(out.stdout).unwrap()
+}
+
+#[test]
+fn the_shipped_unit_is_the_rendered_one() {
     assert_eq!(
-        String::from_utf8(out.stdout).unwrap(),
+        rendered(&["unit", "--config", "config/rig.ron", "--cpus", "0-1"]),
         shipped(),
         "config/microgripd.service is stale: regenerate it with `cargo run -p microgripd -- unit --config config/rig.ron --cpus 0-1 > config/microgripd.service`"
     );
@@ -118,8 +128,8 @@ fn the_shipped_unit_is_the_rendered_one() {
 
 #[test]
 fn the_shipped_mount_unit_is_the_rendered_one() {
-    let out = Command::new(env!("CARGO_BIN_EXE_microgripd"))
-        .args([
+    assert_eq!(
+        rendered(&[
             "unit",
             "--mount",
             "--config",
@@ -128,17 +138,7 @@ fn the_shipped_mount_unit_is_the_rendered_one() {
             "990",
             "--gid",
             "990",
-        ])
-        .current_dir(ROOT)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    assert_eq!(
-        String::from_utf8(out.stdout).unwrap(),
+        ]),
         shipped_mount(),
         "config/run-microgrip.mount is stale: regenerate it with `cargo run -p microgripd -- unit --mount --config config/rig.ron --uid 990 --gid 990 > config/run-microgrip.mount`"
     );
@@ -148,11 +148,7 @@ fn the_shipped_mount_unit_is_the_rendered_one() {
         "run-microgrip.mount"
     );
     // Without the ids there is no mount unit, and the command line says what is missing.
-    let out = Command::new(env!("CARGO_BIN_EXE_microgripd"))
-        .args(["unit", "--mount", "--config", "config/rig.ron"])
-        .current_dir(ROOT)
-        .output()
-        .unwrap();
+    let out = microgripd(&["unit", "--mount", "--config", "config/rig.ron"]);
     assert_eq!(out.status.code(), Some(64));
     assert!(String::from_utf8_lossy(&out.stderr).contains("--uid and --gid"));
     // A domain name that would need escaping in a unit name gets no units.
@@ -234,19 +230,11 @@ fn the_unit_agrees_with_its_config() {
     );
     assert!(post.contains(" park "), "{post}");
     // A config whose CPU is outside the unit's CPUs gets no unit.
-    let out = Command::new(env!("CARGO_BIN_EXE_microgripd"))
-        .args(["unit", "--config", "config/rig.ron", "--cpus", "0"])
-        .current_dir(ROOT)
-        .output()
-        .unwrap();
+    let out = microgripd(&["unit", "--config", "config/rig.ron", "--cpus", "0"]);
     assert_eq!(out.status.code(), Some(78));
     assert!(String::from_utf8_lossy(&out.stderr).contains("loop.cpu 1"));
     // The simulated plant's config has no deployed domain: no unit either.
-    let out = Command::new(env!("CARGO_BIN_EXE_microgripd"))
-        .args(["unit", "--config", "config/sim.ron"])
-        .current_dir(ROOT)
-        .output()
-        .unwrap();
+    let out = microgripd(&["unit", "--config", "config/sim.ron"]);
     assert_eq!(out.status.code(), Some(78));
 }
 
