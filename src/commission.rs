@@ -14,6 +14,7 @@
 //! would not run is never written.
 
 use crate::design::discrete_report;
+use crate::loop_sweep::{MarginCheck, measure_margins};
 use crate::identify::{Driver, identify_hysteresis, identify_modes};
 use microgrip_config::{
     ArmDesignConfig, ArmSpec, Config, FeedforwardConfig, HysteresisCompensationConfig, SafetySpec,
@@ -23,9 +24,12 @@ use microgrip_control::analysis::{Response, step_metrics_from};
 use microgrip_control::arm::{ArmController, Mode};
 use microgrip_control::autotune::{ArmModel, ArmTuning, TuneTargets, tune_arm};
 use microgrip_control::models::Dynamics;
-use microgrip_plant_sim::coleman::ColemanParams;
+use microgrip_plant_sim::arm::{ArmPlantParams, SensorParams};
+use microgrip_plant_sim::coleman::{ColemanParams, ColemanReading};
+use microgrip_plant_sim::gripper::GripperPlantParams;
 use microgrip_plant_sim::quadrilateral::{Quadrilateral, identify_static};
 use microgripd::backend::Backend;
+use microgripd::backend::sim::SimBackend;
 use std::time::Instant;
 
 /// What the small steps showed.
@@ -103,14 +107,27 @@ pub fn sanity<B: Backend>(
     })
 }
 
-/// A closed-loop step measured on the backend against its prediction.
-#[derive(Clone, Copy, Debug)]
+/// A closed-loop step measured on the backend against its prediction: the same step, run by
+/// the same code, on the design's model of the arm (`design_model_plant`: the identified
+/// dynamics and static gain, the design's hysteresis model, no noise), so the prediction
+/// carries the hysteresis the linear model lacks. The linear model's own step
+/// (`discrete_report`) is kept beside it.
+#[derive(Clone, Debug)]
 pub struct StepCheck {
     pub mode: Mode,
+    pub measured: StepRun,
+    pub predicted: StepRun,
+    pub linear_t5_ms: Option<f64>,
+    pub linear_overshoot_pct: f64,
+}
+
+/// One closed-loop step: its t5 and overshoot, and the deflection from the step's tick.
+#[derive(Clone, Debug)]
+pub struct StepRun {
     pub t5_ms: Option<f64>,
     pub overshoot_pct: f64,
-    pub predicted_t5_ms: Option<f64>,
-    pub predicted_overshoot_pct: f64,
+    pub tick_s: f64,
+    pub y_um: Vec<f64>,
 }
 
 /// One arm commissioned.
@@ -118,42 +135,103 @@ pub struct StepCheck {
 pub struct ArmCommissioning {
     pub name: &'static str,
     pub sanity: Sanity,
+    /// The hysteresis loop identified inside the stroke.
+    pub quadrilateral: Quadrilateral,
+    /// The design's hysteresis model (`hysteresis_model`), the feedforward's and the
+    /// prediction's.
+    pub hysteresis: ColemanParams,
     pub model: ArmModel,
     pub tuning: ArmTuning,
     pub design: ArmDesignConfig,
     /// Wall time per phase (s).
     pub phases_s: Vec<(&'static str, f64)>,
+    /// The swept sine's measured |D| (normalized), for the report's plot.
+    pub sweep: Vec<(f64, f64)>,
     pub steps: Vec<StepCheck>,
+    pub margins: Vec<MarginCheck>,
 }
 
-/// The feedforward of the config for this arm, its hysteresis model scaled to the identified
-/// static gain: eq. 6 is linear in (w, a, b), so (a, b) times the ratio of the identified
-/// alpha0 to the model's own alpha0 on a loop of the same amplitude.
-fn scaled_feedforward(
-    f: Option<FeedforwardConfig>,
-    identified: &Quadrilateral,
-) -> Option<FeedforwardConfig> {
-    let mut f = f?;
-    if let HysteresisCompensationConfig::Coleman {
-        a_um_v,
-        b_um_v,
-        alpha_per_v,
-    } = f.hysteresis
-    {
-        let model = identify_static(
-            ColemanParams {
-                a_um_v,
-                b_um_v,
-                alpha_per_v,
-            },
-            identified.amplitude_v,
-            identified.frequency_hz,
-        );
-        let k = identified.alpha0_um_v / model.alpha0_um_v;
-        f.hysteresis = HysteresisCompensationConfig::Coleman {
-            a_um_v: a_um_v * k,
-            b_um_v: b_um_v * k,
+/// How close the verification on the backend must come to the design (issue #17).
+pub const T5_TOLERANCE: f64 = 0.2;
+pub const GAIN_MARGIN_TOLERANCE_DB: f64 = 2.0;
+pub const PHASE_MARGIN_TOLERANCE_DEG: f64 = 10.0;
+
+impl ArmCommissioning {
+    /// Every way the backend's behaviour departs from the design's by more than the
+    /// tolerances, and every designed margin under the targets; empty when it all holds.
+    pub fn disagreements(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        let t = TuneTargets::default();
+        let designed = [
+            ("hac-lac", self.tuning.hac.gain_margin_db, self.tuning.hac.phase_margin_deg),
+            ("rst", self.tuning.rst.gain_margin_db, self.tuning.rst.phase_margin_deg),
+        ];
+        for (mode, gm, pm) in designed {
+            if gm < t.min_gain_margin_db || pm < t.min_phase_margin_deg {
+                out.push(format!(
+                    "{} arm, {mode}: designed margins {gm:.1} dB / {pm:.1} deg, under {} dB / {} deg",
+                    self.name, t.min_gain_margin_db, t.min_phase_margin_deg
+                ));
+            }
+        }
+        for c in &self.steps {
+            let (m, p) = (c.measured.t5_ms, c.predicted.t5_ms);
+            let agrees = matches!((m, p), (Some(m), Some(p)) if (m / p - 1.0).abs() <= T5_TOLERANCE);
+            if !agrees {
+                out.push(format!(
+                    "{} arm, {}: step t5 measured {} ms against {} ms predicted (tolerance {:.0} %)",
+                    self.name,
+                    c.mode.name(),
+                    m.map_or("none".into(), |x| format!("{x:.2}")),
+                    p.map_or("none".into(), |x| format!("{x:.2}")),
+                    T5_TOLERANCE * 100.0
+                ));
+            }
+        }
+        for m in &self.margins {
+            if let Err(e) = m.agrees(GAIN_MARGIN_TOLERANCE_DB, PHASE_MARGIN_TOLERANCE_DEG) {
+                out.push(format!("{} arm, {e}", self.name));
+            }
+        }
+        out
+    }
+}
+
+/// The design's hysteresis model of this arm: the configured feedforward's Coleman
+/// parameters (the paper's when it has none) scaled to the identified static gain. Eq. 6 is
+/// linear in (w, a, b), so (a, b) times the ratio of the identified alpha0 to the model's own
+/// alpha0 on a loop of the same amplitude.
+fn hysteresis_model(f: Option<&FeedforwardConfig>, identified: &Quadrilateral) -> ColemanParams {
+    let base = match f.map(|f| f.hysteresis) {
+        Some(HysteresisCompensationConfig::Coleman {
+            a_um_v,
+            b_um_v,
             alpha_per_v,
+        }) => ColemanParams {
+            a_um_v,
+            b_um_v,
+            alpha_per_v,
+        },
+        _ => ColemanParams::paper(ColemanReading::AmplifierInputVolts),
+    };
+    let model = identify_static(base, identified.amplitude_v, identified.frequency_hz);
+    let k = identified.alpha0_um_v / model.alpha0_um_v;
+    ColemanParams {
+        a_um_v: base.a_um_v * k,
+        b_um_v: base.b_um_v * k,
+        alpha_per_v: base.alpha_per_v,
+    }
+}
+
+/// The config's feedforward for this arm with the hysteresis model it compensates replaced
+/// by the identified one (a feedforward without hysteresis compensation stays without).
+fn scaled_feedforward(f: Option<FeedforwardConfig>, model: ColemanParams) -> Option<FeedforwardConfig> {
+    let mut f = f?;
+    if let HysteresisCompensationConfig::Coleman { .. } = f.hysteresis {
+        f.hysteresis = HysteresisCompensationConfig::Coleman {
+            a_um_v: model.a_um_v,
+            b_um_v: model.b_um_v,
+            alpha_per_v: model.alpha_per_v,
         };
     }
     Some(f)
@@ -204,16 +282,21 @@ pub fn commission_arm<B: Backend>(
         .map_err(|e| format!("the {name} arm: {e}"))?;
     phases.push(("design", t.elapsed().as_secs_f64()));
     let (configured, _) = spec.config.controller.arm_design(i);
-    let feedforward = scaled_feedforward(configured.feedforward, &q);
+    let hysteresis = hysteresis_model(configured.feedforward.as_ref(), &q);
+    let feedforward = scaled_feedforward(configured.feedforward, hysteresis);
     let design = crate::tune_fragment::arm_design(&model, "identified", &tuning, feedforward)?;
     Ok(ArmCommissioning {
         name,
         sanity: s,
+        quadrilateral: q,
+        hysteresis,
         model,
         tuning,
         design,
         phases_s: phases,
+        sweep: m.points,
         steps: Vec::new(),
+        margins: Vec::new(),
     })
 }
 
@@ -228,64 +311,178 @@ pub fn commissioned_config(
     c.controller.right = Some(arms[1].design.clone());
     let text = ron::ser::to_string_pretty(&c, ron::ser::PrettyConfig::default())
         .map_err(|e| e.to_string())?;
-    let header = format!(
-        "// Commissioned by `microgrip-design commission` from {} (issue #17): each arm's\n// model identified on the backend and its controllers designed automatically.\n",
-        spec.origin
-    );
-    let text = format!("{header}{text}\n");
+    let text = format!("{text}\n");
     let tuned = Config::from_ron(&text, file).map_err(|e| {
         format!("the commissioned config does not validate, so it was not written: {e}")
     })?;
     Ok((text, tuned))
 }
 
-/// A 2.5 um closed-loop step of arm `i` (feedback only) in `mode` on the backend, from rest,
-/// with the tuned config's controller; t5 and overshoot against the discrete design's.
-pub fn verify_step<B: Backend>(
+/// Today's date (UTC) as YYYY-MM-DD, from the system clock (days to civil date, H. Hinnant's
+/// algorithm).
+pub fn utc_date() -> String {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs() as i64);
+    let z = secs.div_euclid(86_400) + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    format!("{y:04}-{m:02}-{d:02}")
+}
+
+/// The header of the written config: when, on what, and what was measured.
+pub fn config_header(spec: &Spec, backend: &str, arms: &[ArmCommissioning; 2]) -> String {
+    let mut h = format!(
+        "// Commissioned by `microgrip-design commission` (issue #17) on {} from {}, backend {backend}:\n// each arm's model identified on the backend, its controllers designed automatically,\n// then verified on the backend against the design.\n",
+        utc_date(),
+        spec.origin
+    );
+    for a in arms {
+        h += &format!(
+            "// {} arm: alpha0 {:.4} +- {:.4} um/V, first mode {:.0} rad/s; PPF g {:.3} wf {:.0} rad/s zeta {:.3}; HAC k {:.0} /s; RST tc {:.3} ms\n",
+            a.name,
+            a.model.alpha0_um_v,
+            a.model.alpha_e_um_v,
+            first_mode_rad_s(&a.model.dynamics),
+            a.tuning.ppf.params.gain,
+            a.tuning.ppf.params.wf_rad_s,
+            a.tuning.ppf.params.zeta,
+            a.tuning.hac.params.gain_per_s,
+            a.tuning.rst.tc_s * 1e3
+        );
+        for c in &a.steps {
+            h += &format!(
+                "//   {}: {VERIFY_STEP_UM} um step t5 {} ms measured, {} predicted; overshoot {:.1} %\n",
+                c.mode.name(),
+                c.measured.t5_ms.map_or("-".into(), |x| format!("{x:.2}")),
+                c.predicted.t5_ms.map_or("-".into(), |x| format!("{x:.2}")),
+                c.measured.overshoot_pct
+            );
+        }
+        for m in &a.margins {
+            h += &format!(
+                "//   {}: margins measured {} dB / {} deg, designed {} dB / {} deg (at alpha0)\n",
+                m.mode,
+                m.measured_gain_margin_db.map_or("-".into(), |x| format!("{x:.1}")),
+                m.measured_phase_margin_deg.map_or("-".into(), |x| format!("{x:.1}")),
+                m.designed_gain_margin_db.map_or("-".into(), |x| format!("{x:.1}")),
+                m.designed_phase_margin_deg.map_or("-".into(), |x| format!("{x:.1}")),
+            );
+        }
+    }
+    h
+}
+
+/// The verification step's size (um): half of issue #17's 5 um opening step, per arm.
+pub const VERIFY_STEP_UM: f64 = 2.5;
+
+/// A `VERIFY_STEP_UM` closed-loop step of arm `i` (feedback only) in `mode` on a backend, with
+/// the tuned config's controller. First 20 ms at rest in the mode, then a move to
+/// -`VERIFY_STEP_UM` and back to 0 (30 ms each): the step then starts on the branch that
+/// reversal set, whatever the backend went through before (identification on the rig, nothing
+/// on the model). Then the step, for 60 ms.
+pub fn closed_loop_step<B: Backend>(
     b: &mut B,
     tuned: &Spec,
     i: usize,
     mode: Mode,
-) -> Result<StepCheck, String> {
-    let step_um = 2.5;
+) -> Result<StepRun, String> {
     let p = &tuned.controller.arms[i];
+    let h = tuned.tick_s();
     let mut ctrl = ArmController::new(p).map_err(|e| e.to_string())?;
     let mut d = Driver::new(b, tuned, i);
     ctrl.switch_mode(mode, 0.0, 0.0);
     let (mut u, mut y) = (0.0, 0.0);
-    // 20 ms at rest in the mode, then the step for 60 ms.
-    for _ in 0..(0.02 / tuned.tick_s()) as usize {
-        y = d.step(u)?;
-        u = ctrl.step(0.0, y).command_v;
+    let ticks = |s: f64| (s / h).round() as usize;
+    for (r, hold_s) in [(0.0, 0.02), (-VERIFY_STEP_UM, 0.03), (0.0, 0.03)] {
+        for _ in 0..ticks(hold_s) {
+            y = d.step(u)?;
+            u = ctrl.step(r, y).command_v;
+        }
     }
     let y0 = y;
-    let n = (0.06 / tuned.tick_s()) as usize;
+    let n = ticks(0.06);
     let mut ys = Vec::with_capacity(n);
     for _ in 0..n {
         y = d.step(u)?;
         ys.push(y);
-        u = ctrl.step(step_um, y).command_v;
+        u = ctrl.step(VERIFY_STEP_UM, y).command_v;
     }
     ctrl.switch_mode(Mode::Off, 0.0, y);
     d.rest()?;
     let r = Response {
-        t_s: (0..n).map(|k| k as f64 * tuned.tick_s()).collect(),
+        t_s: (0..n).map(|k| k as f64 * h).collect(),
         y: ys,
     };
-    let measured = step_metrics_from(&r, y0, step_um, 0.0);
+    let m = step_metrics_from(&r, y0, VERIFY_STEP_UM, 0.0);
+    Ok(StepRun {
+        t5_ms: m.t5_s.map(|t| t * 1e3),
+        overshoot_pct: m.overshoot_pct,
+        tick_s: h,
+        y_um: r.y,
+    })
+}
+
+/// The design's model of the gripper as a simulated plant: each arm's identified dynamics and
+/// its design's hysteresis model at the calibrated sensor, no noise, no creep, no object.
+pub fn design_model_plant(tuned: &Spec, arms: &[ArmCommissioning; 2]) -> GripperPlantParams {
+    let mut p = GripperPlantParams::paper_default();
+    for (i, a) in arms.iter().enumerate() {
+        let physics = tuned.gripper.arms[i].physics;
+        let d = p.arms[i];
+        p.arms[i] = ArmPlantParams {
+            tick_s: tuned.tick_s(),
+            dynamics: a.model.dynamics,
+            coleman: a.hysteresis,
+            gain_scale: 1.0,
+            amplifier_gain: physics.amplifier_gain,
+            amplifier_max_v: physics.amplifier_max_v,
+            sensor: SensorParams {
+                resolution_um: 1e-6,
+                noise_rms_um: 0.0,
+                v_per_um: physics.sensor_v_per_um,
+                offset_v: physics.sensor_offset_v,
+                ..d.sensor
+            },
+            creep_gain: 0.0,
+            ..d
+        };
+    }
+    p.rest_gap_um = tuned.gripper.rest_gap_um;
+    p.object = None;
+    p
+}
+
+/// Arm `i`'s step in `mode` on the backend and on the design's model, with the linear
+/// model's prediction beside them.
+pub fn verify_step<B: Backend>(
+    b: &mut B,
+    model: &GripperPlantParams,
+    tuned: &Spec,
+    i: usize,
+    mode: Mode,
+) -> Result<StepCheck, String> {
+    let measured = closed_loop_step(b, tuned, i, mode)?;
+    let predicted = closed_loop_step(&mut SimBackend::open(model), tuned, i, mode)?;
     let setup = crate::config_setup::from_spec(tuned, i);
     let rst = setup.rst_design().map_err(|e| e.to_string())?;
-    let predicted = discrete_report(&setup, &rst).map_err(|e| e.to_string())?;
+    let linear = discrete_report(&setup, &rst).map_err(|e| e.to_string())?;
     let loop_ = match mode {
-        Mode::Rst => &predicted.rst.closed_loop,
-        _ => &predicted.hac_lac.closed_loop,
+        Mode::Rst => &linear.rst.closed_loop,
+        _ => &linear.hac_lac.closed_loop,
     };
     Ok(StepCheck {
         mode,
-        t5_ms: measured.t5_s.map(|t| t * 1e3),
-        overshoot_pct: measured.overshoot_pct,
-        predicted_t5_ms: loop_.t5_ms,
-        predicted_overshoot_pct: loop_.overshoot_pct,
+        measured,
+        predicted,
+        linear_t5_ms: loop_.t5_ms,
+        linear_overshoot_pct: loop_.overshoot_pct,
     })
 }
 
@@ -295,4 +492,114 @@ pub fn first_mode_rad_s(d: &Dynamics) -> f64 {
         Dynamics::Modal([m1, _]) => m1.wn_rad_s,
         Dynamics::Rational { .. } => f64::NAN,
     }
+}
+
+/// Both arms commissioned and verified, and the config that holds them.
+pub struct Commissioned {
+    pub arms: [ArmCommissioning; 2],
+    /// The config as it is to be written, header included.
+    pub config_text: String,
+    pub tuned: Spec,
+    /// Every line `say` was given, for the report.
+    pub account: Vec<String>,
+}
+
+/// The whole procedure on an open backend: each arm's sanity, identification and design, the
+/// config validated, then each arm's steps and margins on the backend against the design.
+/// `say` gets every line of the account. Whether the verification agrees is for the caller
+/// (`ArmCommissioning::disagreements`): the report is written either way.
+pub fn commission_gripper<B: Backend>(
+    b: &mut B,
+    spec: &Spec,
+    backend_name: &str,
+    file: &str,
+    points: usize,
+    quiet: bool,
+    say: &mut dyn FnMut(String),
+) -> Result<Commissioned, String> {
+    let mut account = Vec::new();
+    let mut say = |line: String| {
+        account.push(line.clone());
+        say(line);
+    };
+    let mut arms = Vec::new();
+    for i in 0..2 {
+        let a = commission_arm(b, spec, i, points, quiet)?;
+        let t = &a.tuning;
+        say(format!(
+            "{} arm: sanity: +-{} V gives {:.4} um/V, noise {:.4} um rms",
+            a.name, a.sanity.step_v, a.sanity.gain_um_v, a.sanity.noise_um
+        ));
+        say(format!(
+            "  model: alpha0 {:.4} +- {:.4} um/V (loop of +-{:.1} V), first mode {:.0} rad/s",
+            a.model.alpha0_um_v,
+            a.model.alpha_e_um_v,
+            a.quadrilateral.amplitude_v,
+            first_mode_rad_s(&a.model.dynamics)
+        ));
+        say(format!(
+            "  PPF g {:.4} wf {:.1} rad/s zeta {:.4}: {}",
+            t.ppf.params.gain, t.ppf.params.wf_rad_s, t.ppf.params.zeta, t.ppf.why
+        ));
+        say(format!(
+            "  HAC k {:.1} /s lead {:.3e} s lag {:.3e} s: {}",
+            t.hac.params.gain_per_s, t.hac.params.lead_s, t.hac.params.lag_s, t.hac.why
+        ));
+        say(format!("  RST tc {:.4} ms: {}", t.rst.tc_s * 1e3, t.rst.why));
+        arms.push(a);
+    }
+    let mut arms: [ArmCommissioning; 2] = arms.try_into().map_err(|_| "two arms".to_string())?;
+    let (text, tuned) = commissioned_config(spec, &arms, file)?;
+    let model = design_model_plant(&tuned, &arms);
+    for (i, a) in arms.iter_mut().enumerate() {
+        let t = Instant::now();
+        for mode in [Mode::HacLac, Mode::Rst] {
+            let c = verify_step(b, &model, &tuned, i, mode)?;
+            let o = |x: Option<f64>| x.map_or("-".into(), |x| format!("{x:.2}"));
+            say(format!(
+                "{} arm, {}: {VERIFY_STEP_UM} um step, t5 {} ms (predicted {}, linear model {}), overshoot {:.1} % (predicted {:.1} %, linear model {:.1} %)",
+                a.name,
+                mode.name(),
+                o(c.measured.t5_ms),
+                o(c.predicted.t5_ms),
+                o(c.linear_t5_ms),
+                c.measured.overshoot_pct,
+                c.predicted.overshoot_pct,
+                c.linear_overshoot_pct
+            ));
+            a.steps.push(c);
+            let m = measure_margins(b, &tuned, i, mode, a.model.alpha0_um_v, &a.model.dynamics)?;
+            let o1 = |x: Option<f64>| x.map_or("-".into(), |x| format!("{x:.1}"));
+            say(format!(
+                "{} arm, {}: margins measured {} dB / {} deg at {} rad/s, designed {} dB / {} deg at {} rad/s (alpha0)",
+                a.name,
+                mode.name(),
+                o1(m.measured_gain_margin_db),
+                o1(m.measured_phase_margin_deg),
+                m.measured_crossover_rad_s.map_or("-".into(), |x| format!("{x:.0}")),
+                o1(m.designed_gain_margin_db),
+                o1(m.designed_phase_margin_deg),
+                m.designed_crossover_rad_s.map_or("-".into(), |x| format!("{x:.0}")),
+            ));
+            a.margins.push(m);
+        }
+        a.phases_s.push(("verification", t.elapsed().as_secs_f64()));
+        say(format!(
+            "{} arm, time by phase: {} (total {:.2} s)",
+            a.name,
+            a.phases_s
+                .iter()
+                .map(|(p, s)| format!("{p} {s:.2} s"))
+                .collect::<Vec<_>>()
+                .join(", "),
+            a.phases_s.iter().map(|p| p.1).sum::<f64>()
+        ));
+    }
+    let config_text = format!("{}{text}", config_header(spec, backend_name, &arms));
+    Ok(Commissioned {
+        arms,
+        config_text,
+        tuned,
+        account,
+    })
 }

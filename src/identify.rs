@@ -19,6 +19,33 @@ use microgripd::backend::{Backend, BackendClock, IoOp};
 use microgripd::clock::{now_ns, wait_until};
 use std::f64::consts::PI;
 use std::io::Write;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// Set by SIGINT or SIGTERM once `stop_on_signals` has run: the next tick of any drive ends it
+/// with an error, so the caller's backend is parked (closed or dropped) and nothing half-done
+/// is written.
+static STOP_REQUESTED: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn request_stop(_: libc::c_int) {
+    STOP_REQUESTED.store(true, Ordering::Relaxed);
+}
+
+/// Ctrl-C and `kill` (or systemd's stop) end a measurement between two ticks instead of
+/// killing the process with the piezo's last voltage on the card's outputs.
+pub fn stop_on_signals() {
+    for sig in [libc::SIGINT, libc::SIGTERM] {
+        // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
+        unsafe {
+            let mut sa: libc::sigaction = std::mem::zeroed();
+            sa.sa_sigaction = request_stop as *const () as usize;
+            libc::sigemptyset(&mut sa.sa_mask);
+            libc::sigaction(sig, &sa, std::ptr::null_mut());
+        }
+    }
+}
+
+/// The error every drive returns once a stop was requested.
+pub const STOPPED: &str = "stopped by a signal: the outputs are parked at 0 V and nothing was written";
 
 /// One arm driven through a backend, one tick per call, paced when the backend is real.
 pub struct Driver<'a, B: Backend> {
@@ -75,6 +102,9 @@ impl<'a, B: Backend> Driver<'a, B> {
     /// One tick: applies `u_v` piezo volts (through the arm's voltage and slew limits) and
     /// returns the measured deflection (um).
     pub fn step(&mut self, u_v: f64) -> Result<f64, String> {
+        if STOP_REQUESTED.load(Ordering::Relaxed) {
+            return Err(STOPPED.to_string());
+        }
         if let Some(d) = self.deadline {
             let woke = wait_until(d, self.spin_ns);
             // A missed period is skipped (the card's clock does not wait), never made up.
@@ -373,6 +403,8 @@ pub struct ModalIdentification {
     /// |D| ([`fit_modes`]), when two modes were found.
     pub fitted: Option<(PoleMode, PoleMode, f64)>,
     pub static_gain_um_v: f64,
+    /// The measured |D(jw)| (normalized to the static gain) at each frequency (rad/s).
+    pub points: Vec<(f64, f64)>,
 }
 
 /// |D(jw)| of two modal terms with gains 1 - k2 and k2.
@@ -546,6 +578,7 @@ pub fn identify_modes<B: Backend>(
         antiresonance_rad_s,
         fitted,
         static_gain_um_v: dc,
+        points: ws.iter().copied().zip(mag.iter().copied()).collect(),
     })
 }
 

@@ -89,7 +89,7 @@ fn bode(s: &DesignSetup) -> [Plot; 2] {
 }
 
 /// Closed-loop poles of the PPF loop for g from 0 to 3x the chosen gain (Figs. 14, 15).
-fn locus(s: &DesignSetup) -> Plot {
+pub fn locus(s: &DesignSetup) -> Plot {
     let plant = microgrip_control::models::plant_ss(s.alpha0_um_v, &s.dynamics);
     let mut unit = s.ppf;
     unit.gain = 1.0;

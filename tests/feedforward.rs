@@ -23,6 +23,11 @@ struct Step {
     limited_ticks: usize,
     all_shaped: bool,
     max_feedforward_v: f64,
+    /// The loop's tick the step took effect at, and the periods it had missed by then: a
+    /// failure says where in the run the step met the plant (every tick of the simulated plant
+    /// is the same in tick time, however late the loop ran).
+    effective_tick: u64,
+    missed_periods: u64,
 }
 
 fn daemon(tag: &str, gain_scale: f64, frequency_scale: f64) -> Daemon {
@@ -75,6 +80,7 @@ fn step(d: &Daemon, mode: Mode, shaping: Shaping, before_um: Option<f64>) -> Ste
     let sub = g.telemetry().unwrap();
     std::thread::sleep(Duration::from_millis(10));
     let ack = g.move_opening_shaped_um(95.0, 0.0, shaping).unwrap();
+    let missed_periods = g.state().unwrap().missed_periods;
     let end = ack.effective_tick + 1200; // 60 ms
     let samples = collect(&sub, Duration::from_secs(5), |s| {
         s.last().is_some_and(|l| l.tick >= end)
@@ -115,15 +121,21 @@ fn step(d: &Daemon, mode: Mode, shaping: Shaping, before_um: Option<f64>) -> Ste
             .iter()
             .map(|s| s.left.feedforward_v.abs().max(s.right.feedforward_v.abs()))
             .fold(0.0, f64::max),
+        effective_tick: ack.effective_tick,
+        missed_periods,
     }
 }
 
 fn meets(mode: Mode, case: &str, s: &Step, t5_max_ms: f64, overshoot_max_pct: f64) {
     let m = mode.name();
-    assert!(s.t5_ms <= t5_max_ms, "{m} {case}: t5 {:.2} ms", s.t5_ms);
+    let at = format!(
+        "step at tick {}, {} periods missed by then",
+        s.effective_tick, s.missed_periods
+    );
+    assert!(s.t5_ms <= t5_max_ms, "{m} {case}: t5 {:.2} ms ({at})", s.t5_ms);
     assert!(
         s.overshoot_pct <= overshoot_max_pct,
-        "{m} {case}: overshoot {:.1} %",
+        "{m} {case}: overshoot {:.1} % ({at})",
         s.overshoot_pct
     );
 }

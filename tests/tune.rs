@@ -75,7 +75,7 @@ fn a_tuned_arm_section_validates_and_the_daemon_runs_on_it() {
     let tau = loops::runtime_delay_s(spec.tick_s(), 1);
     for a in model.alphas() {
         let l = loops::check_rst(a, &right.dynamics, &right.rst, spec.tick_s(), tau).unwrap();
-        assert!(l.holds(loops::MIN_GAIN_MARGIN_DB, loops::MIN_PHASE_MARGIN_DEG));
+        assert!(l.holds(targets.min_gain_margin_db, targets.min_phase_margin_deg));
     }
     // The daemon runs on it: a 5 um step settles in each integral mode, without a fault.
     let name = unique_name("tuned");

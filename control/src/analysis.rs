@@ -37,7 +37,7 @@ pub fn wrap_deg(a: f64) -> f64 {
     x
 }
 
-fn phase_deg(z: Complex) -> f64 {
+pub fn phase_deg(z: Complex) -> f64 {
     z.im.atan2(z.re).to_degrees()
 }
 

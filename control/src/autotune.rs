@@ -406,7 +406,7 @@ pub fn design_rst_horizon(
         let (mut gm, mut pm, mut ok) = (f64::INFINITY, f64::INFINITY, true);
         for a in m.alphas() {
             let l = loops::check_rst(a, &m.dynamics, &design, tick_s, tau)?;
-            if !l.holds(loops::MIN_GAIN_MARGIN_DB, loops::MIN_PHASE_MARGIN_DEG) {
+            if !l.holds(t.min_gain_margin_db, t.min_phase_margin_deg) {
                 ok = false;
                 break;
             }
@@ -415,7 +415,7 @@ pub fn design_rst_horizon(
         }
         if ok {
             let why = format!(
-                "the paper's horizon {:.2} ms x (paper's first mode {:.0} / this arm's {w1:.0} rad/s) = {:.3} ms{}; margins over alpha0 +- alphaE: least {gm:.1} dB, {pm:.1} deg (validation needs {} dB, {} deg)",
+                "the paper's horizon {:.2} ms x (paper's first mode {:.0} / this arm's {w1:.0} rad/s) = {:.3} ms{}; margins over alpha0 +- alphaE: least {gm:.1} dB, {pm:.1} deg (the targets: {} dB, {} deg)",
                 paper::RST_TC_S * 1e3,
                 paper::MODE1_WN_RAD_S,
                 tc0 * 1e3,
@@ -427,8 +427,8 @@ pub fn design_rst_horizon(
                         tc * 1e3
                     )
                 },
-                loops::MIN_GAIN_MARGIN_DB,
-                loops::MIN_PHASE_MARGIN_DEG
+                t.min_gain_margin_db,
+                t.min_phase_margin_deg
             );
             return Ok(RstChoice {
                 tc_s: tc,
@@ -441,9 +441,11 @@ pub fn design_rst_horizon(
         }
     }
     Err(TuneError::Infeasible(format!(
-        "no RST horizon from {:.3} ms to {:.3} ms holds the validation's margins",
+        "no RST horizon from {:.3} ms to {:.3} ms holds {} dB and {} deg over alpha0 +- alphaE",
         tc0 * 1e3,
-        tc0 * 1e3 * 1.25f64.powi(11)
+        tc0 * 1e3 * 1.25f64.powi(11),
+        t.min_gain_margin_db,
+        t.min_phase_margin_deg
     )))
 }
 

@@ -50,7 +50,7 @@ fn assert_holds(m: &ArmModel, t: &ArmTuning, targets: &TuneTargets, what: &str) 
         assert!(is_stable_continuous(&cl.poles()), "{what}: alpha {a}");
         let r = loops::check_rst(a, &m.dynamics, &t.rst.design, TICK_S, tau).unwrap();
         assert!(
-            r.holds(loops::MIN_GAIN_MARGIN_DB, loops::MIN_PHASE_MARGIN_DEG),
+            r.holds(targets.min_gain_margin_db, targets.min_phase_margin_deg),
             "{what}: RST at alpha {a}: GM {:?} PM {:?}",
             r.gain_margin_db(),
             r.phase_margin_deg()

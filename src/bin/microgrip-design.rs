@@ -61,6 +61,11 @@ enum Cmd {
         /// The commissioned config.
         #[arg(long, value_name = "FILE")]
         out: std::path::PathBuf,
+        /// Also write the report there: report.txt, report.json, and per arm SVG plots of the
+        /// measured against the fitted frequency response, the PPF root locus with the chosen
+        /// gain, and the predicted against the measured steps.
+        #[arg(long, value_name = "DIR")]
+        report: Option<std::path::PathBuf>,
         #[command(flatten)]
         run: MeasureArgs,
     },
@@ -400,79 +405,43 @@ fn identify(
     Ok(())
 }
 
-/// `commission`: both arms, then the config, then the steps on the tuned config.
+/// `commission`: both arms, then the config, then the verification on the backend; the
+/// config is written only when the verification agrees with the design, the report always.
 fn commission(
     config: &str,
     out: &std::path::Path,
-    points: u32,
-    quiet: bool,
-    force: bool,
+    report_dir: Option<&std::path::Path>,
+    run: &MeasureArgs,
 ) -> Result<(), String> {
-    use microgrip::commission::{
-        commission_arm, commissioned_config, first_mode_rad_s, verify_step,
-    };
-    use microgrip_control::arm::Mode;
+    use microgrip::commission::commission_gripper;
     let spec = Config::from_file_for_commissioning(config).map_err(|e| e.to_string())?;
-    let b = &mut open_backend(&spec, force)?;
-    println!("commission: {} on backend {}", spec.origin, b.name());
+    let b = &mut open_backend(&spec, run.force)?;
+    let backend_name = b.name();
+    println!("commission: {} on backend {backend_name}", spec.origin);
     drive_like_the_daemon(&spec, b, "commission");
-    let mut arms = Vec::new();
-    for i in 0..2 {
-        let a = commission_arm(b, &spec, i, points as usize, quiet)?;
-        let t = &a.tuning;
-        println!(
-            "{} arm: sanity: +-{} V gives {:.4} um/V, noise {:.4} um rms",
-            a.name, a.sanity.step_v, a.sanity.gain_um_v, a.sanity.noise_um
-        );
-        println!(
-            "  model: alpha0 {:.4} +- {:.4} um/V, first mode {:.0} rad/s",
-            a.model.alpha0_um_v,
-            a.model.alpha_e_um_v,
-            first_mode_rad_s(&a.model.dynamics)
-        );
-        println!(
-            "  PPF g {:.4} wf {:.1} rad/s zeta {:.4}: {}",
-            t.ppf.params.gain, t.ppf.params.wf_rad_s, t.ppf.params.zeta, t.ppf.why
-        );
-        println!(
-            "  HAC k {:.1} /s lead {:.3e} s lag {:.3e} s: {}",
-            t.hac.params.gain_per_s, t.hac.params.lead_s, t.hac.params.lag_s, t.hac.why
-        );
-        println!("  RST tc {:.4} ms: {}", t.rst.tc_s * 1e3, t.rst.why);
-        arms.push(a);
-    }
-    let mut arms: [microgrip::commission::ArmCommissioning; 2] =
-        arms.try_into().map_err(|_| "two arms".to_string())?;
     let file = out.display().to_string();
-    let (text, tuned) = commissioned_config(&spec, &arms, &file)?;
-    for (i, a) in arms.iter_mut().enumerate() {
-        let t = std::time::Instant::now();
-        for mode in [Mode::HacLac, Mode::Rst] {
-            let c = verify_step(b, &tuned, i, mode)?;
-            println!(
-                "{} arm, {}: 2.5 um step, t5 {} ms (predicted {}), overshoot {:.1} % (predicted {:.1} %)",
-                a.name,
-                mode.name(),
-                opt(c.t5_ms, 2),
-                opt(c.predicted_t5_ms, 2),
-                c.overshoot_pct,
-                c.predicted_overshoot_pct
-            );
-            a.steps.push(c);
-        }
-        a.phases_s.push(("verification", t.elapsed().as_secs_f64()));
-        println!(
-            "{} arm, time by phase: {}",
-            a.name,
-            a.phases_s
-                .iter()
-                .map(|(p, s)| format!("{p} {s:.2} s"))
-                .collect::<Vec<_>>()
-                .join(", ")
-        );
-    }
+    let c = commission_gripper(
+        b,
+        &spec,
+        backend_name,
+        &file,
+        run.points as usize,
+        run.quiet,
+        &mut |line| println!("{line}"),
+    )?;
     b.close().map_err(|e| e.to_string())?;
-    std::fs::write(out, text).map_err(|e| format!("{}: {e}", out.display()))?;
+    let disagreements: Vec<String> = c.arms.iter().flat_map(|a| a.disagreements()).collect();
+    if let Some(dir) = report_dir {
+        microgrip::commission_report::write(dir, &spec, backend_name, &c, &disagreements)?;
+        println!("wrote the report to {}", dir.display());
+    }
+    if !disagreements.is_empty() {
+        return Err(format!(
+            "the backend does not behave as the design predicts, so no config was written:\n  {}",
+            disagreements.join("\n  ")
+        ));
+    }
+    std::fs::write(out, &c.config_text).map_err(|e| format!("{}: {e}", out.display()))?;
     println!("wrote {}", out.display());
     Ok(())
 }
@@ -558,6 +527,7 @@ fn tune(setup: &SetupArgs, out: &Option<std::path::PathBuf>) -> Result<(), Strin
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    microgrip::identify::stop_on_signals();
     let result = match &cli.command {
         Cmd::Report { json, setup } => setup.setup().and_then(|s| {
             report(&s).map_err(|e| e.to_string()).map(|r| {
@@ -575,9 +545,12 @@ fn main() -> ExitCode {
             .setup()
             .and_then(|s| microgrip::plots::write_all(&s, out)),
         Cmd::Tune { setup, out } => tune(setup, out),
-        Cmd::Commission { config, out, run } => {
-            commission(config, out, run.points, run.quiet, run.force)
-        }
+        Cmd::Commission {
+            config,
+            out,
+            report,
+            run,
+        } => commission(config, out, report.as_deref(), run),
         Cmd::Identify {
             config,
             arm,
