@@ -21,8 +21,8 @@ use microgrip_config::{
     Spec,
 };
 use microgrip_control::analysis::{Response, step_metrics_from};
-use microgrip_control::arm::{ArmController, Mode};
-use microgrip_control::autotune::{ArmModel, ArmTuning, TuneTargets, tune_arm};
+use microgrip_control::arm::{ArmController, ArmControllerParams, Mode};
+use microgrip_control::autotune::{ArmModel, ArmTuning, TuneTargets, hac_margins, tune_arm};
 use microgrip_control::models::Dynamics;
 use microgrip_plant_sim::arm::{ArmPlantParams, SensorParams};
 use microgrip_plant_sim::coleman::{ColemanParams, ColemanReading};
@@ -223,6 +223,18 @@ fn hysteresis_model(f: Option<&FeedforwardConfig>, identified: &Quadrilateral) -
     }
 }
 
+/// The design's alphaE: the half-width of the static gains the arm can show around the
+/// identified alpha0, the loop inside the stroke (measured) and the full-voltage loop (the
+/// hysteresis model's, which the stroke-bounded identification cannot drive) together. The
+/// inner loop alone is narrower than what the arm does after a history near its voltage
+/// limits, which validation (and the piezo) hold the controllers to.
+fn gain_spread_um_v(q: &Quadrilateral, model: ColemanParams, max_amplitude_v: f64) -> f64 {
+    let full = identify_static(model, max_amplitude_v, q.frequency_hz);
+    let lo = (q.alpha0_um_v - q.alpha_e_um_v).min(full.alpha0_um_v - full.alpha_e_um_v);
+    let hi = (q.alpha0_um_v + q.alpha_e_um_v).max(full.alpha0_um_v + full.alpha_e_um_v);
+    (q.alpha0_um_v - lo).max(hi - q.alpha0_um_v)
+}
+
 /// The config's feedforward for this arm with the hysteresis model it compensates replaced
 /// by the identified one (a feedforward without hysteresis compensation stays without).
 fn scaled_feedforward(f: Option<FeedforwardConfig>, model: ColemanParams) -> Option<FeedforwardConfig> {
@@ -272,17 +284,18 @@ pub fn commission_arm<B: Backend>(
             m.modes.len()
         )
     })?;
+    let (configured, _) = spec.config.controller.arm_design(i);
+    let hysteresis = hysteresis_model(configured.feedforward.as_ref(), &q);
     let model = ArmModel {
         alpha0_um_v: q.alpha0_um_v,
-        alpha_e_um_v: q.alpha_e_um_v,
+        alpha_e_um_v: gain_spread_um_v(&q, hysteresis, d.max_amplitude_v()),
         dynamics,
     };
     let t = Instant::now();
-    let tuning = tune_arm(&model, &TuneTargets::default(), spec.tick_s())
+    let mut tuning = tune_arm(&model, &TuneTargets::default(), spec.tick_s())
         .map_err(|e| format!("the {name} arm: {e}"))?;
+    limit_hac_overshoot(spec, i, &model, hysteresis, &mut tuning)?;
     phases.push(("design", t.elapsed().as_secs_f64()));
-    let (configured, _) = spec.config.controller.arm_design(i);
-    let hysteresis = hysteresis_model(configured.feedforward.as_ref(), &q);
     let feedforward = scaled_feedforward(configured.feedforward, hysteresis);
     let design = crate::tune_fragment::arm_design(&model, "identified", &tuning, feedforward)?;
     Ok(ArmCommissioning {
@@ -389,14 +402,14 @@ pub const VERIFY_STEP_UM: f64 = 2.5;
 /// on the model). Then the step, for 60 ms.
 pub fn closed_loop_step<B: Backend>(
     b: &mut B,
-    tuned: &Spec,
+    spec: &Spec,
+    p: &ArmControllerParams,
     i: usize,
     mode: Mode,
 ) -> Result<StepRun, String> {
-    let p = &tuned.controller.arms[i];
-    let h = tuned.tick_s();
+    let h = spec.tick_s();
     let mut ctrl = ArmController::new(p).map_err(|e| e.to_string())?;
-    let mut d = Driver::new(b, tuned, i);
+    let mut d = Driver::new(b, spec, i);
     ctrl.switch_mode(mode, 0.0, 0.0);
     let (mut u, mut y) = (0.0, 0.0);
     let ticks = |s: f64| (s / h).round() as usize;
@@ -429,34 +442,101 @@ pub fn closed_loop_step<B: Backend>(
     })
 }
 
-/// The design's model of the gripper as a simulated plant: each arm's identified dynamics and
-/// its design's hysteresis model at the calibrated sensor, no noise, no creep, no object.
+/// The design's model of arm `i` as a simulated arm: its identified dynamics and its design's
+/// hysteresis model at the calibrated sensor, no noise, no creep.
+pub fn design_model_arm(
+    spec: &Spec,
+    i: usize,
+    dynamics: Dynamics,
+    hysteresis: ColemanParams,
+) -> ArmPlantParams {
+    let physics = spec.gripper.arms[i].physics;
+    let d = ArmPlantParams::paper_default();
+    ArmPlantParams {
+        tick_s: spec.tick_s(),
+        dynamics,
+        coleman: hysteresis,
+        gain_scale: 1.0,
+        amplifier_gain: physics.amplifier_gain,
+        amplifier_max_v: physics.amplifier_max_v,
+        sensor: SensorParams {
+            resolution_um: 1e-6,
+            noise_rms_um: 0.0,
+            v_per_um: physics.sensor_v_per_um,
+            offset_v: physics.sensor_offset_v,
+            ..d.sensor
+        },
+        creep_gain: 0.0,
+        ..d
+    }
+}
+
+/// The design's model of the whole gripper (`design_model_arm` for each arm), no object.
 pub fn design_model_plant(tuned: &Spec, arms: &[ArmCommissioning; 2]) -> GripperPlantParams {
     let mut p = GripperPlantParams::paper_default();
     for (i, a) in arms.iter().enumerate() {
-        let physics = tuned.gripper.arms[i].physics;
-        let d = p.arms[i];
-        p.arms[i] = ArmPlantParams {
-            tick_s: tuned.tick_s(),
-            dynamics: a.model.dynamics,
-            coleman: a.hysteresis,
-            gain_scale: 1.0,
-            amplifier_gain: physics.amplifier_gain,
-            amplifier_max_v: physics.amplifier_max_v,
-            sensor: SensorParams {
-                resolution_um: 1e-6,
-                noise_rms_um: 0.0,
-                v_per_um: physics.sensor_v_per_um,
-                offset_v: physics.sensor_offset_v,
-                ..d.sensor
-            },
-            creep_gain: 0.0,
-            ..d
-        };
+        p.arms[i] = design_model_arm(tuned, i, a.model.dynamics, a.hysteresis);
     }
     p.rest_gap_um = tuned.gripper.rest_gap_um;
     p.object = None;
     p
+}
+
+/// The largest overshoot the HAC/LAC step on the design's model may have (%): a step that
+/// rises to the 5 % band's edge has a t5 that a hundredth of a micrometre moves by
+/// milliseconds, and a fragile sample does not want it either.
+pub const MAX_PREDICTED_OVERSHOOT_PCT: f64 = 3.0;
+
+/// The margin-limited HAC (`design_hac`, linear) lowered in 10 % steps until its step on the
+/// design's model, hysteresis included, overshoots at most `MAX_PREDICTED_OVERSHOOT_PCT`: the
+/// hysteresis' slow branch makes an integral loop at its margin limit overshoot more than the
+/// linear model says (up to 15 % on the randomized set). Lowering k only raises the margins.
+fn limit_hac_overshoot(
+    spec: &Spec,
+    i: usize,
+    model: &ArmModel,
+    hysteresis: ColemanParams,
+    tuning: &mut ArmTuning,
+) -> Result<(), String> {
+    let mut plant = GripperPlantParams::paper_default();
+    plant.arms[i] = design_model_arm(spec, i, model.dynamics, hysteresis);
+    let mut p = spec.controller.arms[i].clone();
+    p.alpha0_um_v = model.alpha0_um_v;
+    p.ppf = tuning.ppf.params;
+    p.rst = tuning.rst.design.clone();
+    p.feedforward = None;
+    let k0 = tuning.hac.params.gain_per_s;
+    let mut first = None;
+    for n in 0..20 {
+        p.hac = tuning.hac.params;
+        p.hac.gain_per_s = k0 * 0.9f64.powi(n);
+        let r = closed_loop_step(&mut SimBackend::open(&plant), spec, &p, i, Mode::HacLac)?;
+        let first_pct = *first.get_or_insert(r.overshoot_pct);
+        if r.overshoot_pct <= MAX_PREDICTED_OVERSHOOT_PCT {
+            if n > 0 {
+                let (gm, pm, wc) = hac_margins(model, &tuning.ppf.params, &p.hac, spec.tick_s())
+                    .ok_or("the lowered HAC is not stable: a design error")?;
+                tuning.hac.params = p.hac;
+                tuning.hac.gain_margin_db = gm;
+                tuning.hac.phase_margin_deg = pm;
+                tuning.hac.crossover_rad_s = wc;
+                tuning.hac.why += &format!(
+                    "; then lowered to k = {:.0} /s (x0.9^{n}): its {VERIFY_STEP_UM} um step on the design's model, hysteresis included, overshoots {:.1} % <= {MAX_PREDICTED_OVERSHOOT_PCT} % (at k = {k0:.0} /s: {first_pct:.1} %); margins now {gm:.1} dB / {pm:.1} deg, crossover {wc:.0} rad/s",
+                    p.hac.gain_per_s, r.overshoot_pct
+                );
+            } else {
+                tuning.hac.why += &format!(
+                    "; its {VERIFY_STEP_UM} um step on the design's model, hysteresis included, overshoots {:.1} % <= {MAX_PREDICTED_OVERSHOOT_PCT} %",
+                    r.overshoot_pct
+                );
+            }
+            return Ok(());
+        }
+    }
+    Err(format!(
+        "the {} arm: no HAC gain down to 0.9^19 of {k0:.0} /s keeps the step on the design's model under {MAX_PREDICTED_OVERSHOOT_PCT} % overshoot",
+        ["left", "right"][i]
+    ))
 }
 
 /// Arm `i`'s step in `mode` on the backend and on the design's model, with the linear
@@ -468,8 +548,9 @@ pub fn verify_step<B: Backend>(
     i: usize,
     mode: Mode,
 ) -> Result<StepCheck, String> {
-    let measured = closed_loop_step(b, tuned, i, mode)?;
-    let predicted = closed_loop_step(&mut SimBackend::open(model), tuned, i, mode)?;
+    let p = &tuned.controller.arms[i];
+    let measured = closed_loop_step(b, tuned, p, i, mode)?;
+    let predicted = closed_loop_step(&mut SimBackend::open(model), tuned, p, i, mode)?;
     let setup = crate::config_setup::from_spec(tuned, i);
     let rst = setup.rst_design().map_err(|e| e.to_string())?;
     let linear = discrete_report(&setup, &rst).map_err(|e| e.to_string())?;

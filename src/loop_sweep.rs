@@ -106,9 +106,10 @@ fn plant_at<B: Backend>(
     d: &mut Driver<B>,
     ctrl: &mut ArmController,
     w: f64,
+    settle_s: f64,
 ) -> Result<Complex, String> {
     let h = d.tick_s();
-    let settle = (0.04 / h).round() as usize;
+    let settle = (settle_s / h).round() as usize;
     let period_s = 2.0 * PI / w;
     let measure = ((0.05 / period_s).ceil().max(4.0) * period_s / h).round() as usize;
     let (mut u, mut y);
@@ -156,6 +157,22 @@ impl Fit {
     }
 }
 
+/// How long each frequency settles before it is measured (s): five time constants of the
+/// model's least damped mode (zeta w), at least 40 ms, at most 0.5 s. The RST leaves the
+/// modes' poles where they are, so its loop rings with the plant's own damping (a first mode
+/// at zeta 0.012 and 1446 rad/s decays in 57 ms); a shorter wait leaves the last frequency's
+/// transient in the fit, and near the phase crossover that scattered the gain by 3 dB.
+fn settle_time_s(d: &Dynamics) -> f64 {
+    let decay = match d {
+        Dynamics::Modal(m) => m
+            .iter()
+            .map(|t| t.zeta * t.wn_rad_s)
+            .fold(f64::INFINITY, f64::min),
+        Dynamics::Rational { .. } => 1.0 / 0.04 * 5.0,
+    };
+    (5.0 / decay).clamp(0.04, 0.5)
+}
+
 /// The loop `mode` closes, from the plant's measured response at `w`.
 fn loop_from_plant(tuned: &Spec, i: usize, mode: Mode, w: f64, g: Complex) -> Complex {
     let p = &tuned.controller.arms[i];
@@ -190,12 +207,13 @@ pub fn measure_margins<B: Backend>(
         ws.extend(log_grid(c.w_rad_s));
     }
     ws.sort_by(f64::total_cmp);
+    let settle_s = settle_time_s(dynamics);
     let mut ctrl = ArmController::new(&tuned.controller.arms[i]).map_err(|e| e.to_string())?;
     let mut d = Driver::new(b, tuned, i);
     ctrl.switch_mode(mode, 0.0, 0.0);
     let mut measured: Vec<(f64, Complex)> = Vec::with_capacity(ws.len() + MAX_REFINEMENTS);
     for &w in &ws {
-        let g = plant_at(&mut d, &mut ctrl, w)?;
+        let g = plant_at(&mut d, &mut ctrl, w, settle_s)?;
         measured.push((w, loop_from_plant(tuned, i, mode, w, g)));
     }
     // A sharp feature between two points (the antiresonance an RST leaves undamped turns the
@@ -212,7 +230,7 @@ pub fn measure_margins<B: Backend>(
         });
         let Some(k) = gap else { break };
         let w = (measured[k].0 * measured[k + 1].0).sqrt();
-        let g = plant_at(&mut d, &mut ctrl, w)?;
+        let g = plant_at(&mut d, &mut ctrl, w, settle_s)?;
         measured.insert(k + 1, (w, loop_from_plant(tuned, i, mode, w, g)));
     }
     let ws: Vec<f64> = measured.iter().map(|p| p.0).collect();

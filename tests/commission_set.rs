@@ -1,0 +1,211 @@
+//! Issue #17's randomized set: grippers drawn with a fixed seed off the paper's plant (modal
+//! frequencies x0.7 to x1.4 independently per mode, damping x0.5 to x2, static gain x0.7 to
+//! x1.4, the two arms of one gripper up to 15 % apart), each commissioned on the in-process
+//! simulation by the same code as `microgrip-design commission`. Every plant must succeed:
+//! the written config validates in full (each arm's controllers against its simulated truth),
+//! the designed margins over alpha0 +- alphaE hold 10 dB / 60 deg, the margins measured by
+//! the closed-loop sweep agree with the design within 2 dB / 10 deg, and each step's t5 is
+//! within 20 % of the design model's.
+//!
+//! CI runs `COMMISSION_PLANTS` (default 3) plants; BENCHMARKS.md has the 100-plant run:
+//! `COMMISSION_PLANTS=100 cargo test --release --test commission_set -- --nocapture`.
+
+use microgrip::commission::{ArmCommissioning, commission_gripper};
+use microgrip_config::Config;
+use microgrip_plant_sim::noise::SplitMix64;
+use microgripd::backend::sim::SimBackend;
+use microgrip_config::BackendSpec;
+
+/// One gripper of the set: each arm's (gain, (f1, f2), (zeta1, zeta2)) factors.
+#[derive(Clone, Copy, Debug)]
+struct Draw {
+    arms: [(f64, [f64; 2], [f64; 2]); 2],
+}
+
+fn uniform(r: &mut SplitMix64, lo: f64, hi: f64) -> f64 {
+    lo + (hi - lo) * r.uniform()
+}
+
+fn log_uniform(r: &mut SplitMix64, lo: f64, hi: f64) -> f64 {
+    uniform(r, lo.ln(), hi.ln()).exp()
+}
+
+/// The gripper's factors, then each arm within +-7.5 % of them (so the arms differ by up to
+/// 15 %), kept inside the issue's ranges.
+fn draw(r: &mut SplitMix64) -> Draw {
+    let g = uniform(r, 0.7, 1.4);
+    let f = [uniform(r, 0.7, 1.4), uniform(r, 0.7, 1.4)];
+    let z = [log_uniform(r, 0.5, 2.0), log_uniform(r, 0.5, 2.0)];
+    let mut arm = || {
+        let mut near = |x: f64, lo: f64, hi: f64| (x * uniform(r, 0.925, 1.075)).clamp(lo, hi);
+        (
+            near(g, 0.7, 1.4),
+            [near(f[0], 0.7, 1.4), near(f[1], 0.7, 1.4)],
+            [near(z[0], 0.5, 2.0), near(z[1], 0.5, 2.0)],
+        )
+    };
+    Draw {
+        arms: [arm(), arm()],
+    }
+}
+
+/// sim.ron with the drawn truths and a stroke of +-3 um, which the softest arm of the set
+/// (0.7 x 0.925 of the paper's gain) still holds inside +-100 V on its worst branch.
+fn config_text(d: &Draw) -> String {
+    let truth = |(g, f, z): (f64, [f64; 2], [f64; 2])| {
+        format!(
+            "Some((gain_scale: {g}, mode_frequency_scales: ({}, {}), mode_damping_scales: ({}, {}), sensor_scale: 1.0))",
+            f[0], f[1], z[0], z[1]
+        )
+    };
+    let mut text = microgrip_config::EMBEDDED_SIM_RON.to_string();
+    let plant_end = "object: None,";
+    assert!(text.contains(plant_end));
+    text = text.replacen(
+        plant_end,
+        &format!(
+            "{plant_end}\n            left: {},\n            right: {},",
+            truth(d.arms[0]),
+            truth(d.arms[1])
+        ),
+        1,
+    );
+    for (from, to) in [
+        ("min_deflection_um: -5.0,", "min_deflection_um: -3.0,"),
+        ("max_deflection_um: 5.0,", "max_deflection_um: 3.0,"),
+    ] {
+        assert_eq!(text.matches(from).count(), 2);
+        text = text.replace(from, to);
+    }
+    text
+}
+
+/// min, median, max.
+fn spread(mut xs: Vec<f64>) -> (f64, f64, f64) {
+    xs.sort_by(f64::total_cmp);
+    (xs[0], xs[xs.len() / 2], xs[xs.len() - 1])
+}
+
+#[derive(Default)]
+struct Figures {
+    rows: Vec<(&'static str, Vec<f64>)>,
+}
+
+impl Figures {
+    fn push(&mut self, name: &'static str, x: f64) {
+        match self.rows.iter_mut().find(|r| r.0 == name) {
+            Some(r) => r.1.push(x),
+            None => self.rows.push((name, vec![x])),
+        }
+    }
+
+    fn arm(&mut self, a: &ArmCommissioning) {
+        self.push("designed HAC/LAC least GM (dB)", a.tuning.hac.gain_margin_db);
+        self.push("designed HAC/LAC least PM (deg)", a.tuning.hac.phase_margin_deg);
+        self.push("designed RST least GM (dB)", a.tuning.rst.gain_margin_db);
+        self.push("designed RST least PM (deg)", a.tuning.rst.phase_margin_deg);
+        self.push("PPF least first-mode damping", a.tuning.ppf.worst_damping);
+        for c in &a.steps {
+            let (m, p) = (c.measured.t5_ms.unwrap_or(f64::NAN), c.predicted.t5_ms.unwrap_or(f64::NAN));
+            if c.mode.name() == "hac-lac" {
+                self.push("HAC/LAC step t5 measured (ms)", m);
+                self.push("HAC/LAC t5 measured / predicted", m / p);
+                self.push("HAC/LAC overshoot measured (%)", c.measured.overshoot_pct);
+            } else {
+                self.push("RST step t5 measured (ms)", m);
+                self.push("RST t5 measured / predicted", m / p);
+            }
+        }
+        for m in &a.margins {
+            let d = |x: Option<f64>, y: Option<f64>| match (x, y) {
+                (Some(x), Some(y)) => x - y,
+                _ => f64::NAN,
+            };
+            let gm = d(m.measured_gain_margin_db, m.designed_gain_margin_db);
+            let pm = d(m.measured_phase_margin_deg, m.designed_phase_margin_deg);
+            if m.mode == "hac-lac" {
+                self.push("HAC/LAC GM measured - designed (dB)", gm);
+                self.push("HAC/LAC PM measured - designed (deg)", pm);
+            } else {
+                self.push("RST GM measured - designed (dB)", gm);
+                self.push("RST PM measured - designed (deg)", pm);
+            }
+        }
+        self.push(
+            "wall time per arm (s)",
+            a.phases_s.iter().map(|p| p.1).sum::<f64>(),
+        );
+    }
+}
+
+#[test]
+fn every_plant_of_the_seeded_set_is_commissioned_and_verified() {
+    let plants: usize = std::env::var("COMMISSION_PLANTS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(3);
+    let mut rng = SplitMix64::new(17);
+    let mut figures = Figures::default();
+    let mut failures = Vec::new();
+    for k in 0..plants {
+        let d = draw(&mut rng);
+        let text = config_text(&d);
+        let file = format!("<set plant {k}>");
+        let spec = Config::parse(&text, &file)
+            .and_then(|c| c.validate_with(&file, microgrip_config::TruthChecks::Skip))
+            .unwrap_or_else(|e| panic!("plant {k} {d:?}: {e}"));
+        let BackendSpec::Sim(plant) = &spec.backend else {
+            panic!("sim.ron names the sim")
+        };
+        let mut b = SimBackend::open(plant);
+        let outcome = commission_gripper(&mut b, &spec, "sim", &file, 120, true, &mut |_| {});
+        match outcome {
+            Ok(c) => {
+                if let Some(dir) = std::env::var_os("COMMISSION_REPORTS") {
+                    let dir = std::path::Path::new(&dir).join(format!("plant-{k}"));
+                    let why: Vec<String> = c.arms.iter().flat_map(|a| a.disagreements()).collect();
+                    microgrip::commission_report::write(&dir, &spec, "sim", &c, &why).unwrap();
+                    if std::env::var_os("COMMISSION_DUMP").is_some() {
+                        for a in &c.arms {
+                            for s in &a.steps {
+                                for (j, (m, p)) in s.measured.y_um.iter().zip(&s.predicted.y_um).enumerate().step_by(10) {
+                                    eprintln!("{} {} {:.2} {m:.4} {p:.4}", a.name, s.mode.name(), j as f64 * 0.05);
+                                }
+                            }
+                        }
+                    }
+                }
+                // The config as written, header and all, validates in full.
+                if let Err(e) = Config::from_ron(&c.config_text, &file) {
+                    failures.push(format!("plant {k}: the written config: {e}"));
+                }
+                for a in &c.arms {
+                    figures.arm(a);
+                    for why in a.disagreements() {
+                        failures.push(format!("plant {k} {d:?}: {why}"));
+                    }
+                }
+            }
+            Err(e) => failures.push(format!("plant {k} {d:?}: {e}")),
+        }
+    }
+    let failed_plants = {
+        let mut p: Vec<&str> = failures
+            .iter()
+            .map(|f| f.split(':').next().unwrap_or(""))
+            .collect();
+        p.dedup();
+        p.len()
+    };
+    eprintln!(
+        "commission set: {plants} plants (seed 17), {} succeeded ({:.0} %)",
+        plants - failed_plants,
+        100.0 * (plants - failed_plants) as f64 / plants as f64
+    );
+    eprintln!("| figure (per arm) | min | median | max |\n|---|---|---|---|");
+    for (name, xs) in &figures.rows {
+        let (lo, mid, hi) = spread(xs.clone());
+        eprintln!("| {name} | {lo:.3} | {mid:.3} | {hi:.3} |");
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
