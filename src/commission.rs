@@ -14,8 +14,8 @@
 //! would not run is never written.
 
 use crate::design::discrete_report;
-use crate::loop_sweep::{MarginCheck, measure_margins};
 use crate::identify::{Driver, identify_hysteresis, identify_modes};
+use crate::loop_sweep::{MarginCheck, measure_margins};
 use microgrip_config::{
     ArmDesignConfig, ArmSpec, Config, FeedforwardConfig, HysteresisCompensationConfig, SafetySpec,
     Spec,
@@ -134,6 +134,8 @@ pub struct StepRun {
 #[derive(Clone, Debug)]
 pub struct ArmCommissioning {
     pub name: &'static str,
+    /// What the design was held to.
+    pub targets: TuneTargets,
     pub sanity: Sanity,
     /// The hysteresis loop identified inside the stroke.
     pub quadrilateral: Quadrilateral,
@@ -161,10 +163,18 @@ impl ArmCommissioning {
     /// tolerances, and every designed margin under the targets; empty when it all holds.
     pub fn disagreements(&self) -> Vec<String> {
         let mut out = Vec::new();
-        let t = TuneTargets::default();
+        let t = self.targets;
         let designed = [
-            ("hac-lac", self.tuning.hac.gain_margin_db, self.tuning.hac.phase_margin_deg),
-            ("rst", self.tuning.rst.gain_margin_db, self.tuning.rst.phase_margin_deg),
+            (
+                "hac-lac",
+                self.tuning.hac.gain_margin_db,
+                self.tuning.hac.phase_margin_deg,
+            ),
+            (
+                "rst",
+                self.tuning.rst.gain_margin_db,
+                self.tuning.rst.phase_margin_deg,
+            ),
         ];
         for (mode, gm, pm) in designed {
             if gm < t.min_gain_margin_db || pm < t.min_phase_margin_deg {
@@ -176,7 +186,8 @@ impl ArmCommissioning {
         }
         for c in &self.steps {
             let (m, p) = (c.measured.t5_ms, c.predicted.t5_ms);
-            let agrees = matches!((m, p), (Some(m), Some(p)) if (m / p - 1.0).abs() <= T5_TOLERANCE);
+            let agrees =
+                matches!((m, p), (Some(m), Some(p)) if (m / p - 1.0).abs() <= T5_TOLERANCE);
             if !agrees {
                 out.push(format!(
                     "{} arm, {}: step t5 measured {} ms against {} ms predicted (tolerance {:.0} %)",
@@ -237,7 +248,10 @@ fn gain_spread_um_v(q: &Quadrilateral, model: ColemanParams, max_amplitude_v: f6
 
 /// The config's feedforward for this arm with the hysteresis model it compensates replaced
 /// by the identified one (a feedforward without hysteresis compensation stays without).
-fn scaled_feedforward(f: Option<FeedforwardConfig>, model: ColemanParams) -> Option<FeedforwardConfig> {
+fn scaled_feedforward(
+    f: Option<FeedforwardConfig>,
+    model: ColemanParams,
+) -> Option<FeedforwardConfig> {
     let mut f = f?;
     if let HysteresisCompensationConfig::Coleman { .. } = f.hysteresis {
         f.hysteresis = HysteresisCompensationConfig::Coleman {
@@ -256,6 +270,7 @@ pub fn commission_arm<B: Backend>(
     i: usize,
     points: usize,
     quiet: bool,
+    targets: &TuneTargets,
 ) -> Result<ArmCommissioning, String> {
     let name = ["left", "right"][i];
     let arm = spec.gripper.arms[i];
@@ -292,14 +307,15 @@ pub fn commission_arm<B: Backend>(
         dynamics,
     };
     let t = Instant::now();
-    let mut tuning = tune_arm(&model, &TuneTargets::default(), spec.tick_s())
-        .map_err(|e| format!("the {name} arm: {e}"))?;
+    let mut tuning =
+        tune_arm(&model, targets, spec.tick_s()).map_err(|e| format!("the {name} arm: {e}"))?;
     limit_hac_overshoot(spec, i, &model, hysteresis, &mut tuning)?;
     phases.push(("design", t.elapsed().as_secs_f64()));
     let feedforward = scaled_feedforward(configured.feedforward, hysteresis);
     let design = crate::tune_fragment::arm_design(&model, "identified", &tuning, feedforward)?;
     Ok(ArmCommissioning {
         name,
+        targets: *targets,
         sanity: s,
         quadrilateral: q,
         hysteresis,
@@ -382,10 +398,14 @@ pub fn config_header(spec: &Spec, backend: &str, arms: &[ArmCommissioning; 2]) -
             h += &format!(
                 "//   {}: margins measured {} dB / {} deg, designed {} dB / {} deg (at alpha0)\n",
                 m.mode,
-                m.measured_gain_margin_db.map_or("-".into(), |x| format!("{x:.1}")),
-                m.measured_phase_margin_deg.map_or("-".into(), |x| format!("{x:.1}")),
-                m.designed_gain_margin_db.map_or("-".into(), |x| format!("{x:.1}")),
-                m.designed_phase_margin_deg.map_or("-".into(), |x| format!("{x:.1}")),
+                m.measured_gain_margin_db
+                    .map_or("-".into(), |x| format!("{x:.1}")),
+                m.measured_phase_margin_deg
+                    .map_or("-".into(), |x| format!("{x:.1}")),
+                m.designed_gain_margin_db
+                    .map_or("-".into(), |x| format!("{x:.1}")),
+                m.designed_phase_margin_deg
+                    .map_or("-".into(), |x| format!("{x:.1}")),
             );
         }
     }
@@ -585,6 +605,17 @@ pub struct Commissioned {
     pub account: Vec<String>,
 }
 
+/// How a commissioning runs: the backend's and the output file's names (for the header and
+/// messages), the swept sine's coarse points, whether progress is shown, and the targets.
+#[derive(Clone, Copy, Debug)]
+pub struct CommissionRun<'a> {
+    pub backend_name: &'a str,
+    pub file: &'a str,
+    pub points: usize,
+    pub quiet: bool,
+    pub targets: TuneTargets,
+}
+
 /// The whole procedure on an open backend: each arm's sanity, identification and design, the
 /// config validated, then each arm's steps and margins on the backend against the design.
 /// `say` gets every line of the account. Whether the verification agrees is for the caller
@@ -592,12 +623,16 @@ pub struct Commissioned {
 pub fn commission_gripper<B: Backend>(
     b: &mut B,
     spec: &Spec,
-    backend_name: &str,
-    file: &str,
-    points: usize,
-    quiet: bool,
+    run: &CommissionRun,
     say: &mut dyn FnMut(String),
 ) -> Result<Commissioned, String> {
+    let CommissionRun {
+        backend_name,
+        file,
+        points,
+        quiet,
+        ref targets,
+    } = *run;
     let mut account = Vec::new();
     let mut say = |line: String| {
         account.push(line.clone());
@@ -605,7 +640,7 @@ pub fn commission_gripper<B: Backend>(
     };
     let mut arms = Vec::new();
     for i in 0..2 {
-        let a = commission_arm(b, spec, i, points, quiet)?;
+        let a = commission_arm(b, spec, i, points, quiet, targets)?;
         let t = &a.tuning;
         say(format!(
             "{} arm: sanity: +-{} V gives {:.4} um/V, noise {:.4} um rms",
@@ -626,7 +661,11 @@ pub fn commission_gripper<B: Backend>(
             "  HAC k {:.1} /s lead {:.3e} s lag {:.3e} s: {}",
             t.hac.params.gain_per_s, t.hac.params.lead_s, t.hac.params.lag_s, t.hac.why
         ));
-        say(format!("  RST tc {:.4} ms: {}", t.rst.tc_s * 1e3, t.rst.why));
+        say(format!(
+            "  RST tc {:.4} ms: {}",
+            t.rst.tc_s * 1e3,
+            t.rst.why
+        ));
         arms.push(a);
     }
     let mut arms: [ArmCommissioning; 2] = arms.try_into().map_err(|_| "two arms".to_string())?;
@@ -657,10 +696,12 @@ pub fn commission_gripper<B: Backend>(
                 mode.name(),
                 o1(m.measured_gain_margin_db),
                 o1(m.measured_phase_margin_deg),
-                m.measured_crossover_rad_s.map_or("-".into(), |x| format!("{x:.0}")),
+                m.measured_crossover_rad_s
+                    .map_or("-".into(), |x| format!("{x:.0}")),
                 o1(m.designed_gain_margin_db),
                 o1(m.designed_phase_margin_deg),
-                m.designed_crossover_rad_s.map_or("-".into(), |x| format!("{x:.0}")),
+                m.designed_crossover_rad_s
+                    .map_or("-".into(), |x| format!("{x:.0}")),
             ));
             a.margins.push(m);
         }

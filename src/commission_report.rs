@@ -161,8 +161,10 @@ fn frequency_response(a: &ArmCommissioning) -> Plot {
 fn steps(a: &ArmCommissioning) -> Plot {
     let mut series = Vec::new();
     for c in &a.steps {
-        for (what, run, markers) in [("measured", &c.measured, false), ("predicted", &c.predicted, false)]
-        {
+        for (what, run, markers) in [
+            ("measured", &c.measured, false),
+            ("predicted", &c.predicted, false),
+        ] {
             series.push(Series {
                 name: format!("{} {what}", c.mode.name()),
                 points: run
@@ -234,8 +236,14 @@ pub fn write(
     )?;
     for (i, a) in c.arms.iter().enumerate() {
         let setup = crate::config_setup::from_spec(&c.tuned, i);
-        put(&format!("{}-frequency-response.svg", a.name), &frequency_response(a).render())?;
-        put(&format!("{}-ppf-locus.svg", a.name), &locus(&setup).render())?;
+        put(
+            &format!("{}-frequency-response.svg", a.name),
+            &frequency_response(a).render(),
+        )?;
+        put(
+            &format!("{}-ppf-locus.svg", a.name),
+            &locus(&setup).render(),
+        )?;
         put(&format!("{}-steps.svg", a.name), &steps(a).render())?;
     }
     Ok(())

@@ -45,7 +45,8 @@ pub fn stop_on_signals() {
 }
 
 /// The error every drive returns once a stop was requested.
-pub const STOPPED: &str = "stopped by a signal: the outputs are parked at 0 V and nothing was written";
+pub const STOPPED: &str =
+    "stopped by a signal: the outputs are parked at 0 V and nothing was written";
 
 /// One arm driven through a backend, one tick per call, paced when the backend is real.
 pub struct Driver<'a, B: Backend> {

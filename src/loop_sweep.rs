@@ -51,8 +51,7 @@ impl MarginCheck {
     /// Measured and designed within `db` and `deg` of each other; a margin the design has but
     /// the sweep did not find (or the other way round) does not agree.
     pub fn agrees(&self, db: f64, deg: f64) -> Result<(), String> {
-        let near = |what: &str, a: Option<f64>, b: Option<f64>, tol: f64, unit: &str| match (a, b)
-        {
+        let near = |what: &str, a: Option<f64>, b: Option<f64>, tol: f64, unit: &str| match (a, b) {
             (Some(a), Some(b)) if (a - b).abs() <= tol => Ok(()),
             (None, None) => Ok(()),
             _ => Err(format!(
@@ -203,7 +202,10 @@ pub fn measure_margins<B: Backend>(
     let designed = designed_loop(tuned, i, mode, alpha_um_v, dynamics)?;
     let dm = &designed.margins;
     let mut ws: Vec<f64> = Vec::new();
-    for c in [dm.phase_margin_deg, dm.gain_margin_db].into_iter().flatten() {
+    for c in [dm.phase_margin_deg, dm.gain_margin_db]
+        .into_iter()
+        .flatten()
+    {
         ws.extend(log_grid(c.w_rad_s));
     }
     ws.sort_by(f64::total_cmp);
@@ -307,7 +309,8 @@ mod tests {
         // k e^{-s tau} / (s (1 + s/p)): an independent reference, `analysis::margins`.
         let l = |w: f64| {
             let s = Complex::new(0.0, w);
-            Complex::from_polar(1.0, -w * 1e-4) * 300.0 / (s * (Complex::new(1.0, 0.0) + s / 2000.0))
+            Complex::from_polar(1.0, -w * 1e-4) * 300.0
+                / (s * (Complex::new(1.0, 0.0) + s / 2000.0))
         };
         let reference = microgrip_control::analysis::margins(l, 1.0, 1e5, 4000);
         let wc = reference.phase_margin_deg.unwrap().w_rad_s;

@@ -10,11 +10,12 @@
 //! CI runs `COMMISSION_PLANTS` (default 3) plants; BENCHMARKS.md has the 100-plant run:
 //! `COMMISSION_PLANTS=100 cargo test --release --test commission_set -- --nocapture`.
 
-use microgrip::commission::{ArmCommissioning, commission_gripper};
+use microgrip::commission::{ArmCommissioning, CommissionRun, commission_gripper};
+use microgrip_config::BackendSpec;
 use microgrip_config::Config;
+use microgrip_control::autotune::TuneTargets;
 use microgrip_plant_sim::noise::SplitMix64;
 use microgripd::backend::sim::SimBackend;
-use microgrip_config::BackendSpec;
 
 /// One gripper of the set: each arm's (gain, (f1, f2), (zeta1, zeta2)) factors.
 #[derive(Clone, Copy, Debug)]
@@ -80,6 +81,17 @@ fn config_text(d: &Draw) -> String {
     text
 }
 
+/// A quiet run on the in-process simulation with the identification's default points.
+fn run(file: &str, targets: TuneTargets) -> CommissionRun<'_> {
+    CommissionRun {
+        backend_name: "sim",
+        file,
+        points: 120,
+        quiet: true,
+        targets,
+    }
+}
+
 /// min, median, max.
 fn spread(mut xs: Vec<f64>) -> (f64, f64, f64) {
     xs.sort_by(f64::total_cmp);
@@ -100,13 +112,22 @@ impl Figures {
     }
 
     fn arm(&mut self, a: &ArmCommissioning) {
-        self.push("designed HAC/LAC least GM (dB)", a.tuning.hac.gain_margin_db);
-        self.push("designed HAC/LAC least PM (deg)", a.tuning.hac.phase_margin_deg);
+        self.push(
+            "designed HAC/LAC least GM (dB)",
+            a.tuning.hac.gain_margin_db,
+        );
+        self.push(
+            "designed HAC/LAC least PM (deg)",
+            a.tuning.hac.phase_margin_deg,
+        );
         self.push("designed RST least GM (dB)", a.tuning.rst.gain_margin_db);
         self.push("designed RST least PM (deg)", a.tuning.rst.phase_margin_deg);
         self.push("PPF least first-mode damping", a.tuning.ppf.worst_damping);
         for c in &a.steps {
-            let (m, p) = (c.measured.t5_ms.unwrap_or(f64::NAN), c.predicted.t5_ms.unwrap_or(f64::NAN));
+            let (m, p) = (
+                c.measured.t5_ms.unwrap_or(f64::NAN),
+                c.predicted.t5_ms.unwrap_or(f64::NAN),
+            );
             if c.mode.name() == "hac-lac" {
                 self.push("HAC/LAC step t5 measured (ms)", m);
                 self.push("HAC/LAC t5 measured / predicted", m / p);
@@ -158,7 +179,12 @@ fn every_plant_of_the_seeded_set_is_commissioned_and_verified() {
             panic!("sim.ron names the sim")
         };
         let mut b = SimBackend::open(plant);
-        let outcome = commission_gripper(&mut b, &spec, "sim", &file, 120, true, &mut |_| {});
+        let outcome = commission_gripper(
+            &mut b,
+            &spec,
+            &run(&file, TuneTargets::default()),
+            &mut |_| {},
+        );
         match outcome {
             Ok(c) => {
                 if let Some(dir) = std::env::var_os("COMMISSION_REPORTS") {
@@ -168,8 +194,20 @@ fn every_plant_of_the_seeded_set_is_commissioned_and_verified() {
                     if std::env::var_os("COMMISSION_DUMP").is_some() {
                         for a in &c.arms {
                             for s in &a.steps {
-                                for (j, (m, p)) in s.measured.y_um.iter().zip(&s.predicted.y_um).enumerate().step_by(10) {
-                                    eprintln!("{} {} {:.2} {m:.4} {p:.4}", a.name, s.mode.name(), j as f64 * 0.05);
+                                for (j, (m, p)) in s
+                                    .measured
+                                    .y_um
+                                    .iter()
+                                    .zip(&s.predicted.y_um)
+                                    .enumerate()
+                                    .step_by(10)
+                                {
+                                    eprintln!(
+                                        "{} {} {:.2} {m:.4} {p:.4}",
+                                        a.name,
+                                        s.mode.name(),
+                                        j as f64 * 0.05
+                                    );
                                 }
                             }
                         }
@@ -208,4 +246,148 @@ fn every_plant_of_the_seeded_set_is_commissioned_and_verified() {
         eprintln!("| {name} | {lo:.3} | {mid:.3} | {hi:.3} |");
     }
     assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
+
+/// Issue #17's first check, on the paper's plant (`sim.ron` as shipped): the automatic design
+/// against the paper's hand design (sim.ron's controller), all measured by the same code on
+/// the same simulated arm. With the default targets (10 dB, 60 deg) it settles faster than the
+/// hand design and damps the first mode more. With the paper's margins as its targets
+/// (16.6 dB, 78.6 deg) it holds them, but settles slower than the issue's 11.5 ms: its PPF,
+/// chosen for the most first-mode damping (issue #17's criterion), raises the damped plant's
+/// gain, and at those margins the HAC's crossover falls (BENCHMARKS.md; with the paper's PPF
+/// the HAC design recovers the paper's HAC, control/tests/autotune.rs).
+#[test]
+fn on_the_paper_plant_the_automatic_design_is_at_least_as_good_as_the_hand_design() {
+    use microgrip::commission::closed_loop_step;
+    use microgrip::loop_sweep::measure_margins;
+    use microgrip_control::arm::{ArmControllerParams, Mode};
+    use microgrip_control::autotune::{hac_margins, ppf_worst_damping};
+    let spec = Config::embedded_default();
+    let BackendSpec::Sim(plant) = &spec.backend else {
+        panic!("sim.ron names the sim")
+    };
+    let paper_targets = TuneTargets {
+        min_gain_margin_db: 16.6,
+        min_phase_margin_deg: 78.6,
+        ..TuneTargets::default()
+    };
+    let commission = |t: &TuneTargets| {
+        let c = commission_gripper(
+            &mut SimBackend::open(plant),
+            &spec,
+            &run("<paper plant>", *t),
+            &mut |_| {},
+        )
+        .unwrap();
+        assert!(
+            c.arms[0].disagreements().is_empty(),
+            "{:?}",
+            c.arms[0].disagreements()
+        );
+        c
+    };
+    let (fast, strict) = (
+        commission(&TuneTargets::default()),
+        commission(&paper_targets),
+    );
+    let m = fast.arms[0].model;
+    let tick = spec.tick_s();
+    let nominal = TuneTargets {
+        frequency_spread: 0.0,
+        ..TuneTargets::default()
+    };
+    struct Column {
+        p: ArmControllerParams,
+        gm_pm: (f64, f64),
+        measured: (f64, f64),
+        t5_ms: f64,
+        overshoot_pct: f64,
+        damping: f64,
+    }
+    let column = |p: &ArmControllerParams| {
+        let mut s = spec.clone();
+        s.controller.arms[0] = p.clone();
+        let step = closed_loop_step(&mut SimBackend::open(plant), &s, p, 0, Mode::HacLac).unwrap();
+        let sweep = measure_margins(
+            &mut SimBackend::open(plant),
+            &s,
+            0,
+            Mode::HacLac,
+            m.alpha0_um_v,
+            &m.dynamics,
+        )
+        .unwrap();
+        let (gm, pm, _) = hac_margins(&m, &p.ppf, &p.hac, tick).unwrap();
+        Column {
+            p: p.clone(),
+            gm_pm: (gm, pm),
+            measured: (
+                sweep.measured_gain_margin_db.unwrap_or(f64::NAN),
+                sweep.measured_phase_margin_deg.unwrap_or(f64::NAN),
+            ),
+            t5_ms: step.t5_ms.unwrap_or(f64::NAN),
+            overshoot_pct: step.overshoot_pct,
+            damping: ppf_worst_damping(&m, &nominal, &p.ppf).unwrap_or(f64::NAN),
+        }
+    };
+    let cols = [
+        column(&spec.controller.arms[0]),
+        column(&fast.tuned.controller.arms[0]),
+        column(&strict.tuned.controller.arms[0]),
+    ];
+    eprintln!(
+        "| the paper's plant, left arm | the paper's (by hand, sim.ron) | automatic, 10 dB / 60 deg | automatic, 16.6 dB / 78.6 deg |"
+    );
+    eprintln!("|---|---|---|---|");
+    let row = |name: &str, f: &dyn Fn(&Column) -> String| {
+        eprintln!(
+            "| {name} | {} |",
+            cols.iter().map(f).collect::<Vec<_>>().join(" | ")
+        );
+    };
+    row("PPF g, wf, zeta_f", &|c| {
+        format!(
+            "{:.2}, {:.0} rad/s, {:.2}",
+            c.p.ppf.gain, c.p.ppf.wf_rad_s, c.p.ppf.zeta
+        )
+    });
+    row(
+        "first mode's least damping (nominal modes, alpha0 +- alphaE)",
+        &|c| format!("{:.3}", c.damping),
+    );
+    row("HAC k, lead, lag", &|c| {
+        format!(
+            "{:.0} /s, {:.2e} s, {:.2e} s",
+            c.p.hac.gain_per_s, c.p.hac.lead_s, c.p.hac.lag_s
+        )
+    });
+    row("HAC/LAC least GM, PM over alpha0 +- alphaE", &|c| {
+        format!("{:.1} dB, {:.1} deg", c.gm_pm.0, c.gm_pm.1)
+    });
+    row("HAC/LAC GM, PM measured (closed-loop sweep)", &|c| {
+        format!("{:.1} dB, {:.1} deg", c.measured.0, c.measured.1)
+    });
+    row("2.5 um step, feedback alone: t5, overshoot", &|c| {
+        format!("{:.2} ms, {:.1} %", c.t5_ms, c.overshoot_pct)
+    });
+    let [hand, fast, strict] = &cols;
+    assert!(fast.t5_ms < hand.t5_ms, "{} vs {}", fast.t5_ms, hand.t5_ms);
+    assert!(fast.damping > hand.damping);
+    assert!(
+        fast.gm_pm.0 >= 10.0 - 1e-9 && fast.gm_pm.1 >= 60.0,
+        "{:?}",
+        fast.gm_pm
+    );
+    assert!(
+        strict.gm_pm.0 >= 16.6 - 1e-9 && strict.gm_pm.1 >= 78.6,
+        "{:?}",
+        strict.gm_pm
+    );
+    // Higher margins cost speed: the strict design is the slowest of the three.
+    assert!(
+        strict.t5_ms > hand.t5_ms,
+        "{} vs {}",
+        strict.t5_ms,
+        hand.t5_ms
+    );
 }

@@ -132,7 +132,11 @@ fn meets(mode: Mode, case: &str, s: &Step, t5_max_ms: f64, overshoot_max_pct: f6
         "step at tick {}, {} periods missed by then",
         s.effective_tick, s.missed_periods
     );
-    assert!(s.t5_ms <= t5_max_ms, "{m} {case}: t5 {:.2} ms ({at})", s.t5_ms);
+    assert!(
+        s.t5_ms <= t5_max_ms,
+        "{m} {case}: t5 {:.2} ms ({at})",
+        s.t5_ms
+    );
     assert!(
         s.overshoot_pct <= overshoot_max_pct,
         "{m} {case}: overshoot {:.1} % ({at})",

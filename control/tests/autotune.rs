@@ -5,7 +5,8 @@
 
 use microgrip_control::analysis::is_stable_continuous;
 use microgrip_control::autotune::{
-    ArmModel, ArmTuning, TuneError, TuneTargets, hac_margins, ppf_worst_damping, tune_arm,
+    ArmModel, ArmTuning, TuneError, TuneTargets, design_hac, hac_margins, ppf_worst_damping,
+    tune_arm,
 };
 use microgrip_control::loops;
 use microgrip_control::models::{
@@ -195,4 +196,39 @@ fn models_the_method_cannot_handle_are_refused_naming_what_was_found() {
         ..paper()
     });
     assert!(e.contains("sign reversal"), "{e}");
+}
+
+/// Given the paper's PPF and the paper's margins as its targets (16.2 dB and 71.5 deg are
+/// what the paper's HAC has over alpha0 +- alphaE here, the delay included), the automatic
+/// HAC recovers the paper's hand design: the same lead/lag structure (the grid's 0.2 and
+/// 0.4 / w1) and k within 2 %. No faster HAC on the grid has those margins: the paper's
+/// choice is on the front the method searches.
+#[test]
+fn given_the_paper_s_ppf_and_margins_the_hac_design_recovers_the_paper_s_hac() {
+    let m = paper();
+    let hand = HacParams::default();
+    let (gm, pm, wc) = hac_margins(&m, &PpfParams::default(), &hand, TICK_S).unwrap();
+    let t = TuneTargets {
+        min_gain_margin_db: gm - 0.01,
+        min_phase_margin_deg: pm - 0.01,
+        ..TuneTargets::default()
+    };
+    let h = design_hac(&m, &PpfParams::default(), &t, TICK_S).unwrap();
+    eprintln!(
+        "paper's HAC: k {} lead {:.2e} lag {:.2e}, {gm:.1} dB {pm:.1} deg, crossover {wc:.0} rad/s; recovered: k {:.0} lead {:.2e} lag {:.2e}, crossover {:.0} rad/s",
+        hand.gain_per_s,
+        hand.lead_s,
+        hand.lag_s,
+        h.params.gain_per_s,
+        h.params.lead_s,
+        h.params.lag_s,
+        h.crossover_rad_s
+    );
+    assert!(
+        (h.params.gain_per_s / hand.gain_per_s - 1.0).abs() < 0.02,
+        "{h:?}"
+    );
+    assert!((h.params.lead_s / hand.lead_s - 1.0).abs() < 0.1, "{h:?}");
+    assert!((h.params.lag_s / hand.lag_s - 1.0).abs() < 0.1, "{h:?}");
+    assert!(h.crossover_rad_s >= wc * 0.99);
 }

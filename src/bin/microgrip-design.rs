@@ -66,6 +66,12 @@ enum Cmd {
         /// gain, and the predicted against the measured steps.
         #[arg(long, value_name = "DIR")]
         report: Option<std::path::PathBuf>,
+        /// The HAC/LAC's and the RST's least gain margin over alpha0 +- alphaE (dB).
+        #[arg(long, default_value_t = 10.0, value_parser = in_range(3.0, 40.0))]
+        min_gain_margin_db: f64,
+        /// Their least phase margin over alpha0 +- alphaE (deg).
+        #[arg(long, default_value_t = 60.0, value_parser = in_range(20.0, 89.0))]
+        min_phase_margin_deg: f64,
         #[command(flatten)]
         run: MeasureArgs,
     },
@@ -411,6 +417,7 @@ fn commission(
     config: &str,
     out: &std::path::Path,
     report_dir: Option<&std::path::Path>,
+    targets: &microgrip_control::autotune::TuneTargets,
     run: &MeasureArgs,
 ) -> Result<(), String> {
     use microgrip::commission::commission_gripper;
@@ -423,10 +430,13 @@ fn commission(
     let c = commission_gripper(
         b,
         &spec,
-        backend_name,
-        &file,
-        run.points as usize,
-        run.quiet,
+        &microgrip::commission::CommissionRun {
+            backend_name,
+            file: &file,
+            points: run.points as usize,
+            quiet: run.quiet,
+            targets: *targets,
+        },
         &mut |line| println!("{line}"),
     )?;
     b.close().map_err(|e| e.to_string())?;
@@ -549,8 +559,20 @@ fn main() -> ExitCode {
             config,
             out,
             report,
+            min_gain_margin_db,
+            min_phase_margin_deg,
             run,
-        } => commission(config, out, report.as_deref(), run),
+        } => commission(
+            config,
+            out,
+            report.as_deref(),
+            &microgrip_control::autotune::TuneTargets {
+                min_gain_margin_db: *min_gain_margin_db,
+                min_phase_margin_deg: *min_phase_margin_deg,
+                ..Default::default()
+            },
+            run,
+        ),
         Cmd::Identify {
             config,
             arm,

@@ -1,0 +1,144 @@
+//! Issue #17 on the emulated card: `microgrip-design commission` drives two grippers whose
+//! arms are off the paper's and unequal, each behind its own `microgrip-card` (its own
+//! process, its own conversion clock, reached through Debian's libcomedi), and writes a
+//! verified config; `microgripd` then runs on that config against the same card, and a 5 um
+//! opening step in each integral mode, feedback alone, settles with the t5 the commissioning
+//! predicted (within issue #17's 20 %), measured from the daemon's recorded telemetry.
+
+mod common;
+
+use common::{Card, Daemon, daemon_command, hil_config, remove_card_file, with_card_env};
+use microgrip_client::{Mode, Shaping};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+const PLANT_END: &str = "object: None,";
+
+/// The card's plant with each arm's own truth.
+fn card_edits(left: &str, right: &str) -> String {
+    format!("{PLANT_END}\n        left: Some(({left})),\n        right: Some(({right})),")
+}
+
+/// hil.ron on `device` with a +-3.5 um stroke (that an arm 20 % softer than the paper's holds
+/// inside +-100 V on its worst branch).
+fn gripper_config(device: &str) -> std::path::PathBuf {
+    let stroke = [
+        ("min_deflection_um: -5.0,", "min_deflection_um: -3.5,"),
+        ("max_deflection_um: 5.0,", "max_deflection_um: 3.5,"),
+    ];
+    hil_config(device, &[stroke[0], stroke[1], stroke[0], stroke[1]])
+}
+
+/// The prediction commissioning made for `arm`'s step in `mode` (report.json).
+fn predicted_t5_ms(report: &serde_json::Value, arm: usize, mode: &str) -> f64 {
+    report["arms"][arm]["steps"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|s| s["mode"] == mode)
+        .and_then(|s| s["predicted_t5_ms"].as_f64())
+        .unwrap_or_else(|| panic!("no {mode} prediction for arm {arm}: {report}"))
+}
+
+#[test]
+fn two_off_nominal_grippers_commissioned_on_the_card_run_as_predicted() {
+    let grippers = [
+        (
+            "gain_scale: 0.85, mode_frequency_scales: (1.15, 0.9), mode_damping_scales: (1.5, 0.8), sensor_scale: 1.0",
+            "gain_scale: 1.2, mode_frequency_scales: (0.85, 1.2), mode_damping_scales: (0.7, 1.3), sensor_scale: 1.05",
+        ),
+        (
+            "gain_scale: 1.3, mode_frequency_scales: (1.3, 1.3), mode_damping_scales: (0.6, 0.6), sensor_scale: 0.95",
+            "gain_scale: 1.1, mode_frequency_scales: (1.2, 1.25), mode_damping_scales: (0.8, 1.8), sensor_scale: 1.0",
+        ),
+    ];
+    for (k, (left, right)) in grippers.iter().enumerate() {
+        let device = Card::device(&format!("commission{k}"));
+        let card = Card::start_with(&device, &[(PLANT_END, card_edits(left, right).as_str())]);
+        let cfg = gripper_config(&device);
+        let out = std::env::temp_dir().join(format!("{}.ron", common::unique_name("card-tuned")));
+        let report_dir = std::env::temp_dir().join(common::unique_name("card-report"));
+        let mut c = Command::new(common::bin("microgrip-design"));
+        c.args(["commission", "--points", "60", "--config"])
+            .arg(&cfg)
+            .arg("--out")
+            .arg(&out)
+            .arg("--report")
+            .arg(&report_dir);
+        with_card_env(&mut c, &device);
+        let t0 = Instant::now();
+        let o = c.output().unwrap();
+        let took_s = t0.elapsed().as_secs_f64();
+        let text = format!(
+            "{}{}",
+            String::from_utf8_lossy(&o.stdout),
+            String::from_utf8_lossy(&o.stderr)
+        );
+        eprintln!("gripper {k} on the card ({took_s:.0} s):\n{text}");
+        assert!(o.status.success(), "gripper {k}: {text}");
+        // The progress of every long phase, and the time of each.
+        for phase in [
+            "identify: hysteresis",
+            "identify: swept sine: 100 %",
+            "verification",
+        ] {
+            assert!(text.contains(phase), "gripper {k}: no {phase:?}");
+        }
+        for svg in [
+            "left-steps.svg",
+            "right-ppf-locus.svg",
+            "left-frequency-response.svg",
+        ] {
+            let s = std::fs::read_to_string(report_dir.join(svg)).unwrap();
+            assert!(s.starts_with("<svg") && s.contains("<polyline"), "{svg}");
+        }
+        let report: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(report_dir.join("report.json")).unwrap())
+                .unwrap();
+        assert_eq!(report["backend"], "comedi");
+        assert_eq!(report["verified"], true);
+        let written = std::fs::read_to_string(&out).unwrap();
+        assert!(written.starts_with("// Commissioned by `microgrip-design commission`"));
+        assert!(written.contains("backend comedi"));
+
+        // The daemon on the written config, against the same card.
+        let name = common::unique_name("card-commissioned");
+        let mut cmd = daemon_command(&name, Some(&out));
+        with_card_env(&mut cmd, &device);
+        let d = Daemon::spawn(&name, cmd);
+        let mut g = d.client();
+        for mode in [Mode::HacLac, Mode::Rst] {
+            // The commissioning's steps start after a reversal 2.5 um the other way; so does
+            // this one (opening 105, then 100, then the step to 95).
+            g.set_mode(mode).unwrap();
+            g.set_opening_um(105.0).unwrap();
+            g.wait_settled(0.02, Duration::from_secs(5)).unwrap();
+            let step = common::opening_step(&mut g, mode, Shaping::Off);
+            let predicted = [
+                predicted_t5_ms(&report, 0, mode.name()),
+                predicted_t5_ms(&report, 1, mode.name()),
+            ];
+            let (lo, hi) = (
+                predicted[0].min(predicted[1]),
+                predicted[0].max(predicted[1]),
+            );
+            eprintln!(
+                "gripper {k}, {mode}: 5 um opening step t5 {:.2} ms (arms predicted {:.2} and {:.2} ms), longest stall {} periods",
+                step.t5_ms, predicted[0], predicted[1], step.longest_stall_periods
+            );
+            assert!(
+                step.t5_ms >= 0.8 * lo && step.t5_ms <= 1.2 * hi,
+                "gripper {k}, {mode}: t5 {:.2} ms, the arms' predictions {predicted:?}",
+                step.t5_ms
+            );
+        }
+        assert_eq!(g.state().unwrap().sample.fault(), None);
+        drop(g);
+        drop(d);
+        drop(card);
+        let _ = std::fs::remove_file(&out);
+        let _ = std::fs::remove_dir_all(&report_dir);
+        let _ = std::fs::remove_file(&cfg);
+        remove_card_file(&device);
+    }
+}
