@@ -313,6 +313,9 @@ fn response_at<B: Backend>(d: &mut Driver<B>, w: f64, amp_v: f64) -> Result<Comp
     Ok(Complex::new(x[0], x[1]) / amp_v)
 }
 
+/// Points of the swept sine's scan under its coarse grid (200 to 600 rad/s).
+pub const LOW_SCAN_POINTS: usize = 10;
+
 /// Largest damping ratio the -3 dB method accepts as a structural mode.
 pub const MAX_MODE_ZETA: f64 = 0.2;
 /// Modes of the reduced model (eq 4: the two dominant ones).
@@ -516,9 +519,19 @@ pub fn identify_modes<B: Backend>(
     let f = filter_tf();
     let w_dc = 2.0 * PI * 5.0;
     let dc = response_at(d, w_dc, amp_v)?.norm() / f.freq(w_dc).norm();
-    let mut ws: Vec<f64> = (0..coarse_points)
-        .map(|i| 600.0 * (10_000.0f64 / 600.0).powf(i as f64 / (coarse_points - 1) as f64))
+    // The coarse grid from 600 rad/s, and below it a sparser scan down to 200 rad/s: no mode
+    // of this family sits there, and one that does is found and named (the design refuses a
+    // first mode under 500 rad/s) instead of being missed.
+    let low: Vec<f64> = (0..LOW_SCAN_POINTS)
+        .map(|i| 200.0 * (600.0f64 / 200.0).powf(i as f64 / LOW_SCAN_POINTS as f64))
         .collect();
+    let mut ws: Vec<f64> = low
+        .into_iter()
+        .chain((0..coarse_points).map(|i| {
+            600.0 * (10_000.0f64 / 600.0).powf(i as f64 / (coarse_points - 1) as f64)
+        }))
+        .collect();
+    let coarse_points = ws.len();
     // Refine each feature with half as many points as the coarse grid has (60 at most).
     let fine_per_feature = (coarse_points / 2).clamp(10, 60);
     // Two peaks and one dip refined: the bar's total is known up front.

@@ -137,3 +137,66 @@ fn a_gripper_wired_wrong_is_refused_with_the_reason_and_nothing_is_written() {
     assert!(!out.exists(), "a config was written");
     let _ = std::fs::remove_file(&cfg);
 }
+
+#[test]
+fn a_first_mode_under_500_rad_s_is_found_named_and_refused() {
+    // The left arm's first mode at 0.55 x 0.5 of the paper's 1597 rad/s: 439 rad/s, under the
+    // coarse grid's 600 rad/s, where the swept sine's low scan finds it.
+    let cfg = sim_config(
+        "commlow",
+        &[
+            (
+                PLANT_END,
+                "object: None,\n            left: Some((gain_scale: 1.0, mode_frequency_scales: (0.5, 1.0), mode_damping_scales: (1.0, 1.0), sensor_scale: 1.0)),",
+            ),
+            ("frequency_scale: 1.0,", "frequency_scale: 0.55,"),
+        ],
+    );
+    let out = std::env::temp_dir().join(format!("{}.ron", unique_name("never")));
+    let (o, text) = commission(&cfg, &out);
+    assert!(!o.status.success(), "{text}");
+    assert!(
+        text.contains("left arm: the method cannot handle this arm: its first mode is at")
+            && text.contains("under 500 rad/s"),
+        "{text}"
+    );
+    assert!(!out.exists(), "a config was written");
+    let _ = std::fs::remove_file(&cfg);
+}
+
+#[test]
+fn ctrl_c_parks_and_writes_nothing() {
+    let cfg = gripper(
+        "commint",
+        "gain_scale: 1.0, mode_frequency_scales: (1.0, 1.0), mode_damping_scales: (1.0, 1.0), sensor_scale: 1.0",
+        "gain_scale: 1.0, mode_frequency_scales: (1.0, 1.0), mode_damping_scales: (1.0, 1.0), sensor_scale: 1.0",
+    );
+    let out = std::env::temp_dir().join(format!("{}.ron", unique_name("never")));
+    let child = Command::new(common::bin("microgrip-design"))
+        .args(["commission", "--quiet", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&out)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Mid-way through the left arm (its identification and design take about 2 s).
+    std::thread::sleep(Duration::from_millis(500));
+    // SAFETY: signalling our own child.
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    let o = child.wait_with_output().unwrap();
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    // It ended on its own, not killed by the signal, and said why.
+    assert_eq!(o.status.code(), Some(1), "{text}");
+    assert!(
+        text.contains("stopped by a signal: the outputs are parked at 0 V and nothing was written"),
+        "{text}"
+    );
+    assert!(!out.exists(), "a config was written");
+    let _ = std::fs::remove_file(&cfg);
+}
