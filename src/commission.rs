@@ -127,7 +127,78 @@ pub struct StepRun {
     pub t5_ms: Option<f64>,
     pub overshoot_pct: f64,
     pub tick_s: f64,
+    /// The deflection just before the step.
+    pub y0_um: f64,
     pub y_um: Vec<f64>,
+}
+
+impl StepRun {
+    /// The time of the last exit from a band of `band` x the step around the setpoint (ms,
+    /// to the tick); `None` if still outside at the end.
+    pub fn settling_ms(&self, band: f64) -> Option<f64> {
+        let edge = band * VERIFY_STEP_UM;
+        let target = self.y0_um + VERIFY_STEP_UM;
+        match self.y_um.iter().rposition(|y| (y - target).abs() > edge) {
+            None => Some(0.0),
+            Some(k) if k + 1 >= self.y_um.len() => None,
+            Some(k) => Some((k + 1) as f64 * self.tick_s * 1e3),
+        }
+    }
+}
+
+/// The largest gap between two steps' responses, each from its own start (% of the step).
+pub fn largest_gap_pct(a: &StepRun, b: &StepRun) -> f64 {
+    a.y_um
+        .iter()
+        .zip(&b.y_um)
+        .map(|(x, y)| ((x - a.y0_um) - (y - b.y0_um)).abs())
+        .fold(0.0, f64::max)
+        / VERIFY_STEP_UM
+        * 100.0
+}
+
+/// How far the measured step may be from the predicted one at any instant (% of the step).
+pub const MAX_STEP_GAP_PCT: f64 = 5.0;
+
+impl StepCheck {
+    /// The measured t5 against the prediction, within `T5_TOLERANCE`. t5 jumps where a
+    /// response rings or creeps along the band's edge (a hundredth of a micrometre moves it by
+    /// milliseconds), so the prediction is taken as the range of its settling times for bands
+    /// of 4 to 6 %; and the two responses must agree at every instant within
+    /// `MAX_STEP_GAP_PCT` of the step, so that range cannot hide a different response.
+    pub fn agreement(&self) -> Result<(), String> {
+        let show = |x: Option<f64>| x.map_or("none".into(), |x| format!("{x:.2}"));
+        let (lo, hi) = (
+            self.predicted.settling_ms(0.06),
+            self.predicted.settling_ms(0.04),
+        );
+        let t5 = self.measured.t5_ms;
+        let within = match (t5, lo, hi) {
+            (Some(m), Some(lo), Some(hi)) => {
+                m >= (1.0 - T5_TOLERANCE) * lo && m <= (1.0 + T5_TOLERANCE) * hi
+            }
+            _ => false,
+        };
+        if !within {
+            return Err(format!(
+                "{}: step t5 measured {} ms against {} ms predicted ({} to {} ms for bands of 6 to 4 %; tolerance {:.0} %)",
+                self.mode.name(),
+                show(t5),
+                show(self.predicted.t5_ms),
+                show(lo),
+                show(hi),
+                T5_TOLERANCE * 100.0
+            ));
+        }
+        let gap = largest_gap_pct(&self.measured, &self.predicted);
+        if gap > MAX_STEP_GAP_PCT {
+            return Err(format!(
+                "{}: the measured step departs from the predicted one by {gap:.1} % of the step (at most {MAX_STEP_GAP_PCT} %)",
+                self.mode.name()
+            ));
+        }
+        Ok(())
+    }
 }
 
 /// One arm commissioned.
@@ -185,18 +256,8 @@ impl ArmCommissioning {
             }
         }
         for c in &self.steps {
-            let (m, p) = (c.measured.t5_ms, c.predicted.t5_ms);
-            let agrees =
-                matches!((m, p), (Some(m), Some(p)) if (m / p - 1.0).abs() <= T5_TOLERANCE);
-            if !agrees {
-                out.push(format!(
-                    "{} arm, {}: step t5 measured {} ms against {} ms predicted (tolerance {:.0} %)",
-                    self.name,
-                    c.mode.name(),
-                    m.map_or("none".into(), |x| format!("{x:.2}")),
-                    p.map_or("none".into(), |x| format!("{x:.2}")),
-                    T5_TOLERANCE * 100.0
-                ));
+            if let Err(e) = c.agreement() {
+                out.push(format!("{} arm, {e}", self.name));
             }
         }
         for m in &self.margins {
@@ -458,6 +519,7 @@ pub fn closed_loop_step<B: Backend>(
         t5_ms: m.t5_s.map(|t| t * 1e3),
         overshoot_pct: m.overshoot_pct,
         tick_s: h,
+        y0_um: y0,
         y_um: r.y,
     })
 }

@@ -527,9 +527,10 @@ pub fn identify_modes<B: Backend>(
         .collect();
     let mut ws: Vec<f64> = low
         .into_iter()
-        .chain((0..coarse_points).map(|i| {
-            600.0 * (10_000.0f64 / 600.0).powf(i as f64 / (coarse_points - 1) as f64)
-        }))
+        .chain(
+            (0..coarse_points)
+                .map(|i| 600.0 * (10_000.0f64 / 600.0).powf(i as f64 / (coarse_points - 1) as f64)),
+        )
         .collect();
     let coarse_points = ws.len();
     // Refine each feature with half as many points as the coarse grid has (60 at most).

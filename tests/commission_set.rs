@@ -128,11 +128,20 @@ impl Figures {
                 c.measured.t5_ms.unwrap_or(f64::NAN),
                 c.predicted.t5_ms.unwrap_or(f64::NAN),
             );
+            let gap = microgrip::commission::largest_gap_pct(&c.measured, &c.predicted);
             if c.mode.name() == "hac-lac" {
+                self.push(
+                    "HAC/LAC step: largest gap measured - predicted (% of step)",
+                    gap,
+                );
                 self.push("HAC/LAC step t5 measured (ms)", m);
                 self.push("HAC/LAC t5 measured / predicted", m / p);
                 self.push("HAC/LAC overshoot measured (%)", c.measured.overshoot_pct);
             } else {
+                self.push(
+                    "RST step: largest gap measured - predicted (% of step)",
+                    gap,
+                );
                 self.push("RST step t5 measured (ms)", m);
                 self.push("RST t5 measured / predicted", m / p);
             }
@@ -168,8 +177,15 @@ fn every_plant_of_the_seeded_set_is_commissioned_and_verified() {
     let mut rng = SplitMix64::new(17);
     let mut figures = Figures::default();
     let mut failures = Vec::new();
+    // COMMISSION_ONLY=3,17 runs those plants of the set alone (the draws stay the same).
+    let only: Option<Vec<usize>> = std::env::var("COMMISSION_ONLY")
+        .ok()
+        .map(|v| v.split(',').filter_map(|k| k.trim().parse().ok()).collect());
     for k in 0..plants {
         let d = draw(&mut rng);
+        if only.as_ref().is_some_and(|o| !o.contains(&k)) {
+            continue;
+        }
         let text = config_text(&d);
         let file = format!("<set plant {k}>");
         let spec = Config::parse(&text, &file)
@@ -235,10 +251,13 @@ fn every_plant_of_the_seeded_set_is_commissioned_and_verified() {
         p.dedup();
         p.len()
     };
+    let ran = only
+        .as_ref()
+        .map_or(plants, |o| o.iter().filter(|k| **k < plants).count());
     eprintln!(
-        "commission set: {plants} plants (seed 17), {} succeeded ({:.0} %)",
-        plants - failed_plants,
-        100.0 * (plants - failed_plants) as f64 / plants as f64
+        "commission set: {ran} of {plants} plants (seed 17), {} succeeded ({:.0} %)",
+        ran - failed_plants,
+        100.0 * (ran - failed_plants) as f64 / ran as f64
     );
     eprintln!("| figure (per arm) | min | median | max |\n|---|---|---|---|");
     for (name, xs) in &figures.rows {

@@ -22,7 +22,8 @@ pub struct TuneTargets {
     /// The relative uncertainty of the modal frequencies the PPF must be robust to.
     pub frequency_spread: f64,
     /// The PPF's distance (dB) to its negative-imaginary DC condition `g alpha < 1` at the
-    /// highest static gain alpha0 + alphaE.
+    /// highest static gain alpha0 + alphaE, and the least gain margin of its loop (with the
+    /// runtime's delay) over the uncertainty set.
     pub ppf_dc_margin_db: f64,
     /// The lowest first mode the method handles (rad/s): below it the PPF's filter and the
     /// integral's crossover meet.
@@ -36,7 +37,9 @@ impl Default for TuneTargets {
             min_gain_margin_db: 10.0,
             min_phase_margin_deg: 60.0,
             frequency_spread: 0.10,
-            ppf_dc_margin_db: loops::MIN_PPF_GAIN_MARGIN_DB,
+            // 1 dB over what validation requires (`loops::MIN_PPF_GAIN_MARGIN_DB`): the
+            // identified range is not the truth's, by some percent.
+            ppf_dc_margin_db: loops::MIN_PPF_GAIN_MARGIN_DB + 1.0,
             min_first_mode_rad_s: 500.0,
         }
     }
@@ -241,9 +244,8 @@ pub fn design_ppf(m: &ArmModel, t: &TuneTargets, tick_s: f64) -> Result<PpfChoic
     // The PPF loop itself, with the runtime's delay, at every plant of the set: what the
     // damping alone does not see (a filter so sharp that the delay takes its margin).
     let holds = |p: &PpfParams| {
-        set.iter().all(|(a, d)| {
-            loops::check_ppf(*a, d, p, tick_s, tau).holds(loops::MIN_PPF_GAIN_MARGIN_DB, -180.0)
-        })
+        set.iter()
+            .all(|(a, d)| loops::check_ppf(*a, d, p, tick_s, tau).holds(t.ppf_dc_margin_db, -180.0))
     };
     let mut ranked: Vec<(f64, Vec<f64>)> = Vec::new();
     for i in 0..12 {
@@ -308,10 +310,11 @@ pub fn hac_margins(
         if !l.stable {
             return None;
         }
-        let c = l.margins.phase_margin_deg?;
-        pm = pm.min(c.margin);
-        wc = wc.min(c.w_rad_s);
-        gm = gm.min(l.gain_margin_db().unwrap_or(f64::INFINITY));
+        // Every crossing counts: a mode's peak that reaches 0 dB must cross with margin too.
+        pm = pm.min(l.least_phase_margin_deg()?);
+        // The bandwidth: the first crossing.
+        wc = wc.min(l.margins.gain_crossings.first()?.w_rad_s);
+        gm = gm.min(l.least_gain_margin_db().unwrap_or(f64::INFINITY));
     }
     Some((gm, pm, wc))
 }
@@ -406,12 +409,16 @@ pub fn design_rst_horizon(
         let (mut gm, mut pm, mut ok) = (f64::INFINITY, f64::INFINITY, true);
         for a in m.alphas() {
             let l = loops::check_rst(a, &m.dynamics, &design, tick_s, tau)?;
-            if !l.holds(t.min_gain_margin_db, t.min_phase_margin_deg) {
+            let (lgm, lpm) = (
+                l.least_gain_margin_db().unwrap_or(f64::INFINITY),
+                l.least_phase_margin_deg().unwrap_or(f64::INFINITY),
+            );
+            if !l.stable || lgm < t.min_gain_margin_db || lpm < t.min_phase_margin_deg {
                 ok = false;
                 break;
             }
-            gm = gm.min(l.gain_margin_db().unwrap_or(f64::INFINITY));
-            pm = pm.min(l.phase_margin_deg().unwrap_or(f64::INFINITY));
+            gm = gm.min(lgm);
+            pm = pm.min(lpm);
         }
         if ok {
             let why = format!(

@@ -76,6 +76,27 @@ impl LoopCheck {
         self.margins.phase_margin_deg.map(|c| c.margin)
     }
 
+    /// The least phase margin over every gain crossing (deg), not only the headline one: a
+    /// lightly damped mode's peak of the loop that reaches 0 dB crosses with a phase of its own,
+    /// and the headline (the crossing nearest to instability by absolute margin) may then be
+    /// either crossing as the gain moves by a hair.
+    pub fn least_phase_margin_deg(&self) -> Option<f64> {
+        self.margins
+            .gain_crossings
+            .iter()
+            .map(|c| c.margin)
+            .reduce(f64::min)
+    }
+
+    /// The least gain margin over every phase crossing (dB).
+    pub fn least_gain_margin_db(&self) -> Option<f64> {
+        self.margins
+            .phase_crossings
+            .iter()
+            .map(|c| c.margin)
+            .reduce(f64::min)
+    }
+
     /// Stable, and every margin at least the given ones (a margin that does not exist, no
     /// phase or gain crossing at all, does not limit).
     pub fn holds(&self, min_gm_db: f64, min_pm_deg: f64) -> bool {
