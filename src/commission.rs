@@ -750,7 +750,15 @@ pub fn commission_gripper<B: Backend>(
                 c.linear_overshoot_pct
             ));
             a.steps.push(c);
-            let m = measure_margins(b, &tuned, i, mode, a.model.alpha0_um_v, &a.model.dynamics)?;
+            let m = measure_margins(
+                b,
+                &tuned,
+                i,
+                mode,
+                a.model.alpha0_um_v,
+                &a.model.dynamics,
+                quiet,
+            )?;
             let o1 = |x: Option<f64>| x.map_or("-".into(), |x| format!("{x:.1}"));
             say(format!(
                 "{} arm, {}: margins measured {} dB / {} deg at {} rad/s, designed {} dB / {} deg at {} rad/s (alpha0)",

@@ -190,6 +190,24 @@ fn steps(a: &ArmCommissioning) -> Plot {
     }
 }
 
+/// The report as one JSON object (`report.json`, and `commission --json` on stdout).
+pub fn json(
+    spec: &Spec,
+    backend: &str,
+    c: &Commissioned,
+    disagreements: &[String],
+) -> Result<String, String> {
+    let json = ReportJson {
+        date_utc: utc_date(),
+        config: &spec.origin,
+        backend,
+        verified: disagreements.is_empty(),
+        disagreements,
+        arms: c.arms.iter().map(arm_json).collect(),
+    };
+    serde_json::to_string_pretty(&json).map_err(|e| e.to_string())
+}
+
 /// Writes report.txt, report.json and each arm's three plots into `dir` (created).
 pub fn write(
     dir: &Path,
@@ -222,18 +240,7 @@ pub fn write(
     }
     .as_str();
     put("report.txt", &text)?;
-    let json = ReportJson {
-        date_utc: utc_date(),
-        config: &spec.origin,
-        backend,
-        verified: disagreements.is_empty(),
-        disagreements,
-        arms: c.arms.iter().map(arm_json).collect(),
-    };
-    put(
-        "report.json",
-        &serde_json::to_string_pretty(&json).map_err(|e| e.to_string())?,
-    )?;
+    put("report.json", &json(spec, backend, c, disagreements)?)?;
     for (i, a) in c.arms.iter().enumerate() {
         let setup = crate::config_setup::from_spec(&c.tuned, i);
         put(

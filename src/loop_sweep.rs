@@ -6,7 +6,7 @@
 //! exchange delay and hysteresis included). The loop is then that measured G under the
 //! controller's own transfer functions, and its crossings give the measured margins.
 
-use crate::identify::Driver;
+use crate::identify::{Driver, Progress};
 use microgrip_config::Spec;
 use microgrip_control::Complex;
 use microgrip_control::analysis::{phase_deg, wrap_deg};
@@ -198,6 +198,7 @@ pub fn measure_margins<B: Backend>(
     mode: Mode,
     alpha_um_v: f64,
     dynamics: &Dynamics,
+    quiet: bool,
 ) -> Result<MarginCheck, String> {
     let designed = designed_loop(tuned, i, mode, alpha_um_v, dynamics)?;
     let dm = &designed.margins;
@@ -214,9 +215,16 @@ pub fn measure_margins<B: Backend>(
     let mut d = Driver::new(b, tuned, i);
     ctrl.switch_mode(mode, 0.0, 0.0);
     let mut measured: Vec<(f64, Complex)> = Vec::with_capacity(ws.len() + MAX_REFINEMENTS);
+    // The bar's total is the grid and every refinement the sweep may add; it ends at 100 %.
+    let what = match mode {
+        Mode::Rst => "verify: rst loop sweep",
+        _ => "verify: hac-lac loop sweep",
+    };
+    let mut progress = Progress::new(what, ws.len() + MAX_REFINEMENTS, quiet);
     for &w in &ws {
         let g = plant_at(&mut d, &mut ctrl, w, settle_s)?;
         measured.push((w, loop_from_plant(tuned, i, mode, w, g)));
+        progress.update(measured.len(), &format!("{w:.0} rad/s"));
     }
     // A sharp feature between two points (the antiresonance an RST leaves undamped turns the
     // phase by 180 deg within a few percent of frequency) would hide a crossing from the
@@ -234,7 +242,9 @@ pub fn measure_margins<B: Backend>(
         let w = (measured[k].0 * measured[k + 1].0).sqrt();
         let g = plant_at(&mut d, &mut ctrl, w, settle_s)?;
         measured.insert(k + 1, (w, loop_from_plant(tuned, i, mode, w, g)));
+        progress.update(measured.len(), &format!("{w:.0} rad/s (refined)"));
     }
+    progress.update(ws.len() + MAX_REFINEMENTS, "done");
     let ws: Vec<f64> = measured.iter().map(|p| p.0).collect();
     let values: Vec<Complex> = measured.iter().map(|p| p.1).collect();
     let points = measured

@@ -34,11 +34,16 @@ fn gripper(tag: &str, left: &str, right: &str) -> std::path::PathBuf {
 }
 
 fn commission(config: &Path, out: &Path) -> (Output, String) {
+    commission_with(config, out, &[])
+}
+
+fn commission_with(config: &Path, out: &Path, more: &[&str]) -> (Output, String) {
     let o = Command::new(common::bin("microgrip-design"))
         .args(["commission", "--quiet", "--config"])
         .arg(config)
         .arg("--out")
         .arg(out)
+        .args(more)
         .output()
         .unwrap();
     let text = format!(
@@ -70,9 +75,21 @@ fn two_off_nominal_grippers_with_unequal_arms_are_commissioned_and_run() {
             "gripper {k}: the shared design holds it (no test)"
         );
         let out = std::env::temp_dir().join(format!("{}.ron", unique_name("tuned")));
-        let (o, text) = commission(&cfg, &out);
+        // The second one with --json: stdout is one JSON object, the account on stderr.
+        let json = k == 1;
+        let (o, text) = commission_with(&cfg, &out, if json { &["--json"] } else { &[] });
         eprintln!("gripper {k}:\n{text}");
         assert!(o.status.success(), "gripper {k}: {text}");
+        if json {
+            let r: serde_json::Value = serde_json::from_slice(&o.stdout)
+                .unwrap_or_else(|e| panic!("stdout is not JSON ({e}): {text}"));
+            assert_eq!(r["verified"], true);
+            assert_eq!(r["backend"], "sim");
+            for arm in 0..2 {
+                assert_eq!(r["arms"][arm]["steps"].as_array().unwrap().len(), 2);
+                assert_eq!(r["arms"][arm]["margins"].as_array().unwrap().len(), 2);
+            }
+        }
         for phase in [
             "sanity",
             "hysteresis",

@@ -334,6 +334,7 @@ fn on_the_paper_plant_the_automatic_design_is_at_least_as_good_as_the_hand_desig
             Mode::HacLac,
             m.alpha0_um_v,
             &m.dynamics,
+            true,
         )
         .unwrap();
         let (gm, pm, _) = hac_margins(&m, &p.ppf, &p.hac, tick).unwrap();

@@ -66,6 +66,9 @@ enum Cmd {
         /// gain, and the predicted against the measured steps.
         #[arg(long, value_name = "DIR")]
         report: Option<std::path::PathBuf>,
+        /// Print the report as one JSON object on stdout (the account goes to stderr).
+        #[arg(long)]
+        json: bool,
         /// The HAC/LAC's and the RST's least gain margin over alpha0 +- alphaE (dB).
         #[arg(long, default_value_t = 10.0, value_parser = in_range(3.0, 40.0))]
         min_gain_margin_db: f64,
@@ -417,6 +420,7 @@ fn commission(
     config: &str,
     out: &std::path::Path,
     report_dir: Option<&std::path::Path>,
+    json: bool,
     targets: &microgrip_control::autotune::TuneTargets,
     run: &MeasureArgs,
 ) -> Result<(), String> {
@@ -424,7 +428,18 @@ fn commission(
     let spec = Config::from_file_for_commissioning(config).map_err(|e| e.to_string())?;
     let b = &mut open_backend(&spec, run.force)?;
     let backend_name = b.name();
-    println!("commission: {} on backend {backend_name}", spec.origin);
+    // With --json, stdout is the JSON object alone.
+    let say = |line: &str| {
+        if json {
+            eprintln!("{line}")
+        } else {
+            println!("{line}")
+        }
+    };
+    say(&format!(
+        "commission: {} on backend {backend_name}",
+        spec.origin
+    ));
     drive_like_the_daemon(&spec, b, "commission");
     let file = out.display().to_string();
     let c = commission_gripper(
@@ -437,13 +452,19 @@ fn commission(
             quiet: run.quiet,
             targets: *targets,
         },
-        &mut |line| println!("{line}"),
+        &mut |line| say(&line),
     )?;
     b.close().map_err(|e| e.to_string())?;
     let disagreements: Vec<String> = c.arms.iter().flat_map(|a| a.disagreements()).collect();
     if let Some(dir) = report_dir {
         microgrip::commission_report::write(dir, &spec, backend_name, &c, &disagreements)?;
-        println!("wrote the report to {}", dir.display());
+        say(&format!("wrote the report to {}", dir.display()));
+    }
+    if json {
+        println!(
+            "{}",
+            microgrip::commission_report::json(&spec, backend_name, &c, &disagreements)?
+        );
     }
     if !disagreements.is_empty() {
         return Err(format!(
@@ -452,7 +473,7 @@ fn commission(
         ));
     }
     std::fs::write(out, &c.config_text).map_err(|e| format!("{}: {e}", out.display()))?;
-    println!("wrote {}", out.display());
+    say(&format!("wrote {}", out.display()));
     Ok(())
 }
 
@@ -559,6 +580,7 @@ fn main() -> ExitCode {
             config,
             out,
             report,
+            json,
             min_gain_margin_db,
             min_phase_margin_deg,
             run,
@@ -566,6 +588,7 @@ fn main() -> ExitCode {
             config,
             out,
             report.as_deref(),
+            *json,
             &microgrip_control::autotune::TuneTargets {
                 min_gain_margin_db: *min_gain_margin_db,
                 min_phase_margin_deg: *min_phase_margin_deg,
