@@ -15,7 +15,7 @@
 
 use crate::design::discrete_report;
 use crate::identify::{Driver, identify_hysteresis, identify_modes};
-use crate::loop_sweep::{MarginCheck, measure_margins};
+use crate::loop_sweep::{MarginCheck, measure_margins, settle_time_s};
 use microgrip_config::{
     ArmDesignConfig, ArmSpec, Config, FeedforwardConfig, HysteresisCompensationConfig, SafetySpec,
     Spec,
@@ -480,13 +480,17 @@ pub const VERIFY_STEP_UM: f64 = 2.5;
 /// the tuned config's controller. First 20 ms at rest in the mode, then a move to
 /// -`VERIFY_STEP_UM` and back to 0 (30 ms each): the step then starts on the branch that
 /// reversal set, whatever the backend went through before (identification on the rig, nothing
-/// on the model). Then the step, for 60 ms.
+/// on the model). Each hold lasts at least `settle_s` (`loop_sweep::settle_time_s` of the
+/// arm's model): the RST leaves the modes as damped as the plant has them, and a step taken
+/// while the reversal still rings starts from somewhere else on the rig than on the model.
+/// Then the step, for 60 ms.
 pub fn closed_loop_step<B: Backend>(
     b: &mut B,
     spec: &Spec,
     p: &ArmControllerParams,
     i: usize,
     mode: Mode,
+    settle_s: f64,
 ) -> Result<StepRun, String> {
     let h = spec.tick_s();
     let mut ctrl = ArmController::new(p).map_err(|e| e.to_string())?;
@@ -495,7 +499,7 @@ pub fn closed_loop_step<B: Backend>(
     let (mut u, mut y) = (0.0, 0.0);
     let ticks = |s: f64| (s / h).round() as usize;
     for (r, hold_s) in [(0.0, 0.02), (-VERIFY_STEP_UM, 0.03), (0.0, 0.03)] {
-        for _ in 0..ticks(hold_s) {
+        for _ in 0..ticks(f64::max(hold_s, settle_s)) {
             y = d.step(u)?;
             u = ctrl.step(r, y).command_v;
         }
@@ -592,7 +596,14 @@ fn limit_hac_overshoot(
     for n in 0..20 {
         p.hac = tuning.hac.params;
         p.hac.gain_per_s = k0 * 0.9f64.powi(n);
-        let r = closed_loop_step(&mut SimBackend::open(&plant), spec, &p, i, Mode::HacLac)?;
+        let r = closed_loop_step(
+            &mut SimBackend::open(&plant),
+            spec,
+            &p,
+            i,
+            Mode::HacLac,
+            settle_time_s(&model.dynamics),
+        )?;
         let first_pct = *first.get_or_insert(r.overshoot_pct);
         if r.overshoot_pct <= MAX_PREDICTED_OVERSHOOT_PCT {
             if n > 0 {
@@ -631,8 +642,9 @@ pub fn verify_step<B: Backend>(
     mode: Mode,
 ) -> Result<StepCheck, String> {
     let p = &tuned.controller.arms[i];
-    let measured = closed_loop_step(b, tuned, p, i, mode)?;
-    let predicted = closed_loop_step(&mut SimBackend::open(model), tuned, p, i, mode)?;
+    let settle_s = settle_time_s(&model.arms[i].dynamics);
+    let measured = closed_loop_step(b, tuned, p, i, mode, settle_s)?;
+    let predicted = closed_loop_step(&mut SimBackend::open(model), tuned, p, i, mode, settle_s)?;
     let setup = crate::config_setup::from_spec(tuned, i);
     let rst = setup.rst_design().map_err(|e| e.to_string())?;
     let linear = discrete_report(&setup, &rst).map_err(|e| e.to_string())?;

@@ -161,7 +161,7 @@ impl Fit {
 /// modes' poles where they are, so its loop rings with the plant's own damping (a first mode
 /// at zeta 0.012 and 1446 rad/s decays in 57 ms); a shorter wait leaves the last frequency's
 /// transient in the fit, and near the phase crossover that scattered the gain by 3 dB.
-fn settle_time_s(d: &Dynamics) -> f64 {
+pub fn settle_time_s(d: &Dynamics) -> f64 {
     let decay = match d {
         Dynamics::Modal(m) => m
             .iter()

@@ -326,7 +326,16 @@ fn on_the_paper_plant_the_automatic_design_is_at_least_as_good_as_the_hand_desig
     let column = |p: &ArmControllerParams| {
         let mut s = spec.clone();
         s.controller.arms[0] = p.clone();
-        let step = closed_loop_step(&mut SimBackend::open(plant), &s, p, 0, Mode::HacLac).unwrap();
+        let settle_s = microgrip::loop_sweep::settle_time_s(&m.dynamics);
+        let step = closed_loop_step(
+            &mut SimBackend::open(plant),
+            &s,
+            p,
+            0,
+            Mode::HacLac,
+            settle_s,
+        )
+        .unwrap();
         let sweep = measure_margins(
             &mut SimBackend::open(plant),
             &s,
