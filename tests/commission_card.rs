@@ -59,7 +59,9 @@ fn two_off_nominal_grippers_commissioned_on_the_card_run_as_predicted() {
         let out = std::env::temp_dir().join(format!("{}.ron", common::unique_name("card-tuned")));
         let report_dir = std::env::temp_dir().join(common::unique_name("card-report"));
         let mut c = Command::new(common::bin("microgrip-design"));
-        c.args(["commission", "--points", "60", "--config"])
+        // 30 coarse points of the swept sine (the default is 120): enough for two modes, and
+        // half the card's real-clock time.
+        c.args(["commission", "--points", "30", "--config"])
             .arg(&cfg)
             .arg("--out")
             .arg(&out)
@@ -84,13 +86,22 @@ fn two_off_nominal_grippers_commissioned_on_the_card_run_as_predicted() {
         ] {
             assert!(text.contains(phase), "gripper {k}: no {phase:?}");
         }
-        for svg in [
-            "left-steps.svg",
-            "right-ppf-locus.svg",
-            "left-frequency-response.svg",
+        for (svg, series) in [
+            ("left-steps.svg", ["hac-lac measured", "rst predicted"]),
+            ("right-ppf-locus.svg", ["closed-loop poles", "g = "]),
+            (
+                "left-frequency-response.svg",
+                ["swept sine (F(s) compensated)", "fitted modal model"],
+            ),
         ] {
             let s = std::fs::read_to_string(report_dir.join(svg)).unwrap();
-            assert!(s.starts_with("<svg") && s.contains("<polyline"), "{svg}");
+            assert!(
+                s.starts_with("<svg") && (s.contains("<path") || s.contains("<circle")),
+                "{svg}"
+            );
+            for name in series {
+                assert!(s.contains(name), "{svg}: no {name:?}");
+            }
         }
         let report: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(report_dir.join("report.json")).unwrap())
