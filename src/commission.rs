@@ -115,6 +115,9 @@ pub fn sanity<B: Backend>(
 #[derive(Clone, Debug)]
 pub struct StepCheck {
     pub mode: Mode,
+    /// Through the feedforward (the step a motion command makes by default), or feedback
+    /// alone.
+    pub shaped: bool,
     pub measured: StepRun,
     pub predicted: StepRun,
     pub linear_t5_ms: Option<f64>,
@@ -130,14 +133,46 @@ pub struct StepRun {
     /// The deflection just before the step.
     pub y0_um: f64,
     pub y_um: Vec<f64>,
+    /// The reference the loop tracked at each tick (from 0 to the step): the step itself
+    /// fed back alone, the feedforward's trajectory when shaped.
+    pub reference_um: Vec<f64>,
 }
 
 impl StepRun {
+    /// A step's response `y_um` from `y0_um`, and the reference its loop tracked.
+    pub fn new(tick_s: f64, y0_um: f64, y_um: Vec<f64>, reference_um: Vec<f64>) -> StepRun {
+        let r = Response {
+            t_s: (0..y_um.len()).map(|k| k as f64 * tick_s).collect(),
+            y: y_um,
+        };
+        // The loop's setpoint is VERIFY_STEP_UM itself (y0 is 0 up to the noise).
+        let m = step_metrics_from(&r, y0_um, VERIFY_STEP_UM, 0.0);
+        StepRun {
+            t5_ms: m.t5_s.map(|t| t * 1e3),
+            overshoot_pct: m.overshoot_pct,
+            tick_s,
+            y0_um,
+            y_um: r.y,
+            reference_um,
+        }
+    }
+
+    /// The response the design promises a shaped step: the feedforward's trajectory itself
+    /// (an exact inverse makes the arm follow it).
+    pub fn trajectory(&self) -> StepRun {
+        StepRun::new(
+            self.tick_s,
+            0.0,
+            self.reference_um.clone(),
+            self.reference_um.clone(),
+        )
+    }
+
     /// The time of the last exit from a band of `band` x the step around the setpoint (ms,
     /// to the tick); `None` if still outside at the end.
     pub fn settling_ms(&self, band: f64) -> Option<f64> {
         let edge = band * VERIFY_STEP_UM;
-        let target = self.y0_um + VERIFY_STEP_UM;
+        let target = VERIFY_STEP_UM;
         match self.y_um.iter().rposition(|y| (y - target).abs() > edge) {
             None => Some(0.0),
             Some(k) if k + 1 >= self.y_um.len() => None,
@@ -146,21 +181,39 @@ impl StepRun {
     }
 }
 
-/// The largest gap between two steps' responses, each from its own start (% of the step).
+/// Ticks the measured response may lag the predicted one by in `largest_gap_pct`: the
+/// runtime's delay is 1.5 ticks, which the feedforward's trajectory (the shaped prediction,
+/// the reference the loop tracks) does not carry; on a 2.5 ms trajectory a tick is 3 % of
+/// the step.
+pub const MAX_LAG_TICKS: usize = 3;
+
+/// The largest gap between a measured response `a` and a predicted one `b` (% of the step;
+/// both go from about 0 to the same setpoint), at the lag of up to `MAX_LAG_TICKS` that
+/// aligns them best.
 pub fn largest_gap_pct(a: &StepRun, b: &StepRun) -> f64 {
-    a.y_um
-        .iter()
-        .zip(&b.y_um)
-        .map(|(x, y)| ((x - a.y0_um) - (y - b.y0_um)).abs())
-        .fold(0.0, f64::max)
-        / VERIFY_STEP_UM
-        * 100.0
+    let gap = |lag: usize| {
+        a.y_um[lag..]
+            .iter()
+            .zip(&b.y_um)
+            .map(|(x, y)| (x - y).abs())
+            .fold(0.0, f64::max)
+    };
+    (0..=MAX_LAG_TICKS).map(gap).fold(f64::INFINITY, f64::min) / VERIFY_STEP_UM * 100.0
 }
 
 /// How far the measured step may be from the predicted one at any instant (% of the step).
 pub const MAX_STEP_GAP_PCT: f64 = 5.0;
 
 impl StepCheck {
+    /// "shaped" or "feedback only", for messages.
+    pub fn kind(&self) -> &'static str {
+        if self.shaped {
+            "shaped"
+        } else {
+            "feedback only"
+        }
+    }
+
     /// The measured t5 against the prediction, within `T5_TOLERANCE`. t5 jumps where a
     /// response rings or creeps along the band's edge (a hundredth of a micrometre moves it by
     /// milliseconds), so the prediction is taken as the range of its settling times for bands
@@ -181,8 +234,9 @@ impl StepCheck {
         };
         if !within {
             return Err(format!(
-                "{}: step t5 measured {} ms against {} ms predicted ({} to {} ms for bands of 6 to 4 %; tolerance {:.0} %)",
+                "{} {}: step t5 measured {} ms against {} ms predicted ({} to {} ms for bands of 6 to 4 %; tolerance {:.0} %)",
                 self.mode.name(),
+                self.kind(),
                 show(t5),
                 show(self.predicted.t5_ms),
                 show(lo),
@@ -193,8 +247,9 @@ impl StepCheck {
         let gap = largest_gap_pct(&self.measured, &self.predicted);
         if gap > MAX_STEP_GAP_PCT {
             return Err(format!(
-                "{}: the measured step departs from the predicted one by {gap:.1} % of the step (at most {MAX_STEP_GAP_PCT} %)",
-                self.mode.name()
+                "{} {}: the measured step departs from the predicted one by {gap:.1} % of the step (at most {MAX_STEP_GAP_PCT} %)",
+                self.mode.name(),
+                self.kind()
             ));
         }
         Ok(())
@@ -220,6 +275,9 @@ pub struct ArmCommissioning {
     pub phases_s: Vec<(&'static str, f64)>,
     /// The swept sine's measured |D| (normalized), for the report's plot.
     pub sweep: Vec<(f64, f64)>,
+    /// Every voltage the identification applied to the arm, one per tick (piezo volts): the
+    /// design's model goes through it too before it predicts (`condition_model_arm`).
+    pub history: Vec<f32>,
     pub steps: Vec<StepCheck>,
     pub margins: Vec<MarginCheck>,
 }
@@ -337,6 +395,7 @@ pub fn commission_arm<B: Backend>(
     let arm = spec.gripper.arms[i];
     let mut phases = Vec::new();
     let mut d = Driver::new(b, spec, i);
+    d.record();
     let t = Instant::now();
     let step_v = 10.0_f64.min(d.max_amplitude_v());
     let s = sanity(&mut d, &arm, &spec.safety, name, step_v)?;
@@ -353,6 +412,7 @@ pub fn commission_arm<B: Backend>(
     phases.push(("hysteresis", t.elapsed().as_secs_f64()));
     let t = Instant::now();
     let m = identify_modes(&mut d, 2.0, points, quiet)?;
+    let history = d.take_history();
     phases.push(("swept sine", t.elapsed().as_secs_f64()));
     let dynamics = m.dynamics().ok_or_else(|| {
         format!(
@@ -385,6 +445,7 @@ pub fn commission_arm<B: Backend>(
         design,
         phases_s: phases,
         sweep: m.points,
+        history,
         steps: Vec::new(),
         margins: Vec::new(),
     })
@@ -448,8 +509,9 @@ pub fn config_header(spec: &Spec, backend: &str, arms: &[ArmCommissioning; 2]) -
         );
         for c in &a.steps {
             h += &format!(
-                "//   {}: {VERIFY_STEP_UM} um step t5 {} ms measured, {} predicted; overshoot {:.1} %\n",
+                "//   {}, {}: {VERIFY_STEP_UM} um step t5 {} ms measured, {} predicted; overshoot {:.1} %\n",
                 c.mode.name(),
+                c.kind(),
                 c.measured.t5_ms.map_or("-".into(), |x| format!("{x:.2}")),
                 c.predicted.t5_ms.map_or("-".into(), |x| format!("{x:.2}")),
                 c.measured.overshoot_pct
@@ -477,10 +539,11 @@ pub fn config_header(spec: &Spec, backend: &str, arms: &[ArmCommissioning; 2]) -
 pub const VERIFY_STEP_UM: f64 = 2.5;
 
 /// A `VERIFY_STEP_UM` closed-loop step of arm `i` (feedback only) in `mode` on a backend, with
-/// the tuned config's controller. First 20 ms at rest in the mode, then a move to
-/// -`VERIFY_STEP_UM` and back to 0 (30 ms each): the step then starts on the branch that
-/// reversal set, whatever the backend went through before (identification on the rig, nothing
-/// on the model). Each hold lasts at least `settle_s` (`loop_sweep::settle_time_s` of the
+/// the tuned config's controller. First 20 ms at rest in the mode, then a cycle to
+/// +`VERIFY_STEP_UM`, to -`VERIFY_STEP_UM` and back to 0 (30 ms each): the step then starts on
+/// the branch that cycle set, the same on the rig and on the model whatever came before (a
+/// single reversal left the rig's first shaped step at 3.4 ms against its 2.5 ms trajectory,
+/// the identification's large loops still in its hysteresis state). Each hold lasts at least `settle_s` (`loop_sweep::settle_time_s` of the
 /// arm's model): the RST leaves the modes as damped as the plant has them, and a step taken
 /// while the reversal still rings starts from somewhere else on the rig than on the model.
 /// Then the step, for 60 ms.
@@ -490,15 +553,31 @@ pub fn closed_loop_step<B: Backend>(
     p: &ArmControllerParams,
     i: usize,
     mode: Mode,
+    shaped: bool,
     settle_s: f64,
 ) -> Result<StepRun, String> {
     let h = spec.tick_s();
     let mut ctrl = ArmController::new(p).map_err(|e| e.to_string())?;
     let mut d = Driver::new(b, spec, i);
     ctrl.switch_mode(mode, 0.0, 0.0);
+    // Shaped as the daemon shapes motion commands by default: every move, the reversal before
+    // the step included, goes through the feedforward, whose hysteresis model so follows the
+    // branch the arm is on (a model that first sees the step's own move inverts a branch the
+    // arm is not on: 3.2 ms instead of 2.5 on the paper's plant).
+    if shaped && !ctrl.set_shaping(true, 0.0, 0.0) {
+        return Err(format!(
+            "the {} arm has no feedforward to shape a step with",
+            ["left", "right"][i]
+        ));
+    }
     let (mut u, mut y) = (0.0, 0.0);
     let ticks = |s: f64| (s / h).round() as usize;
-    for (r, hold_s) in [(0.0, 0.02), (-VERIFY_STEP_UM, 0.03), (0.0, 0.03)] {
+    for (r, hold_s) in [
+        (0.0, 0.02),
+        (VERIFY_STEP_UM, 0.03),
+        (-VERIFY_STEP_UM, 0.03),
+        (0.0, 0.03),
+    ] {
         for _ in 0..ticks(f64::max(hold_s, settle_s)) {
             y = d.step(u)?;
             u = ctrl.step(r, y).command_v;
@@ -507,25 +586,17 @@ pub fn closed_loop_step<B: Backend>(
     let y0 = y;
     let n = ticks(0.06);
     let mut ys = Vec::with_capacity(n);
+    let mut refs = Vec::with_capacity(n);
     for _ in 0..n {
         y = d.step(u)?;
         ys.push(y);
-        u = ctrl.step(VERIFY_STEP_UM, y).command_v;
+        let c = ctrl.step(VERIFY_STEP_UM, y);
+        refs.push(c.reference_um);
+        u = c.command_v;
     }
     ctrl.switch_mode(Mode::Off, 0.0, y);
     d.rest()?;
-    let r = Response {
-        t_s: (0..n).map(|k| k as f64 * h).collect(),
-        y: ys,
-    };
-    let m = step_metrics_from(&r, y0, VERIFY_STEP_UM, 0.0);
-    Ok(StepRun {
-        t5_ms: m.t5_s.map(|t| t * 1e3),
-        overshoot_pct: m.overshoot_pct,
-        tick_s: h,
-        y0_um: y0,
-        y_um: r.y,
-    })
+    Ok(StepRun::new(h, y0, ys, refs))
 }
 
 /// The design's model of arm `i` as a simulated arm: its identified dynamics and its design's
@@ -602,6 +673,7 @@ fn limit_hac_overshoot(
             &p,
             i,
             Mode::HacLac,
+            false,
             settle_time_s(&model.dynamics),
         )?;
         let first_pct = *first.get_or_insert(r.overshoot_pct);
@@ -632,32 +704,71 @@ fn limit_hac_overshoot(
     ))
 }
 
+/// Puts arm `i` of the design's model (a backend on `design_model_plant`) in the state the
+/// rig's arm is in. The piezo's hysteresis remembers its history: the identification's loop
+/// (which a Duhem state reaches only over tens of periods at small amplitudes) and then the
+/// swept sine's thousands of small cycles (which pull it towards a loop around 0 V) leave the
+/// rig's arm at another point of its branches than a fresh model, and a shaped step, whose
+/// feedforward inverts one branch, sees the difference. So the model is driven through every
+/// voltage the rig's arm was (`ArmCommissioning::history`); from then on it goes through what
+/// the rig goes through, step by step.
+pub fn condition_model_arm(
+    model: &mut SimBackend,
+    tuned: &Spec,
+    i: usize,
+    history: &[f32],
+) -> Result<(), String> {
+    let mut d = Driver::new(model, tuned, i);
+    for &u in history {
+        d.step(f64::from(u))?;
+    }
+    d.rest()
+}
+
 /// Arm `i`'s step in `mode` on the backend and on the design's model, with the linear
 /// model's prediction beside them.
 pub fn verify_step<B: Backend>(
     b: &mut B,
-    model: &GripperPlantParams,
+    model: &mut SimBackend,
     tuned: &Spec,
     i: usize,
     mode: Mode,
+    shaped: bool,
+    dynamics: &Dynamics,
 ) -> Result<StepCheck, String> {
     let p = &tuned.controller.arms[i];
-    let settle_s = settle_time_s(&model.arms[i].dynamics);
-    let measured = closed_loop_step(b, tuned, p, i, mode, settle_s)?;
-    let predicted = closed_loop_step(&mut SimBackend::open(model), tuned, p, i, mode, settle_s)?;
+    let settle_s = settle_time_s(dynamics);
+    let measured = closed_loop_step(b, tuned, p, i, mode, shaped, settle_s)?;
+    // Feedback alone, the prediction is the same step on the design's model. Shaped, it is
+    // the trajectory the feedforward makes the arm follow: that is what the design promises,
+    // and a simulation of it would hang on where the rig's hysteresis state is (the model in
+    // the rig's history overshot by 5 % where the rig followed the trajectory, and a shaped
+    // step's t5 jumps at the band's edge).
+    let predicted = if shaped {
+        measured.trajectory()
+    } else {
+        closed_loop_step(model, tuned, p, i, mode, shaped, settle_s)?
+    };
     let setup = crate::config_setup::from_spec(tuned, i);
     let rst = setup.rst_design().map_err(|e| e.to_string())?;
     let linear = discrete_report(&setup, &rst).map_err(|e| e.to_string())?;
+    // The linear model's closed loop is feedback alone; a shaped step has no linear figure.
     let loop_ = match mode {
         Mode::Rst => &linear.rst.closed_loop,
         _ => &linear.hac_lac.closed_loop,
     };
+    let (linear_t5_ms, linear_overshoot_pct) = if shaped {
+        (None, f64::NAN)
+    } else {
+        (loop_.t5_ms, loop_.overshoot_pct)
+    };
     Ok(StepCheck {
         mode,
+        shaped,
         measured,
         predicted,
-        linear_t5_ms: loop_.t5_ms,
-        linear_overshoot_pct: loop_.overshoot_pct,
+        linear_t5_ms,
+        linear_overshoot_pct,
     })
 }
 
@@ -744,24 +855,32 @@ pub fn commission_gripper<B: Backend>(
     }
     let mut arms: [ArmCommissioning; 2] = arms.try_into().map_err(|_| "two arms".to_string())?;
     let (text, tuned) = commissioned_config(spec, &arms, file)?;
-    let model = design_model_plant(&tuned, &arms);
+    let mut model = SimBackend::open(&design_model_plant(&tuned, &arms));
     for (i, a) in arms.iter_mut().enumerate() {
         let t = Instant::now();
+        condition_model_arm(&mut model, &tuned, i, &a.history)?;
+        let shapes: &[bool] = if tuned.controller.arms[i].feedforward.is_some() {
+            &[false, true]
+        } else {
+            &[false]
+        };
         for mode in [Mode::HacLac, Mode::Rst] {
-            let c = verify_step(b, &model, &tuned, i, mode)?;
-            let o = |x: Option<f64>| x.map_or("-".into(), |x| format!("{x:.2}"));
-            say(format!(
-                "{} arm, {}: {VERIFY_STEP_UM} um step, t5 {} ms (predicted {}, linear model {}), overshoot {:.1} % (predicted {:.1} %, linear model {:.1} %)",
-                a.name,
-                mode.name(),
-                o(c.measured.t5_ms),
-                o(c.predicted.t5_ms),
-                o(c.linear_t5_ms),
-                c.measured.overshoot_pct,
-                c.predicted.overshoot_pct,
-                c.linear_overshoot_pct
-            ));
-            a.steps.push(c);
+            for &shaped in shapes {
+                let c = verify_step(b, &mut model, &tuned, i, mode, shaped, &a.model.dynamics)?;
+                let o = |x: Option<f64>| x.map_or("-".into(), |x| format!("{x:.2}"));
+                say(format!(
+                    "{} arm, {}, {}: {VERIFY_STEP_UM} um step, t5 {} ms (predicted {}, linear model {}), overshoot {:.1} % (predicted {:.1} %)",
+                    a.name,
+                    mode.name(),
+                    c.kind(),
+                    o(c.measured.t5_ms),
+                    o(c.predicted.t5_ms),
+                    o(c.linear_t5_ms),
+                    c.measured.overshoot_pct,
+                    c.predicted.overshoot_pct,
+                ));
+                a.steps.push(c);
+            }
             let m = measure_margins(
                 b,
                 &tuned,

@@ -15,6 +15,7 @@ use std::path::Path;
 #[derive(Serialize)]
 struct StepJson {
     mode: &'static str,
+    shaped: bool,
     measured_t5_ms: Option<f64>,
     measured_overshoot_pct: f64,
     predicted_t5_ms: Option<f64>,
@@ -111,6 +112,7 @@ fn arm_json(a: &ArmCommissioning) -> ArmJson<'_> {
             .iter()
             .map(|c| StepJson {
                 mode: c.mode.name(),
+                shaped: c.shaped,
                 measured_t5_ms: c.measured.t5_ms,
                 measured_overshoot_pct: c.measured.overshoot_pct,
                 predicted_t5_ms: c.predicted.t5_ms,
@@ -166,7 +168,7 @@ fn steps(a: &ArmCommissioning) -> Plot {
             ("predicted", &c.predicted, false),
         ] {
             series.push(Series {
-                name: format!("{} {what}", c.mode.name()),
+                name: format!("{} {} {what}", c.mode.name(), c.kind()),
                 points: run
                     .y_um
                     .iter()

@@ -68,6 +68,8 @@ pub struct Driver<'a, B: Backend> {
     /// measurement was held, as the daemon does.
     pub held: u64,
     held_in_a_row: u64,
+    /// Every voltage applied, when recording (`record`): what the arm went through.
+    history: Option<Vec<f32>>,
 }
 
 impl<'a, B: Backend> Driver<'a, B> {
@@ -88,7 +90,18 @@ impl<'a, B: Backend> Driver<'a, B> {
             ticks: 0,
             held: 0,
             held_in_a_row: 0,
+            history: None,
         }
+    }
+
+    /// From now on, keeps every voltage applied (piezo volts, 4 bytes a tick).
+    pub fn record(&mut self) {
+        self.history.get_or_insert_with(Vec::new);
+    }
+
+    /// The voltages applied since `record`, one per tick.
+    pub fn take_history(&mut self) -> Vec<f32> {
+        self.history.take().unwrap_or_default()
     }
 
     pub fn tick_s(&self) -> f64 {
@@ -135,6 +148,9 @@ impl<'a, B: Backend> Driver<'a, B> {
         self.last_y = y;
         let (u, _) = self.spec.limits.apply(u_v, self.last_v);
         self.last_v = u;
+        if let Some(h) = &mut self.history {
+            h.push(u as f32);
+        }
         self.pending_dac = [0.0; 2];
         self.pending_dac[self.arm] = self.spec.dac_v(u);
         self.ticks += 1;
