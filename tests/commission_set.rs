@@ -309,14 +309,13 @@ fn on_the_paper_plant_the_automatic_design_is_at_least_as_good_as_the_hand_desig
         ..TuneTargets::default()
     };
     let commission = |t: &TuneTargets| {
-        let c = commission_gripper(
+        commission_gripper(
             &mut SimBackend::open(plant),
             &spec,
             &run("<paper plant>", *t),
             &mut |_| {},
         )
-        .unwrap();
-        c
+        .unwrap()
     };
     let (fast, strict) = (
         commission(&TuneTargets::default()),
