@@ -560,10 +560,8 @@ pub fn closed_loop_step<B: Backend>(
     let mut ctrl = ArmController::new(p).map_err(|e| e.to_string())?;
     let mut d = Driver::new(b, spec, i);
     ctrl.switch_mode(mode, 0.0, 0.0);
-    // Shaped as the daemon shapes motion commands by default: every move, the reversal before
-    // the step included, goes through the feedforward, whose hysteresis model so follows the
-    // branch the arm is on (a model that first sees the step's own move inverts a branch the
-    // arm is not on: 3.2 ms instead of 2.5 on the paper's plant).
+    // Shaped as the daemon shapes motion commands by default: every move of the sequence, the
+    // cycle before the step included, goes through the feedforward, as a user's moves would.
     if shaped && !ctrl.set_shaping(true, 0.0, 0.0) {
         return Err(format!(
             "the {} arm has no feedforward to shape a step with",

@@ -87,7 +87,10 @@ fn two_off_nominal_grippers_commissioned_on_the_card_run_as_predicted() {
             assert!(text.contains(phase), "gripper {k}: no {phase:?}");
         }
         for (svg, series) in [
-            ("left-steps.svg", ["hac-lac measured", "rst predicted"]),
+            (
+                "left-steps.svg",
+                ["hac-lac feedback only measured", "rst shaped predicted"],
+            ),
             ("right-ppf-locus.svg", ["closed-loop poles", "g = "]),
             (
                 "left-frequency-response.svg",
