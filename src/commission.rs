@@ -214,42 +214,47 @@ impl StepCheck {
         }
     }
 
-    /// The measured t5 against the prediction, within `T5_TOLERANCE`. t5 jumps where a
-    /// response rings or creeps along the band's edge (a hundredth of a micrometre moves it by
-    /// milliseconds), so the prediction is taken as the range of its settling times for bands
-    /// of 4 to 6 %; and the two responses must agree at every instant within
-    /// `MAX_STEP_GAP_PCT` of the step, so that range cannot hide a different response.
+    /// The measured t5 against the prediction, within `T5_TOLERANCE` (issue #17's test). t5
+    /// jumps where a response rings or creeps along the band's edge (a hundredth of a
+    /// micrometre moves it by milliseconds), so a t5 outside that is still taken when it lies
+    /// within `T5_TOLERANCE` of the prediction's settling times for bands of 6 to 4 %, provided
+    /// the two responses agree at every instant within `MAX_STEP_GAP_PCT` of the step: the
+    /// widened range must not hide a different response.
     pub fn agreement(&self) -> Result<(), String> {
         let show = |x: Option<f64>| x.map_or("none".into(), |x| format!("{x:.2}"));
+        let t5 = self.measured.t5_ms;
+        if let (Some(m), Some(p)) = (t5, self.predicted.t5_ms)
+            && (m / p - 1.0).abs() <= T5_TOLERANCE
+        {
+            return Ok(());
+        }
         let (lo, hi) = (
             self.predicted.settling_ms(0.06),
             self.predicted.settling_ms(0.04),
         );
-        let t5 = self.measured.t5_ms;
         let within = match (t5, lo, hi) {
             (Some(m), Some(lo), Some(hi)) => {
                 m >= (1.0 - T5_TOLERANCE) * lo && m <= (1.0 + T5_TOLERANCE) * hi
             }
             _ => false,
         };
+        let said = format!(
+            "{} {}: step t5 measured {} ms against {} ms predicted ({} to {} ms for bands of 6 to 4 %; tolerance {:.0} %)",
+            self.mode.name(),
+            self.kind(),
+            show(t5),
+            show(self.predicted.t5_ms),
+            show(lo),
+            show(hi),
+            T5_TOLERANCE * 100.0
+        );
         if !within {
-            return Err(format!(
-                "{} {}: step t5 measured {} ms against {} ms predicted ({} to {} ms for bands of 6 to 4 %; tolerance {:.0} %)",
-                self.mode.name(),
-                self.kind(),
-                show(t5),
-                show(self.predicted.t5_ms),
-                show(lo),
-                show(hi),
-                T5_TOLERANCE * 100.0
-            ));
+            return Err(said);
         }
         let gap = largest_gap_pct(&self.measured, &self.predicted);
         if gap > MAX_STEP_GAP_PCT {
             return Err(format!(
-                "{} {}: the measured step departs from the predicted one by {gap:.1} % of the step (at most {MAX_STEP_GAP_PCT} %)",
-                self.mode.name(),
-                self.kind()
+                "{said}, inside the bands' range only, and the measured step departs from the predicted one by {gap:.1} % of the step (at most {MAX_STEP_GAP_PCT} % for that)"
             ));
         }
         Ok(())
