@@ -8,7 +8,10 @@
 //! within 20 % of the design model's.
 //!
 //! CI runs `COMMISSION_PLANTS` (default 3) plants; BENCHMARKS.md has the 100-plant run:
-//! `COMMISSION_PLANTS=100 cargo test --release --test commission_set -- --nocapture`.
+//! `COMMISSION_PLANTS=100 cargo test --release --test commission_set every -- --nocapture`.
+//! To look into one plant: `COMMISSION_ONLY=49` runs only it (the draws stay the same),
+//! `COMMISSION_REPORTS=DIR` writes each plant's report there, and `COMMISSION_DUMP=1` with it
+//! prints every step's measured and predicted samples.
 
 use microgrip::commission::{ArmCommissioning, CommissionRun, commission_gripper};
 use microgrip_config::BackendSpec;
