@@ -6,12 +6,17 @@
 //!    sensor);
 //! 2. identification (`identify.rs`): the hysteresis quadrilateral with an excitation held
 //!    inside the stroke (from the sanity's gain), and the swept sine's modal fit;
-//! 3. the automatic design (`microgrip_control::autotune`), each choice with its criterion;
-//! 4. verification on the backend: a closed-loop step per integral mode, its t5 and
-//!    overshoot measured against the design's prediction.
+//! 3. the automatic design (`microgrip_control::autotune`), each choice with its criterion,
+//!    over a gain range that includes the hysteresis model's full-voltage loop, the HAC then
+//!    lowered until its step on the design's model overshoots at most 3 %;
+//! 4. verification on the backend, per integral mode: a step fed back alone against the same
+//!    step on the design's model (driven first through the rig's history), a shaped step
+//!    against the feedforward's trajectory, and the margins measured by a closed-loop sine
+//!    sweep (`loop_sweep.rs`) against the designed ones.
 //!
-//! The config with each arm's own design is validated before it is written, so a config that
-//! would not run is never written.
+//! The config with each arm's own design is validated in full, and written only when the
+//! verification agrees: a config that would not run, or that runs otherwise than designed, is
+//! never written.
 
 use crate::design::discrete_report;
 use crate::identify::{Driver, identify_hysteresis, identify_modes};
