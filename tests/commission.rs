@@ -86,7 +86,21 @@ fn two_off_nominal_grippers_with_unequal_arms_are_commissioned_and_run() {
             assert_eq!(r["verified"], true);
             assert_eq!(r["backend"], "sim");
             for arm in 0..2 {
-                assert_eq!(r["arms"][arm]["steps"].as_array().unwrap().len(), 2);
+                // Each integral mode fed back alone and shaped (sim.ron has a feedforward).
+                let steps = r["arms"][arm]["steps"].as_array().unwrap();
+                let kinds: Vec<(&str, bool)> = steps
+                    .iter()
+                    .map(|s| (s["mode"].as_str().unwrap(), s["shaped"].as_bool().unwrap()))
+                    .collect();
+                assert_eq!(
+                    kinds,
+                    [
+                        ("hac-lac", false),
+                        ("hac-lac", true),
+                        ("rst", false),
+                        ("rst", true)
+                    ]
+                );
                 assert_eq!(r["arms"][arm]["margins"].as_array().unwrap().len(), 2);
             }
         }
