@@ -53,6 +53,9 @@ struct ReportJson<'a> {
     backend: &'a str,
     verified: bool,
     disagreements: &'a [String],
+    /// Shaped steps off their trajectory (`ArmCommissioning::shaped_shortfalls`): reported,
+    /// not gating.
+    shaped_shortfalls: Vec<String>,
     arms: Vec<ArmJson<'a>>,
 }
 
@@ -205,6 +208,7 @@ pub fn json(
         backend,
         verified: disagreements.is_empty(),
         disagreements,
+        shaped_shortfalls: c.arms.iter().flat_map(|a| a.shaped_shortfalls()).collect(),
         arms: c.arms.iter().map(arm_json).collect(),
     };
     serde_json::to_string_pretty(&json).map_err(|e| e.to_string())
@@ -231,6 +235,9 @@ pub fn write(
     for l in &c.account {
         text += l;
         text.push('\n');
+    }
+    for why in c.arms.iter().flat_map(|a| a.shaped_shortfalls()) {
+        text += &format!("\nWARNING, shaped step: {why}");
     }
     text += if disagreements.is_empty() {
         "\nverified: every step and margin agrees with the design\n".to_string()

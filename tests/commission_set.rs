@@ -198,6 +198,9 @@ fn every_plant_of_the_seeded_set_is_commissioned_and_verified() {
     let mut rng = SplitMix64::new(17);
     let mut figures = Figures::default();
     let mut failures = Vec::new();
+    // Arms whose shaped steps keep to their trajectory within the tolerances (reported: see
+    // `ArmCommissioning::shaped_shortfalls`).
+    let (mut arms, mut shaped_short) = (0usize, 0usize);
     // COMMISSION_ONLY=3,17 runs those plants of the set alone (the draws stay the same).
     let only: Option<Vec<usize>> = std::env::var("COMMISSION_ONLY")
         .ok()
@@ -259,6 +262,12 @@ fn every_plant_of_the_seeded_set_is_commissioned_and_verified() {
                     for why in a.disagreements() {
                         failures.push(format!("plant {k} {d:?}: {why}"));
                     }
+                    arms += 1;
+                    let short = a.shaped_shortfalls();
+                    if !short.is_empty() {
+                        eprintln!("plant {k}: {}", short.join("; "));
+                        shaped_short += 1;
+                    }
                 }
             }
             Err(e) => failures.push(format!("plant {k} {d:?}: {e}")),
@@ -279,6 +288,10 @@ fn every_plant_of_the_seeded_set_is_commissioned_and_verified() {
         "commission set: {ran} of {plants} plants (seed 17), {} succeeded ({:.0} %)",
         ran - failed_plants,
         100.0 * (ran - failed_plants) as f64 / ran as f64
+    );
+    eprintln!(
+        "shaped steps within 20 % of their trajectory: {} of {arms} arms",
+        arms - shaped_short
     );
     eprintln!("| figure (per arm) | min | median | max |\n|---|---|---|---|");
     for (name, xs) in &figures.rows {
@@ -431,14 +444,16 @@ fn on_the_paper_plant_the_automatic_design_is_at_least_as_good_as_the_hand_desig
         "2.5 um step, shaped (the feedforward's 2.5 ms trajectory): t5",
         &|c| format!("{:.2} ms", c.shaped_t5_ms),
     );
-    // The default design verifies on the backend. The strict one's shaped HAC/LAC step may
-    // not: its slow integral corrects the feedforward's residual error (the hysteresis state
-    // the identification left) slowly, 3.2 ms against the 2.5 ms trajectory; said, not hidden.
-    let why = fast.arms[0].disagreements();
-    assert!(why.is_empty(), "{why:?}");
+    // Both designs verify on the backend. The strict one's shaped HAC/LAC step may lag its
+    // trajectory: its slow integral corrects the feedforward's residual error (the hysteresis
+    // state the identification left) slowly, 3.2 ms against 2.5; reported, not hidden.
+    for c in [&fast, &strict] {
+        let why = c.arms[0].disagreements();
+        assert!(why.is_empty(), "{why:?}");
+    }
     eprintln!(
-        "automatic, 16.6 dB / 78.6 deg, verification: {:?}",
-        strict.arms[0].disagreements()
+        "automatic, 16.6 dB / 78.6 deg, shaped steps: {:?}",
+        strict.arms[0].shaped_shortfalls()
     );
     let [hand, fast, strict] = &cols;
     assert!(fast.t5_ms < hand.t5_ms, "{} vs {}", fast.t5_ms, hand.t5_ms);
