@@ -779,17 +779,18 @@ pub fn verify_step<B: Backend>(
     } else {
         closed_loop_step(model, tuned, p, i, mode, shaped, settle_s)?
     };
-    let setup = crate::config_setup::from_spec(tuned, i);
-    let rst = setup.rst_design().map_err(|e| e.to_string())?;
-    let linear = discrete_report(&setup, &rst).map_err(|e| e.to_string())?;
-    // The linear model's closed loop is feedback alone; a shaped step has no linear figure.
-    let loop_ = match mode {
-        Mode::Rst => &linear.rst.closed_loop,
-        _ => &linear.hac_lac.closed_loop,
-    };
+    // The linear model's closed loop is feedback alone; a shaped step has no linear figure,
+    // so the discrete design report is computed for the feedback-only steps only.
     let (linear_t5_ms, linear_overshoot_pct) = if shaped {
         (None, f64::NAN)
     } else {
+        let setup = crate::config_setup::from_spec(tuned, i);
+        let rst = setup.rst_design().map_err(|e| e.to_string())?;
+        let linear = discrete_report(&setup, &rst).map_err(|e| e.to_string())?;
+        let loop_ = match mode {
+            Mode::Rst => &linear.rst.closed_loop,
+            _ => &linear.hac_lac.closed_loop,
+        };
         (loop_.t5_ms, loop_.overshoot_pct)
     };
     Ok(StepCheck {
