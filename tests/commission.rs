@@ -13,18 +13,14 @@ use std::path::Path;
 use std::process::{Command, Output};
 use std::time::Duration;
 
-const PLANT_END: &str = "object: None,";
-
 /// sim.ron with each arm's truth, and a stroke of +-3.5 um (that an arm 20 % softer than the
 /// paper's still holds inside +-100 V on its worst branch).
 fn gripper(tag: &str, left: &str, right: &str) -> std::path::PathBuf {
-    let truth = format!(
-        "{PLANT_END}\n            left: Some(({left})),\n            right: Some(({right})),"
-    );
+    let (end, truths) = common::arm_truths_edit(left, right);
     sim_config(
         tag,
         &[
-            (PLANT_END, truth.as_str()),
+            (end, truths.as_str()),
             ("min_deflection_um: -5.0,", "min_deflection_um: -3.5,"),
             ("max_deflection_um: 5.0,", "max_deflection_um: 3.5,"),
             ("min_deflection_um: -5.0,", "min_deflection_um: -3.5,"),
@@ -56,17 +52,7 @@ fn commission_with(config: &Path, out: &Path, more: &[&str]) -> (Output, String)
 
 #[test]
 fn two_off_nominal_grippers_with_unequal_arms_are_commissioned_and_run() {
-    let grippers = [
-        (
-            "gain_scale: 0.85, mode_frequency_scales: (1.15, 0.9), mode_damping_scales: (1.5, 0.8), sensor_scale: 1.0",
-            "gain_scale: 1.2, mode_frequency_scales: (0.85, 1.2), mode_damping_scales: (0.7, 1.3), sensor_scale: 1.05",
-        ),
-        (
-            "gain_scale: 1.3, mode_frequency_scales: (1.3, 1.3), mode_damping_scales: (0.6, 0.6), sensor_scale: 0.95",
-            "gain_scale: 1.1, mode_frequency_scales: (1.2, 1.25), mode_damping_scales: (0.8, 1.8), sensor_scale: 1.0",
-        ),
-    ];
-    for (k, (left, right)) in grippers.iter().enumerate() {
+    for (k, (left, right)) in common::OFF_NOMINAL_GRIPPERS.iter().enumerate() {
         let cfg = gripper(&format!("comm{k}"), left, right);
         // The paper's shared design does not hold these arms: the config as written is
         // refused, which is what commissioning is for.
@@ -173,13 +159,14 @@ fn a_gripper_wired_wrong_is_refused_with_the_reason_and_nothing_is_written() {
 fn a_first_mode_under_500_rad_s_is_found_named_and_refused() {
     // The left arm's first mode at 0.55 x 0.5 of the paper's 1597 rad/s: 439 rad/s, under the
     // coarse grid's 600 rad/s, where the swept sine's low scan finds it.
+    let (end, truths) = common::arm_truths_edit(
+        "gain_scale: 1.0, mode_frequency_scales: (0.5, 1.0), mode_damping_scales: (1.0, 1.0), sensor_scale: 1.0",
+        "gain_scale: 1.0, mode_frequency_scales: (1.0, 1.0), mode_damping_scales: (1.0, 1.0), sensor_scale: 1.0",
+    );
     let cfg = sim_config(
         "commlow",
         &[
-            (
-                PLANT_END,
-                "object: None,\n            left: Some((gain_scale: 1.0, mode_frequency_scales: (0.5, 1.0), mode_damping_scales: (1.0, 1.0), sensor_scale: 1.0)),",
-            ),
+            (end, truths.as_str()),
             ("frequency_scale: 1.0,", "frequency_scale: 0.55,"),
         ],
     );

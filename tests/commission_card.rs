@@ -12,13 +12,6 @@ use microgrip_client::{Mode, Shaping};
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-const PLANT_END: &str = "object: None,";
-
-/// The card's plant with each arm's own truth.
-fn card_edits(left: &str, right: &str) -> String {
-    format!("{PLANT_END}\n        left: Some(({left})),\n        right: Some(({right})),")
-}
-
 /// hil.ron on `device` with a +-3.5 um stroke (that an arm 20 % softer than the paper's holds
 /// inside +-100 V on its worst branch).
 fn gripper_config(device: &str) -> std::path::PathBuf {
@@ -42,19 +35,10 @@ fn predicted_t5_ms(report: &serde_json::Value, arm: usize, mode: &str) -> f64 {
 
 #[test]
 fn two_off_nominal_grippers_commissioned_on_the_card_run_as_predicted() {
-    let grippers = [
-        (
-            "gain_scale: 0.85, mode_frequency_scales: (1.15, 0.9), mode_damping_scales: (1.5, 0.8), sensor_scale: 1.0",
-            "gain_scale: 1.2, mode_frequency_scales: (0.85, 1.2), mode_damping_scales: (0.7, 1.3), sensor_scale: 1.05",
-        ),
-        (
-            "gain_scale: 1.3, mode_frequency_scales: (1.3, 1.3), mode_damping_scales: (0.6, 0.6), sensor_scale: 0.95",
-            "gain_scale: 1.1, mode_frequency_scales: (1.2, 1.25), mode_damping_scales: (0.8, 1.8), sensor_scale: 1.0",
-        ),
-    ];
-    for (k, (left, right)) in grippers.iter().enumerate() {
+    for (k, (left, right)) in common::OFF_NOMINAL_GRIPPERS.iter().enumerate() {
         let device = Card::device(&format!("commission{k}"));
-        let card = Card::start_with(&device, &[(PLANT_END, card_edits(left, right).as_str())]);
+        let (end, truths) = common::arm_truths_edit(left, right);
+        let card = Card::start_with(&device, &[(end, truths.as_str())]);
         let cfg = gripper_config(&device);
         let out = std::env::temp_dir().join(format!("{}.ron", common::unique_name("card-tuned")));
         let report_dir = std::env::temp_dir().join(common::unique_name("card-report"));

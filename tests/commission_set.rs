@@ -13,6 +13,8 @@
 //! `COMMISSION_REPORTS=DIR` writes each plant's report there, and `COMMISSION_DUMP=1` with it
 //! prints every step's measured and predicted samples.
 
+mod common;
+
 use microgrip::commission::{ArmCommissioning, CommissionRun, commission_gripper};
 use microgrip_config::BackendSpec;
 use microgrip_config::Config;
@@ -58,22 +60,14 @@ fn draw(r: &mut SplitMix64) -> Draw {
 fn config_text(d: &Draw) -> String {
     let truth = |(g, f, z): (f64, [f64; 2], [f64; 2])| {
         format!(
-            "Some((gain_scale: {g}, mode_frequency_scales: ({}, {}), mode_damping_scales: ({}, {}), sensor_scale: 1.0))",
+            "gain_scale: {g}, mode_frequency_scales: ({}, {}), mode_damping_scales: ({}, {}), sensor_scale: 1.0",
             f[0], f[1], z[0], z[1]
         )
     };
     let mut text = microgrip_config::EMBEDDED_SIM_RON.to_string();
-    let plant_end = "object: None,";
-    assert!(text.contains(plant_end));
-    text = text.replacen(
-        plant_end,
-        &format!(
-            "{plant_end}\n            left: {},\n            right: {},",
-            truth(d.arms[0]),
-            truth(d.arms[1])
-        ),
-        1,
-    );
+    let (end, truths) = common::arm_truths_edit(&truth(d.arms[0]), &truth(d.arms[1]));
+    assert!(text.contains(end));
+    text = text.replacen(end, &truths, 1);
     for (from, to) in [
         ("min_deflection_um: -5.0,", "min_deflection_um: -3.0,"),
         ("max_deflection_um: 5.0,", "max_deflection_um: 3.0,"),

@@ -480,3 +480,30 @@ pub fn sim_config(tag: &str, edits: &[(&str, &str)]) -> PathBuf {
     std::fs::write(&path, text).unwrap();
     path
 }
+
+/// Where the plant section of `config/sim.ron` and `config/card.ron` ends: per-arm truths go
+/// after it.
+pub const PLANT_END: &str = "object: None,";
+
+/// The config edit that gives each arm of the simulated plant (the sim's or the emulated
+/// card's) its own truth, `left` and `right` being `ArmTruthConfig` fields
+/// (`gain_scale: 1.2, mode_frequency_scales: (..), ..`).
+pub fn arm_truths_edit(left: &str, right: &str) -> (&'static str, String) {
+    (
+        PLANT_END,
+        format!("{PLANT_END}\n        left: Some(({left})),\n        right: Some(({right})),"),
+    )
+}
+
+/// Issue #17's two off-nominal grippers with unequal arms (left, right truths), commissioned
+/// on the simulation (tests/commission.rs) and on the emulated card (tests/commission_card.rs).
+pub const OFF_NOMINAL_GRIPPERS: [(&str, &str); 2] = [
+    (
+        "gain_scale: 0.85, mode_frequency_scales: (1.15, 0.9), mode_damping_scales: (1.5, 0.8), sensor_scale: 1.0",
+        "gain_scale: 1.2, mode_frequency_scales: (0.85, 1.2), mode_damping_scales: (0.7, 1.3), sensor_scale: 1.05",
+    ),
+    (
+        "gain_scale: 1.3, mode_frequency_scales: (1.3, 1.3), mode_damping_scales: (0.6, 0.6), sensor_scale: 0.95",
+        "gain_scale: 1.1, mode_frequency_scales: (1.2, 1.25), mode_damping_scales: (0.8, 1.8), sensor_scale: 1.0",
+    ),
+];
