@@ -313,20 +313,40 @@ fn response_at<B: Backend>(d: &mut Driver<B>, w: f64, amp_v: f64) -> Result<Comp
             }
         },
     )?;
-    let mut m = nalgebra::Matrix3::<f64>::zeros();
-    let mut v = nalgebra::Vector3::<f64>::zeros();
+    let mut fit = SineFit::default();
     for (t, y) in &ys {
-        let r = nalgebra::Vector3::new((w * t).sin(), (w * t).cos(), 1.0);
-        m += r * r.transpose();
-        v += r * *y;
+        fit.add(w * t, *y);
     }
-    let x = m
-        .lu()
-        .solve(&v)
+    let x = fit
+        .solve()
         .ok_or_else(|| format!("too few samples at {w:.0} rad/s"))?;
     // Only the magnitude is used (peaks, bandwidths, the antiresonance), so the I/O delay is
     // not removed from the phase.
-    Ok(Complex::new(x[0], x[1]) / amp_v)
+    Ok(x / amp_v)
+}
+
+/// Least squares of x(t) = a sin(wt) + b cos(wt) + c at one frequency, sample by sample (the
+/// swept sine's and the closed-loop sweep's, `loop_sweep.rs`).
+#[derive(Default)]
+pub struct SineFit {
+    m: nalgebra::Matrix3<f64>,
+    v: nalgebra::Vector3<f64>,
+}
+
+impl SineFit {
+    /// One sample `x` at the excitation's phase `wt`.
+    pub fn add(&mut self, phase: f64, x: f64) {
+        let r = nalgebra::Vector3::new(phase.sin(), phase.cos(), 1.0);
+        self.m += r * r.transpose();
+        self.v += r * x;
+    }
+
+    /// The fundamental as a phasor a + jb, sin(wt) on the real axis (a sin + b cos =
+    /// Im((a + jb) e^{jwt})); `None` with too few samples.
+    pub fn solve(&self) -> Option<Complex> {
+        let x = self.m.lu().solve(&self.v)?;
+        Some(Complex::new(x[0], x[1]))
+    }
 }
 
 /// Points of the swept sine's scan under its coarse grid (200 to 600 rad/s).

@@ -6,7 +6,7 @@
 //! exchange delay and hysteresis included). The loop is then that measured G under the
 //! controller's own transfer functions, and its crossings give the measured margins.
 
-use crate::identify::{Driver, Progress};
+use crate::identify::{Driver, Progress, SineFit};
 use microgrip_config::Spec;
 use microgrip_control::Complex;
 use microgrip_control::analysis::{phase_deg, wrap_deg};
@@ -112,8 +112,8 @@ fn plant_at<B: Backend>(
     let period_s = 2.0 * PI / w;
     let measure = ((0.05 / period_s).ceil().max(4.0) * period_s / h).round() as usize;
     let (mut u, mut y);
-    let mut fit_u = Fit::default();
-    let mut fit_y = Fit::default();
+    let mut fit_u = SineFit::default();
+    let mut fit_y = SineFit::default();
     u = ctrl.last_command_v();
     for k in 0..settle + measure {
         y = d.step(u)?;
@@ -127,33 +127,12 @@ fn plant_at<B: Backend>(
         let t_next = (k + 1) as f64 * h;
         u = ctrl.step(0.0, y).command_v + EXCITATION_V * (w * t_next).sin();
     }
-    let (yc, uc) = (fit_y.solve()?, fit_u.solve()?);
+    let too_few = || "too few samples for the fit".to_string();
+    let (yc, uc) = (
+        fit_y.solve().ok_or_else(too_few)?,
+        fit_u.solve().ok_or_else(too_few)?,
+    );
     Ok(yc / uc)
-}
-
-/// Least squares of x(t) = a sin + b cos + c at one frequency.
-#[derive(Default)]
-struct Fit {
-    m: nalgebra::Matrix3<f64>,
-    v: nalgebra::Vector3<f64>,
-}
-
-impl Fit {
-    fn add(&mut self, phase: f64, x: f64) {
-        let r = nalgebra::Vector3::new(phase.sin(), phase.cos(), 1.0);
-        self.m += r * r.transpose();
-        self.v += r * x;
-    }
-
-    fn solve(&self) -> Result<Complex, String> {
-        let x = self
-            .m
-            .lu()
-            .solve(&self.v)
-            .ok_or_else(|| "too few samples for the fit".to_string())?;
-        // sin(wt) is the real axis: a sin + b cos = Im((a + jb) e^{jwt}).
-        Ok(Complex::new(x[0], x[1]))
-    }
 }
 
 /// How long each frequency settles before it is measured (s): five time constants of the
