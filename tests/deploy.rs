@@ -2,7 +2,9 @@
 //! (deploy/uninstall.sh), into temporary directories with a user and group of their own: the
 //! user and group exist, every file has its owner and mode, the installed unit and the domain's
 //! mount unit are the ones rendered for the installed config and systemd accepts them;
-//! uninstall removes all of it.
+//! uninstall removes all of it, from the install's manifest and nothing else. `--help` and
+//! `--dry-run` change nothing, unknown arguments are refused, and a user or group that existed
+//! before the install (as `nobody` does) survives the uninstall.
 
 mod common;
 
@@ -54,6 +56,60 @@ fn install_then_uninstall() {
         }
         c
     };
+    let everything = || {
+        dirs.iter()
+            .map(|(_, d)| d.exists() && std::fs::read_dir(d).unwrap().next().is_some())
+            .collect::<Vec<_>>()
+    };
+    // --help, --dry-run and a bad argument change nothing (the old uninstall.sh ignored its
+    // arguments and uninstalled on --help).
+    for (name, args, code) in [
+        ("install.sh", vec!["--help"], 0),
+        ("uninstall.sh", vec!["--help"], 0),
+        ("install.sh", vec!["--frobnicate"], 2),
+        ("uninstall.sh", vec!["--frobnicate"], 2),
+        ("uninstall.sh", vec!["extra"], 2),
+    ] {
+        let out = script(name).args(&args).output().unwrap();
+        assert_eq!(out.status.code(), Some(code), "{name} {args:?}: {out:?}");
+        if code == 0 {
+            assert!(String::from_utf8_lossy(&out.stdout).contains("usage:"));
+        } else {
+            assert!(String::from_utf8_lossy(&out.stderr).contains("see --help"));
+        }
+    }
+    let out = script("install.sh")
+        .args(["--dry-run", &format!("{ROOT}/config/rig.ron")])
+        .output()
+        .unwrap();
+    let dry = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(
+        out.status.success(),
+        "{dry}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for planned in [
+        format!("would create the system group {group}"),
+        format!("would create the system user {user}"),
+        "would install the docs".to_string(),
+        format!("created-user {user} "),
+    ] {
+        assert!(
+            dry.contains(&planned),
+            "the dry run does not say {planned:?}:\n{dry}"
+        );
+    }
+    assert_eq!(id("passwd", &user), None, "the dry run created the user");
+    assert_eq!(id("group", &group), None, "the dry run created the group");
+    assert_eq!(everything(), vec![false; 3], "the dry run installed files");
+    // Without a manifest, uninstall removes nothing and says so.
+    let out = script("uninstall.sh").output().unwrap();
+    assert!(!out.status.success());
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("no install manifest"),
+        "{out:?}"
+    );
+
     let out = script("install.sh")
         .arg(format!("{ROOT}/config/rig.ron"))
         .output()
@@ -156,6 +212,26 @@ fn install_then_uninstall() {
         installed,
         "the bad config replaced the good one"
     );
+    let manifest = p("PREFIX", "share/microgrip/install.manifest");
+    let recorded = std::fs::read_to_string(&manifest).unwrap();
+    assert!(
+        recorded.contains(&format!("created-user {user} {uid}\n"))
+            && recorded.contains(&format!("created-group {group} {gid}\n")),
+        "{recorded}"
+    );
+    // --help and --dry-run of the uninstall change nothing, with an install in place.
+    let before = everything();
+    for args in [vec!["--help"], vec!["--dry-run"]] {
+        let out = script("uninstall.sh").args(&args).output().unwrap();
+        assert!(out.status.success(), "{args:?}: {out:?}");
+        assert_eq!(everything(), before, "uninstall {args:?} removed files");
+        assert_eq!(
+            id("passwd", &user),
+            Some(uid),
+            "uninstall {args:?} removed the user"
+        );
+        assert!(manifest.exists());
+    }
     // Uninstall: all gone.
     let out = script("uninstall.sh").output().unwrap();
     assert!(
@@ -172,8 +248,84 @@ fn install_then_uninstall() {
         mount_path,
         p("SYSCONFDIR", "microgrip"),
         p("PREFIX", "share/doc/microgrip"),
+        manifest,
     ] {
         assert!(!gone.exists(), "{} is left", gone.display());
     }
+    let _ = std::fs::remove_dir_all(&tmp);
+}
+
+/// A user and group that existed before the install (as `nobody` does, or a site's own
+/// account) are used by it and survive the uninstall: only what the install created goes.
+#[test]
+fn a_user_and_group_that_existed_before_the_install_survive_the_uninstall() {
+    if !root_or_skip("deploy") {
+        return;
+    }
+    let tmp = std::env::temp_dir().join(format!("mg-deploy-pre-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&tmp);
+    std::fs::create_dir_all(&tmp).unwrap();
+    let n = std::process::id() % 100_000;
+    let (user, group) = (format!("mgp{n}d"), format!("mgp{n}g"));
+    let ok = |args: &[&str]| {
+        let out = Command::new(args[0]).args(&args[1..]).output().unwrap();
+        assert!(out.status.success(), "{args:?}: {out:?}");
+    };
+    ok(&["groupadd", "--system", &group]);
+    ok(&[
+        "useradd",
+        "--system",
+        "-M",
+        "-g",
+        &group,
+        "-s",
+        "/usr/sbin/nologin",
+        &user,
+    ]);
+    let (uid, gid) = (id("passwd", &user).unwrap(), id("group", &group).unwrap());
+    let bin_dir = common::bin("microgripd").parent().unwrap().to_path_buf();
+    let script = |name: &str| {
+        let mut c = Command::new("bash");
+        c.arg(format!("{ROOT}/deploy/{name}"))
+            .env("SVC_USER", &user)
+            .env("SVC_GROUP", &group)
+            .env("BIN_DIR", &bin_dir)
+            .env("CPUS", "0-1")
+            .env("PREFIX", tmp.join("usr"))
+            .env("SYSCONFDIR", tmp.join("etc"))
+            .env("UNITDIR", tmp.join("units"));
+        c
+    };
+    let out = script("install.sh")
+        .arg(format!("{ROOT}/config/rig.ron"))
+        .output()
+        .unwrap();
+    let said = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(out.status.success(), "{out:?}");
+    assert!(
+        said.contains(&format!("user {user} exists already")),
+        "{said}"
+    );
+    let out = script("uninstall.sh").output().unwrap();
+    let said = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(out.status.success(), "{out:?}");
+    assert!(
+        said.contains("was not created by the install: kept"),
+        "{said}"
+    );
+    let (uid_after, gid_after) = (id("passwd", &user), id("group", &group));
+    let _ = Command::new("userdel").arg(&user).status();
+    let _ = Command::new("groupdel").arg(&group).status();
+    assert_eq!(
+        uid_after,
+        Some(uid),
+        "the uninstall removed a user it did not create"
+    );
+    assert_eq!(
+        gid_after,
+        Some(gid),
+        "the uninstall removed a group it did not create"
+    );
+    assert!(!tmp.join("usr/bin/microgripd").exists());
     let _ = std::fs::remove_dir_all(&tmp);
 }
