@@ -207,19 +207,24 @@ fn bad_commands_are_rejected_while_the_loop_keeps_controlling() {
     ];
     for (c, want) in cases {
         match g.send_raw(c) {
-            Err(ClientError::Rejected { reason }) => assert_eq!(reason, want, "{c:?}"),
+            Err(ClientError::Rejected { reason, .. }) => assert_eq!(reason, want, "{c:?}"),
             other => panic!("{c:?}: expected rejection {want:?}, got {other:?}"),
         }
     }
     let out = gripctl(&d.name, &["mode", "pid"]);
     assert_eq!(out.status.code(), Some(2));
     let out = gripctl(&d.name, &["open", "1000"]);
-    assert_eq!(
-        out.status.code(),
-        Some(3),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
+    let said = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(3), "{said}");
+    // The refusal names the range, from the config (rest gap 100 um, strokes -5..5 um).
+    assert!(
+        said.contains("the opening 1000 um is outside the configured stroke: 90 to 110 um"),
+        "{said}"
     );
+    let out = gripctl(&d.name, &["open", "96", "--speed", "1e9"]);
+    let said = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(3), "{said}");
+    assert!(said.contains("at most the configured maximum, "), "{said}");
     std::thread::sleep(Duration::from_millis(50));
     let after = g.state().unwrap();
     assert!(
@@ -317,6 +322,42 @@ fn a_second_daemon_with_the_same_name_refuses_to_start() {
     assert!(err.contains("another microgripd already serves"), "{err}");
     // The first one is unaffected.
     assert!(d.client().state().unwrap().sample.tick > 0);
+}
+
+/// After `stop`, a motion is refused with the reason (it would change the setpoint and move
+/// nothing; `--wait` used to time out); a mode set again holds the arms where they are, not at
+/// the setpoint from before the stop.
+#[test]
+fn after_stop_motion_is_refused_and_a_new_mode_holds_where_the_arms_are() {
+    let d = Daemon::start("modeoff");
+    let mut g = d.client();
+    settle_at(&mut g, Mode::HacLac, 95.0);
+    let out = gripctl(&d.name, &["stop"]);
+    assert!(out.status.success(), "{out:?}");
+    let out = gripctl(&d.name, &["open", "97", "--wait", "0.05"]);
+    let said = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(3), "{said}");
+    assert!(
+        said.contains("mode-off") && said.contains("set a mode first"),
+        "{said}"
+    );
+    // Parked at 0 V, the arms go back towards rest (opening 100 um, hysteresis keeps some).
+    std::thread::sleep(Duration::from_millis(400));
+    let parked = g.state().unwrap().sample.opening_um;
+    assert!(parked > 97.0, "still near the old setpoint: {parked} um");
+    let out = gripctl(&d.name, &["mode", "hac-lac"]);
+    assert!(out.status.success(), "{out:?}");
+    std::thread::sleep(Duration::from_millis(200));
+    let s = g.state().unwrap();
+    assert!(
+        (s.sample.opening_setpoint_um - parked).abs() < 0.3
+            && (s.sample.opening_um - parked).abs() < 0.3,
+        "parked at {parked} um; after the mode: setpoint {} um, opening {} um (the old setpoint was 95 um)",
+        s.sample.opening_setpoint_um,
+        s.sample.opening_um
+    );
+    let out = gripctl(&d.name, &["open", "97", "--wait", "0.05"]);
+    assert!(out.status.success(), "{out:?}");
 }
 
 #[test]

@@ -333,7 +333,7 @@ fn shaping_on_is_the_default_only_where_configured_and_refused_without_a_feedfor
     let mut g = d.client();
     g.set_mode(Mode::HacLac).unwrap();
     match g.move_opening_shaped_um(95.0, 0.0, Shaping::On) {
-        Err(microgrip_client::ClientError::Rejected { reason }) => {
+        Err(microgrip_client::ClientError::Rejected { reason, .. }) => {
             assert_eq!(reason, Reason::BadShaping)
         }
         other => panic!("expected BadShaping, got {other:?}"),

@@ -307,8 +307,14 @@ fn a_killed_card_faults_the_daemon_which_keeps_serving_and_resumes_after_a_resta
     assert!(f.to_string().starts_with("io-read ("), "{f}");
     // It keeps serving state (the fault named), refuses motion, and does not exit.
     match g.set_opening_um(96.0) {
-        Err(ClientError::Rejected { reason }) => {
-            assert_eq!(reason, microgrip_client::Reason::Faulted)
+        Err(ClientError::Rejected { reason, detail }) => {
+            assert_eq!(reason, microgrip_client::Reason::Faulted);
+            // The refusal names the fault it was refused for.
+            assert_eq!(detail.fault, Some(f), "{detail}");
+            assert!(
+                detail.to_string().contains(&format!("holds the fault {f}")),
+                "{detail}"
+            );
         }
         other => panic!("{other:?}"),
     }

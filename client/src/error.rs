@@ -1,6 +1,6 @@
 //! The client's errors, typed, with their causes kept.
 
-use microgrip_wire::Reason;
+use microgrip_wire::{Reason, Rejection};
 
 /// An iceoryx2 failure, with what was being done and the library's own error.
 #[derive(Debug, thiserror::Error)]
@@ -52,9 +52,10 @@ pub enum ClientError {
     /// The daemon speaks another version of the wire contract.
     #[error("wire version mismatch: the daemon speaks version {}, this client version {client}", daemon.map_or("(none: older than 2)".to_string(), |v| v.to_string()))]
     VersionMismatch { daemon: Option<u32>, client: u32 },
-    /// The daemon refused the command; the loop keeps controlling as before.
-    #[error("rejected: {reason}")]
-    Rejected { reason: Reason },
+    /// The daemon refused the command; the loop keeps controlling as before. `detail` says
+    /// what it was measured against (the range and the value, the fault).
+    #[error("rejected: {detail}")]
+    Rejected { reason: Reason, detail: Rejection },
     /// Nothing happened in time (the daemon is alive).
     #[error("timed out")]
     Timeout,

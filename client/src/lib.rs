@@ -176,7 +176,10 @@ impl Gripper {
                         received_ns: r.received_ns,
                         handed_ns: r.handed_ns,
                     })
-                    .map_err(|reason| ClientError::Rejected { reason });
+                    .map_err(|detail| ClientError::Rejected {
+                        reason: detail.reason,
+                        detail,
+                    });
             }
             // The heartbeat, every few milliseconds: a dead daemon ends the wait within the
             // liveness bound instead of the reply timeout.

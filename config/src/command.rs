@@ -6,7 +6,7 @@
 
 use crate::{GripperSpec, Spec};
 use microgrip_control::arm::Mode;
-use microgrip_wire::{Command, CommandKind, Reason, Shaping};
+use microgrip_wire::{Arm, Command, CommandKind, Reason, Rejection, Shaping};
 
 /// A command that passed [`validate`].
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -44,23 +44,45 @@ impl CommandLimits {
     }
 }
 
-pub fn validate(c: &Command, p: &CommandLimits) -> Result<ValidCommand, Reason> {
+/// The openings the stroke admits (um): both arms' symmetric deflections
+/// (`GripperSpec::deflections_for`) inside their strokes.
+pub fn opening_range_um(g: &GripperSpec) -> (f64, f64) {
+    let d_low = g
+        .arms
+        .iter()
+        .map(|a| a.min_deflection_um)
+        .fold(f64::MIN, f64::max);
+    let d_high = g
+        .arms
+        .iter()
+        .map(|a| a.max_deflection_um)
+        .fold(f64::MAX, f64::min);
+    (g.rest_gap_um - 2.0 * d_high, g.rest_gap_um - 2.0 * d_low)
+}
+
+/// The command as the control thread may apply it, or why not, with the limit it broke.
+pub fn validate(c: &Command, p: &CommandLimits) -> Result<ValidCommand, Rejection> {
     let speed = |s: f64| {
         if !s.is_finite() {
-            Err(Reason::NotFinite)
+            Err(Rejection::new(Reason::NotFinite))
         } else if s < 0.0 || s > p.max_speed_um_s {
-            Err(Reason::BadSpeed)
+            Err(Rejection::new(Reason::BadSpeed).with_limit(None, s, 0.0, p.max_speed_um_s))
         } else {
             Ok(s)
         }
     };
     let in_stroke = |um: [f64; 2]| {
         if um.iter().any(|v| !v.is_finite()) {
-            return Err(Reason::NotFinite);
+            return Err(Rejection::new(Reason::NotFinite));
         }
-        for (v, a) in um.iter().zip(&p.gripper.arms) {
+        for (i, (v, a)) in um.iter().zip(&p.gripper.arms).enumerate() {
             if *v < a.min_deflection_um || *v > a.max_deflection_um {
-                return Err(Reason::OutOfRange);
+                return Err(Rejection::new(Reason::OutOfRange).with_limit(
+                    Some(Arm::from_index(i)),
+                    *v,
+                    a.min_deflection_um,
+                    a.max_deflection_um,
+                ));
             }
         }
         Ok(um)
@@ -69,31 +91,39 @@ pub fn validate(c: &Command, p: &CommandLimits) -> Result<ValidCommand, Reason> 
         Some(s @ (Shaping::Default | Shaping::Off)) => Ok(s),
         // The two-degree-of-freedom path exists only where the config designed it.
         Some(Shaping::On) if p.feedforward => Ok(Shaping::On),
-        _ => Err(Reason::BadShaping),
+        _ => Err(Rejection::new(Reason::BadShaping)),
     };
     match CommandKind::from_code(c.kind) {
         Some(kind @ (CommandKind::SetOpening | CommandKind::SetDeflections)) => {
-            // An opening is a symmetric pair of deflections; both then pass the same checks.
+            // An opening is a symmetric pair of deflections; both then pass the same checks,
+            // and a refusal names the opening's range.
             let um = if kind == CommandKind::SetOpening {
                 if !c.opening_um.is_finite() {
-                    return Err(Reason::NotFinite);
+                    return Err(Rejection::new(Reason::NotFinite));
                 }
-                p.gripper.deflections_for(c.opening_um)
+                let um = p.gripper.deflections_for(c.opening_um);
+                in_stroke(um).map_err(|r| {
+                    let (low, high) = opening_range_um(&p.gripper);
+                    match r.reason {
+                        Reason::OutOfRange => r.with_limit(None, c.opening_um, low, high),
+                        _ => r,
+                    }
+                })?
             } else {
-                [c.left_um, c.right_um]
+                in_stroke([c.left_um, c.right_um])?
             };
             Ok(ValidCommand::SetDeflections {
-                um: in_stroke(um)?,
+                um,
                 speed_um_s: speed(c.speed_um_s)?,
                 shaping: shaping(c.shaping)?,
             })
         }
         Some(CommandKind::SetMode) => Mode::from_code(c.mode)
             .map(ValidCommand::SetMode)
-            .ok_or(Reason::UnknownMode),
+            .ok_or(Rejection::new(Reason::UnknownMode)),
         Some(CommandKind::Stop) => Ok(ValidCommand::Stop),
         Some(CommandKind::ClearFault) => Ok(ValidCommand::ClearFault),
-        None => Err(Reason::UnknownCommand),
+        None => Err(Rejection::new(Reason::UnknownCommand)),
     }
 }
 
@@ -174,7 +204,64 @@ mod tests {
             ),
         ];
         for (c, want) in cases {
-            assert_eq!(validate(&c, &p), Err(want), "{c:?}");
+            assert_eq!(validate(&c, &p).map_err(|r| r.reason), Err(want), "{c:?}");
         }
+    }
+
+    /// A refusal names the limit it broke: the opening's or the arm's range, the maximum
+    /// speed, with the value refused.
+    #[test]
+    fn a_refusal_names_the_range_and_the_value() {
+        let p = limits();
+        let (low, high) = opening_range_um(&p.gripper);
+        // The embedded default: rest gap 100 um, strokes -5..5 um: openings 90..110 um.
+        assert_eq!((low, high), (90.0, 110.0));
+        let r = validate(
+            &Command {
+                opening_um: 50.0,
+                ..cmd(CommandKind::SetOpening)
+            },
+            &p,
+        )
+        .unwrap_err();
+        assert_eq!(
+            r.limit.map(|l| (l.value, l.low, l.high)),
+            Some((50.0, 90.0, 110.0))
+        );
+        assert_eq!(r.arm, None);
+        assert!(
+            r.to_string()
+                .contains("the opening 50 um is outside the configured stroke: 90 to 110 um"),
+            "{r}"
+        );
+        let r = validate(
+            &Command {
+                left_um: 1.0,
+                right_um: 7.0,
+                ..cmd(CommandKind::SetDeflections)
+            },
+            &p,
+        )
+        .unwrap_err();
+        assert_eq!(r.arm, Some(Arm::Right));
+        assert!(
+            r.to_string().contains("the right arm's deflection 7 um"),
+            "{r}"
+        );
+        let r = validate(
+            &Command {
+                opening_um: 95.0,
+                speed_um_s: 1e9,
+                ..cmd(CommandKind::SetOpening)
+            },
+            &p,
+        )
+        .unwrap_err();
+        let max = p.max_speed_um_s;
+        assert!(
+            r.to_string()
+                .contains(&format!("at most the configured maximum, {max} um/s")),
+            "{r}"
+        );
     }
 }

@@ -19,8 +19,11 @@ pub use microgrip_config::command::ValidCommand as TickCommand;
 /// Why the control thread refused a command (the stateful checks).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum TickRefusal {
-    Faulted,
+    /// The latched fault, until `clear-fault`.
+    Faulted(Fault),
     ShuttingDown,
+    /// A motion in mode off: it would move the setpoint and nothing else.
+    ModeOff,
 }
 
 /// The controllers could not be built.
@@ -172,10 +175,19 @@ impl<B: Backend> Tick<B> {
     /// static error) into one with it, the reference restarts from the measurement so that
     /// the integrating controller starts from a steady state; between the two integral modes
     /// the motion under way goes on (`ArmController::switch_mode`).
+    ///
+    /// Out of mode off (after `stop`, or a fault cleared) the arms hold where they are: the
+    /// setpoint becomes the measured deflection. The setpoint from before the stop is stale
+    /// (the sample may have moved, or been taken out), and going back to it unasked would
+    /// move the arms by surprise.
     fn set_mode(&mut self, mode: Mode) {
         let from = self.mode();
         for i in 0..2 {
             let y = self.last_y_um[i];
+            if from == Mode::Off && mode != Mode::Off {
+                let a = &self.gripper.arms[i];
+                self.setpoint_um[i] = y.clamp(a.min_deflection_um, a.max_deflection_um);
+            }
             if mode.has_integral_action() && !from.has_integral_action() {
                 self.shaper[i].reset_to(y);
             }
@@ -210,10 +222,13 @@ impl<B: Backend> Tick<B> {
                 self.stop();
                 Ok(())
             }
-            _ if self.fault.is_some() => Err(TickRefusal::Faulted),
+            _ if let Some(f) = self.fault => Err(TickRefusal::Faulted(f)),
             TickCommand::SetMode(m) => {
                 self.set_mode(m);
                 Ok(())
+            }
+            TickCommand::SetDeflections { .. } if self.mode() == Mode::Off => {
+                Err(TickRefusal::ModeOff)
             }
             TickCommand::SetDeflections {
                 um,

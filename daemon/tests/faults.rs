@@ -73,7 +73,7 @@ fn ramps_down_after(t: &mut Tick<Faulty>, want: Fault) {
     assert_eq!(t.fault(), Some(want));
     assert_eq!(
         t.apply(TickCommand::SetMode(Mode::HacLac)),
-        Err(TickRefusal::Faulted)
+        Err(TickRefusal::Faulted(want))
     );
     assert_eq!(
         t.apply(TickCommand::SetDeflections {
@@ -81,7 +81,7 @@ fn ramps_down_after(t: &mut Tick<Faulty>, want: Fault) {
             speed_um_s: 0.0,
             shaping: microgrip_wire::Shaping::Default,
         }),
-        Err(TickRefusal::Faulted)
+        Err(TickRefusal::Faulted(want))
     );
     // The stop ramp (200 ms = 4000 ticks) brings both outputs to 0 V.
     let mut s = t.step(0);
@@ -156,6 +156,50 @@ fn a_device_error_is_an_io_fault_at_once_a_timeout_only_after_the_stale_limit() 
         t.fault(),
         Some(Fault::new(FaultCode::IoWrite, Some(Arm::Left)).with_detail(libc::EIO))
     );
+}
+
+/// After a fault is cleared and a mode set, the arms hold where they are: the setpoint from
+/// before the fault is not gone back to. And in mode off a motion is refused (it would move the
+/// setpoint and nothing else).
+#[test]
+fn after_a_cleared_fault_the_arms_restart_from_where_they_are_and_mode_off_refuses_motion() {
+    let mut t = settled_tick(Ok(f64::NAN), 4000);
+    for _ in 0..4020 {
+        t.step(0);
+    }
+    // At 2.5 um when the fault came; ramped to 0 V and left to come back towards rest.
+    ramps_down_after(&mut t, Fault::new(FaultCode::StaleSample, Some(Arm::Left)));
+    let motion = TickCommand::SetDeflections {
+        um: [1.0, 1.0],
+        speed_um_s: 0.0,
+        shaping: microgrip_wire::Shaping::Default,
+    };
+    assert_eq!(
+        t.apply(motion),
+        Err(TickRefusal::ModeOff),
+        "a motion in mode off"
+    );
+    t.apply(TickCommand::SetMode(Mode::HacLac)).unwrap();
+    let s = t.step(0);
+    for (arm, a) in [("left", s.left), ("right", s.right)] {
+        assert!(
+            (a.setpoint_um - a.measured_um).abs() < 0.05,
+            "{arm}: setpoint {} um, measured {} um: the old setpoint (2.5 um) came back",
+            a.setpoint_um,
+            a.measured_um
+        );
+    }
+    // The right arm's sensor works: at 0 V it came back from 2.5 um (the left one's reads
+    // NaN, its last good sample is held).
+    assert!(
+        s.right.setpoint_um < 2.0,
+        "right: {} um",
+        s.right.setpoint_um
+    );
+    assert_eq!(t.apply(motion), Ok(()), "a motion once a mode is set");
+    // The same after a plain stop.
+    t.apply(TickCommand::Stop).unwrap();
+    assert_eq!(t.apply(motion), Err(TickRefusal::ModeOff));
 }
 
 #[test]

@@ -26,7 +26,7 @@ pub fn command(data: &[u8]) {
     let c = Command::from_bytes(&bytes).expect("48 bytes");
     let p = limits();
     match validate(&c, p) {
-        Err(reason) => assert!(!reason.text().is_empty()),
+        Err(rejection) => assert!(!rejection.to_string().is_empty()),
         Ok(ValidCommand::SetDeflections { um, speed_um_s, .. }) => {
             assert!(
                 speed_um_s.is_finite() && (0.0..=p.max_speed_um_s).contains(&speed_um_s),
@@ -92,7 +92,7 @@ pub fn wire(data: &[u8]) {
     let _ = rt_flags::names(s.rt_flags);
     let r = Reply::from_bytes(&pad(size_of::<Reply>())).expect("a Reply's size");
     if let Err(reason) = r.outcome() {
-        assert!(!reason.text().is_empty());
+        assert!(!reason.to_string().is_empty());
     }
     let b = TelemetryBatch::from_bytes(&pad(size_of::<TelemetryBatch>()))
         .expect("a TelemetryBatch's size");

@@ -48,12 +48,30 @@ class DomainUnsupported(ClientError):
 
 
 class Rejected(ClientError):
-    """The daemon refused the command; the loop keeps controlling as before."""
+    """The daemon refused the command; the loop keeps controlling as before. `limit` is
+    (value, low, high) for out-of-range and bad-speed, `fault` the latched fault of faulted."""
 
-    def __init__(self, reason_code: int):
+    def __init__(self, reason_code: int, reply=None):
         self.reason_code = reason_code
         self.reason = wire.name_of(wire.Reason, reason_code, "reason")
-        super().__init__(f"rejected: {self.reason}")
+        self.limit = None
+        self.fault = None
+        self.arm = None
+        detail = ""
+        if reply is not None:
+            self.arm = wire.ARMS.get(reply.arm)
+            if reply.limit_high > reply.limit_low:
+                self.limit = (reply.value, reply.limit_low, reply.limit_high)
+            self.fault = wire.Fault.decode(reply.fault_code, reply.arm, reply.fault_detail)
+        if self.limit and reason_code == wire.Reason.OUT_OF_RANGE:
+            what = f"the {self.arm} arm's deflection" if self.arm else "the opening"
+            v, lo, hi = self.limit
+            detail = f" ({what} {v:g} um is outside the configured stroke: {lo:g} to {hi:g} um)"
+        elif self.limit and reason_code == wire.Reason.BAD_SPEED:
+            detail = f" ({self.limit[0]:g} um/s: at most the configured maximum, {self.limit[2]:g} um/s)"
+        elif self.fault and reason_code == wire.Reason.FAULTED:
+            detail = f" (the daemon holds the fault {self.fault}: clear-fault, then set a mode)"
+        super().__init__(f"rejected: {self.reason}{detail}")
 
 
 class Timeout(ClientError):
@@ -298,7 +316,7 @@ class Gripper:
                 )
                 if reply.accepted:
                     return Ack(reply.effective_tick)
-                raise Rejected(reply.reason)
+                raise Rejected(reply.reason, reply)
             now = time.monotonic()
             if now - checked >= 0.005:
                 self._refresh()

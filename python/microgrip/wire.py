@@ -8,7 +8,7 @@ against that file. Bump WIRE_VERSION with the Rust one.
 import ctypes
 import enum
 
-WIRE_VERSION = 5
+WIRE_VERSION = 6
 WIRE_VERSION_KEY = "microgrip.wire-version"
 TELEMETRY_BATCH = 64
 
@@ -132,10 +132,17 @@ class Reply(_Record):
         ("effective_tick", ctypes.c_uint64),
         ("accepted", ctypes.c_uint8),
         ("reason", ctypes.c_uint8),
-        ("_pad0", ctypes.c_uint16),
-        ("_pad1", ctypes.c_uint32),
+        ("arm", ctypes.c_uint8),
+        ("_pad0", ctypes.c_uint8),
+        ("fault_code", ctypes.c_uint16),
+        ("_pad1", ctypes.c_uint16),
         ("received_ns", ctypes.c_uint64),
         ("handed_ns", ctypes.c_uint64),
+        ("fault_detail", ctypes.c_int32),
+        ("_pad2", ctypes.c_uint32),
+        ("value", ctypes.c_double),
+        ("limit_low", ctypes.c_double),
+        ("limit_high", ctypes.c_double),
     ]
 
 
@@ -194,6 +201,7 @@ class Reason(_Named):
     BUSY = 7
     SHUTTING_DOWN = 8
     BAD_SHAPING = 9
+    MODE_OFF = 10
 
 
 class Lifecycle(_Named):

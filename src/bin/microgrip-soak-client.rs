@@ -158,7 +158,7 @@ fn main() {
         sent += 1;
         match (g.send_raw(c), expect) {
             (Ok(_), None) => accepted += 1,
-            (Err(ClientError::Rejected { reason }), Some(want)) if reason == want => {
+            (Err(ClientError::Rejected { reason, .. }), Some(want)) if reason == want => {
                 rejected_ok += 1
             }
             (Err(ClientError::Timeout), _) => timeouts += 1,

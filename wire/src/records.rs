@@ -238,8 +238,9 @@ wire_record! {
 }
 
 wire_record! {
-    /// The daemon's answer.
-    #[type_name = "microgrip::Reply", size = 40, align = 8]
+    /// The daemon's answer. A rejection says what it was measured against: the offending
+    /// value and the admitted range (`out-of-range`, `bad-speed`), the fault (`faulted`).
+    #[type_name = "microgrip::Reply", size = 72, align = 8]
     #[derive(Default)]
     pub struct Reply {
         pub id: u64 = 0,
@@ -249,8 +250,13 @@ wire_record! {
         pub accepted: u8 = 16,
         /// `Reason` code (0 when accepted).
         pub reason: u8 = 17,
-        pub _pad0: u16 = 18,
-        pub _pad1: u32 = 20,
+        /// The arm of the limit (`out-of-range` of a deflection) or of the fault: 0 none or
+        /// both (an opening's range, a speed), 1 left, 2 right.
+        pub arm: u8 = 18,
+        pub _pad0: u8 = 19,
+        /// `faulted`: the `FaultCode` of the latched fault, else 0.
+        pub fault_code: u16 = 20,
+        pub _pad1: u16 = 22,
         /// CLOCK_MONOTONIC (ns) when the daemon's IPC thread took the request (0: unknown):
         /// with the client's send time and the effective tick's `time_ns`, where the latency
         /// goes.
@@ -258,6 +264,105 @@ wire_record! {
         /// CLOCK_MONOTONIC (ns) when it handed the command to the control thread (0: never,
         /// a rejection by the IPC thread).
         pub handed_ns: u64 = 32,
+        /// `faulted`: the fault's errno (I/O faults), else 0.
+        pub fault_detail: i32 = 40,
+        pub _pad2: u32 = 44,
+        /// `out-of-range`, `bad-speed`: the value refused (um: an opening, or the arm's
+        /// deflection; um/s: a speed); 0 otherwise.
+        pub value: f64 = 48,
+        /// ... and the range it had to be in, `[limit_low, limit_high]`; both 0 otherwise.
+        pub limit_low: f64 = 56,
+        pub limit_high: f64 = 64,
+    }
+}
+
+/// A refused command, as the daemon reported it: the reason and what it was measured against.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Rejection {
+    pub reason: crate::Reason,
+    /// `out-of-range` of one arm's deflection, or the arm of the fault.
+    pub arm: Option<crate::Arm>,
+    /// `out-of-range`, `bad-speed`: the value refused and the range it had to be in.
+    pub limit: Option<Limit>,
+    /// `faulted`: the latched fault.
+    pub fault: Option<crate::Fault>,
+}
+
+/// A value outside its admitted range, in the command's units (um or um/s).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Limit {
+    pub value: f64,
+    pub low: f64,
+    pub high: f64,
+}
+
+impl Rejection {
+    /// A rejection with nothing more to say than its reason.
+    pub const fn new(reason: crate::Reason) -> Self {
+        Rejection {
+            reason,
+            arm: None,
+            limit: None,
+            fault: None,
+        }
+    }
+
+    pub fn with_limit(self, arm: Option<crate::Arm>, value: f64, low: f64, high: f64) -> Self {
+        Rejection {
+            arm,
+            limit: Some(Limit { value, low, high }),
+            ..self
+        }
+    }
+
+    pub fn with_fault(self, f: crate::Fault) -> Self {
+        Rejection {
+            arm: f.arm,
+            fault: Some(f),
+            ..self
+        }
+    }
+}
+
+impl From<crate::Reason> for Rejection {
+    fn from(r: crate::Reason) -> Self {
+        Rejection::new(r)
+    }
+}
+
+impl core::fmt::Display for Rejection {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        use crate::Reason;
+        match (self.reason, self.limit, self.fault) {
+            (Reason::OutOfRange, Some(l), _) => {
+                let what = match self.arm {
+                    Some(a) => arm_deflection(a),
+                    None => "the opening",
+                };
+                write!(
+                    f,
+                    "out-of-range ({what} {} um is outside the configured stroke: {} to {} um)",
+                    l.value, l.low, l.high
+                )
+            }
+            (Reason::BadSpeed, Some(l), _) => write!(
+                f,
+                "bad-speed ({} um/s: the speed must be > 0 and at most the configured maximum, {} um/s; 0 asks for the maximum)",
+                l.value, l.high
+            ),
+            (Reason::Faulted, _, Some(fault)) => write!(
+                f,
+                "faulted (the daemon holds the fault {fault}: `clear-fault`, then set a mode)"
+            ),
+            (r, _, _) => write!(f, "{r}"),
+        }
+    }
+}
+
+fn arm_deflection(a: crate::Arm) -> &'static str {
+    match a {
+        crate::Arm::Left => "the left arm's deflection",
+        crate::Arm::Right => "the right arm's deflection",
     }
 }
 
@@ -294,21 +399,64 @@ impl Reply {
         }
     }
 
-    pub fn rejected(id: u64, reason: crate::Reason) -> Reply {
+    pub fn rejected(id: u64, r: impl Into<Rejection>) -> Reply {
+        let r = r.into();
+        let (fault_code, fault_arm, fault_detail) = crate::Fault::encode(r.fault);
+        let arm = match (r.fault, r.arm) {
+            (Some(_), _) => fault_arm,
+            (None, Some(a)) => a.code(),
+            (None, None) => 0,
+        };
+        let l = r.limit.unwrap_or(Limit {
+            value: 0.0,
+            low: 0.0,
+            high: 0.0,
+        });
         Reply {
             id,
-            reason: reason.code(),
+            reason: r.reason.code(),
+            arm,
+            fault_code,
+            fault_detail,
+            value: l.value,
+            limit_low: l.low,
+            limit_high: l.high,
             ..Reply::default()
         }
     }
 
-    /// `Ok(effective tick)` or `Err(reason)`.
-    pub fn outcome(&self) -> Result<u64, crate::Reason> {
+    /// The rejection this reply carries, with what the daemon said of it.
+    pub fn rejection(&self) -> Option<Rejection> {
         if self.accepted != 0 {
-            Ok(self.effective_tick)
-        } else {
-            // A rejection with code 0 is malformed; it reads as an unknown reason.
-            Err(crate::Reason::from_code(self.reason).unwrap_or(crate::Reason::Unknown(0)))
+            return None;
+        }
+        // A rejection with code 0 is malformed; it reads as an unknown reason.
+        let reason = crate::Reason::from_code(self.reason).unwrap_or(crate::Reason::Unknown(0));
+        let arm = crate::Arm::from_code(self.arm);
+        let mut r = Rejection::new(reason);
+        match reason {
+            // A range is what the daemon sends with these; an empty one is none.
+            crate::Reason::OutOfRange | crate::Reason::BadSpeed
+                if self.limit_high > self.limit_low =>
+            {
+                r = r.with_limit(arm, self.value, self.limit_low, self.limit_high)
+            }
+            crate::Reason::Faulted => {
+                if let Some(f) = crate::Fault::decode(self.fault_code, self.arm, self.fault_detail)
+                {
+                    r = r.with_fault(f)
+                }
+            }
+            _ => {}
+        }
+        Some(r)
+    }
+
+    /// `Ok(effective tick)` or `Err(rejection)`.
+    pub fn outcome(&self) -> Result<u64, Rejection> {
+        match self.rejection() {
+            None => Ok(self.effective_tick),
+            Some(r) => Err(r),
         }
     }
 }

@@ -3,7 +3,7 @@
 /// Version of the records and codes in this crate. Bump it on any change of a layout or of the
 /// meaning of a code; the daemon publishes it as the attribute [`WIRE_VERSION_KEY`] of every
 /// service, and clients refuse a daemon of another version.
-pub const WIRE_VERSION: u32 = 5;
+pub const WIRE_VERSION: u32 = 6;
 
 /// The service attribute key that carries [`WIRE_VERSION`].
 pub const WIRE_VERSION_KEY: &str = "microgrip.wire-version";

@@ -288,12 +288,15 @@ pub enum Reason {
     Busy,
     ShuttingDown,
     BadShaping,
+    /// A motion while the loop is off (after `stop`, a fault, or at start in mode off): it
+    /// would change the setpoint and move nothing.
+    ModeOff,
     /// A code this build does not know (a newer daemon).
     Unknown(u8),
 }
 
 impl Reason {
-    pub const KNOWN: [Reason; 9] = [
+    pub const KNOWN: [Reason; 10] = [
         Reason::NotFinite,
         Reason::OutOfRange,
         Reason::UnknownMode,
@@ -303,6 +306,7 @@ impl Reason {
         Reason::Busy,
         Reason::ShuttingDown,
         Reason::BadShaping,
+        Reason::ModeOff,
     ];
 
     pub const fn code(self) -> u8 {
@@ -316,6 +320,7 @@ impl Reason {
             Reason::Busy => 7,
             Reason::ShuttingDown => 8,
             Reason::BadShaping => 9,
+            Reason::ModeOff => 10,
             Reason::Unknown(c) => c,
         }
     }
@@ -345,6 +350,7 @@ impl Reason {
             Reason::Busy => "busy",
             Reason::ShuttingDown => "shutting-down",
             Reason::BadShaping => "bad-shaping",
+            Reason::ModeOff => "mode-off",
             Reason::Unknown(_) => "unknown",
         }
     }
@@ -361,6 +367,10 @@ impl Reason {
             Reason::ShuttingDown => "the daemon is shutting down".into(),
             Reason::BadShaping => {
                 "unknown shaping value, or shaping on without a configured feedforward".into()
+            }
+            Reason::ModeOff => {
+                "the loop is off (after stop or a fault): set a mode first (gripctl mode hac-lac)"
+                    .into()
             }
             Reason::Unknown(c) => format!("unknown reason code {c} (a newer daemon?)"),
         }

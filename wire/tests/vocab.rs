@@ -46,8 +46,26 @@ fn reasons_round_trip_and_unknown_codes_stay_unknown() {
     for r in Reason::KNOWN {
         assert_eq!(Reason::from_code(r.code()), Some(r));
         let reply = Reply::rejected(3, r);
-        assert_eq!(reply.outcome(), Err(r));
+        assert_eq!(reply.outcome(), Err(Rejection::new(r)));
     }
+    // What the rejection was measured against crosses the wire with it.
+    let range = Rejection::new(Reason::OutOfRange).with_limit(Some(Arm::Right), 7.0, -5.0, 5.0);
+    let back = Reply::from_bytes(Reply::rejected(4, range).as_bytes()).unwrap();
+    assert_eq!(back.outcome(), Err(range));
+    assert!(
+        range.to_string().contains(
+            "the right arm's deflection 7 um is outside the configured stroke: -5 to 5 um"
+        ),
+        "{range}"
+    );
+    let fault = Fault::new(FaultCode::StrokeExceeded, Some(Arm::Left));
+    let faulted = Rejection::new(Reason::Faulted).with_fault(fault);
+    let back = Reply::from_bytes(Reply::rejected(5, faulted).as_bytes()).unwrap();
+    assert_eq!(back.outcome(), Err(faulted));
+    assert!(
+        faulted.to_string().contains("stroke-exceeded (left)"),
+        "{faulted}"
+    );
     assert_eq!(Reason::from_code(0), None);
     assert_eq!(Reason::from_code(250), Some(Reason::Unknown(250)));
     assert!(

@@ -21,7 +21,7 @@ use microgrip_config::Spec;
 use microgrip_config::command::{CommandLimits, validate};
 use microgrip_wire::domain_service::DomainService;
 use microgrip_wire::{
-    Lifecycle as WireLifecycle, Reason, Reply, State, TELEMETRY_BATCH, TelemetryBatch,
+    Lifecycle as WireLifecycle, Reason, Rejection, Reply, State, TELEMETRY_BATCH, TelemetryBatch,
     TelemetrySample, WIRE_VERSION, rt_flags,
 };
 use server::{DaemonPorts, PortsError, Wakeups};
@@ -130,10 +130,11 @@ fn state(
     }
 }
 
-fn outcome(r: Result<u64, TickRefusal>) -> Result<u64, Reason> {
+fn outcome(r: Result<u64, TickRefusal>) -> Result<u64, Rejection> {
     r.map_err(|e| match e {
-        TickRefusal::Faulted => Reason::Faulted,
-        TickRefusal::ShuttingDown => Reason::ShuttingDown,
+        TickRefusal::Faulted(f) => Rejection::new(Reason::Faulted).with_fault(f),
+        TickRefusal::ShuttingDown => Rejection::new(Reason::ShuttingDown),
+        TickRefusal::ModeOff => Rejection::new(Reason::ModeOff),
     })
 }
 
@@ -187,7 +188,7 @@ impl Cycle {
                 Ok(None) => break,
                 Ok(Some((token, cmd))) => {
                     let verdict = if finished {
-                        Err(Reason::ShuttingDown)
+                        Err(Rejection::new(Reason::ShuttingDown))
                     } else {
                         validate(&cmd, &p.limits)
                     };
@@ -196,7 +197,7 @@ impl Cycle {
                             ports.mark_handed(token);
                             None
                         }
-                        Ok(_) => Some(Reason::Busy),
+                        Ok(_) => Some(Rejection::new(Reason::Busy)),
                         Err(reason) => Some(reason),
                     };
                     if let Some(reason) = refused {
