@@ -26,7 +26,7 @@ pub use microgrip_wire::{
     Arm, ArmSample, Command, CommandKind, Fault, FaultCode, Mode, Reason, Reply, Shaping, State,
     TELEMETRY_BATCH, TelemetryBatch, TelemetrySample, WIRE_VERSION,
 };
-pub use ports::{TELEMETRY_BUFFER, TelemetrySubscriber, notify_stop};
+pub use ports::{TELEMETRY_BUFFER, TelemetrySubscriber, gripper_names, notify_stop};
 
 use ports::ClientPorts;
 use std::time::{Duration, Instant};
@@ -55,6 +55,19 @@ pub struct Ack {
     pub sent_ns: u64,
     pub received_ns: u64,
     pub handed_ns: u64,
+}
+
+/// A settled grip ([`Gripper::wait_settled_after`]): the state that ended the wait and the
+/// settling time of the command.
+#[derive(Clone, Copy, Debug)]
+pub struct Settled {
+    pub state: State,
+    /// The tick from which the opening stayed within the tolerance.
+    pub inside_from_tick: u64,
+    /// Ticks from the command's effective tick to `inside_from_tick`, and that in seconds
+    /// (ticks over the loop's rate: the loop's own time).
+    pub settling_ticks: u64,
+    pub settling_s: f64,
 }
 
 /// CLOCK_MONOTONIC in ns (the daemon's clock for `time_ns` and the `Ack` times).
@@ -289,9 +302,38 @@ impl Gripper {
         tolerance_um: f64,
         timeout: Duration,
     ) -> Result<State, ClientError> {
+        self.wait_inside(tolerance_um, timeout).map(|(s, _)| s)
+    }
+
+    /// [`Gripper::wait_settled`] for the command `ack` answered, with the settling time: from
+    /// the tick the command took effect to the first tick of the stay within `tolerance_um`
+    /// that ended the wait (seen in the state, so to within its publication interval, about
+    /// 1 ms; full-rate telemetry has every tick).
+    pub fn wait_settled_after(
+        &mut self,
+        ack: &Ack,
+        tolerance_um: f64,
+        timeout: Duration,
+    ) -> Result<Settled, ClientError> {
+        let (state, inside_from_tick) = self.wait_inside(tolerance_um, timeout)?;
+        let ticks = inside_from_tick.saturating_sub(ack.effective_tick);
+        Ok(Settled {
+            state,
+            inside_from_tick,
+            settling_ticks: ticks,
+            settling_s: ticks as f64 / state.rate_hz.max(1) as f64,
+        })
+    }
+
+    /// The settled state and the tick at which the final stay inside the band began.
+    fn wait_inside(
+        &mut self,
+        tolerance_um: f64,
+        timeout: Duration,
+    ) -> Result<(State, u64), ClientError> {
         const HOLD: Duration = Duration::from_millis(10);
         let start = Instant::now();
-        let mut inside_since: Option<Instant> = None;
+        let mut inside_since: Option<(Instant, u64)> = None;
         loop {
             let left = timeout
                 .checked_sub(start.elapsed())
@@ -301,9 +343,9 @@ impl Gripper {
             let shaped = t.left.reference_um == t.left.setpoint_um
                 && t.right.reference_um == t.right.setpoint_um;
             if shaped && (t.opening_um - t.opening_setpoint_um).abs() <= tolerance_um {
-                let since = *inside_since.get_or_insert_with(Instant::now);
+                let (since, tick) = *inside_since.get_or_insert_with(|| (Instant::now(), t.tick));
                 if since.elapsed() >= HOLD {
-                    return Ok(s);
+                    return Ok((s, tick));
                 }
             } else {
                 inside_since = None;

@@ -99,7 +99,9 @@ fn domain_config(
     Ok((domain, config))
 }
 
-fn node_for_client<S: IoxService>(config: &iceoryx2::config::Config) -> Result<Node<S>, IpcError> {
+fn node_for_client<S: IoxService>(
+    config: &iceoryx2::config::Config,
+) -> Result<Node<S>, ConnectError> {
     // Quiet by default (the "no config file" warning); IOX2_LOG_LEVEL overrides.
     set_log_level_from_env_or(LogLevel::Error);
     static N: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
@@ -113,7 +115,11 @@ fn node_for_client<S: IoxService>(config: &iceoryx2::config::Config) -> Result<N
         .config(config)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<S>()
-        .map_err(ipc("create node"))
+        .map_err(|e| {
+            // iceoryx2 says `UnableToGenerateUniqueNodeId`: say whose directory is in the way.
+            microgrip_wire::domain::unwritable_iceoryx2_dir(config)
+                .map_or_else(|| ipc("create node")(e).into(), ConnectError::NotPermitted)
+        })
 }
 
 impl ClientPorts {
@@ -420,4 +426,56 @@ fn notify_stop_on<S: IoxService>(
         return Err(ConnectError::DaemonNotRunning(gripper.to_string()));
     }
     Ok(())
+}
+
+/// The gripper names published in this client's domain ([`microgrip_wire::domain::Domain::for_client`]):
+/// in the default domain, every `microgrip/<name>/state` service iceoryx2 lists (a daemon
+/// killed a moment ago may still be listed: connect to tell); in a deployed one, every
+/// `<name>.domain` file. Sorted, without duplicates.
+pub fn gripper_names() -> Result<Vec<String>, ConnectError> {
+    use microgrip_wire::domain::Domain;
+    let mut names = Vec::new();
+    match Domain::for_client() {
+        Domain::Default => {
+            let config = Domain::Default
+                .client_config("default")
+                .map_err(|e| ConnectError::Domain(e.to_string()))?;
+            ipc::Service::list(&config, |s| {
+                let name = s.static_details.name().to_string();
+                if let Some(g) = name
+                    .strip_prefix("microgrip/")
+                    .and_then(|r| r.strip_suffix("/state"))
+                    && microgrip_wire::services::check_gripper_name(g).is_ok()
+                {
+                    names.push(g.to_string());
+                }
+                CallbackProgression::Continue
+            })
+            .map_err(|e| {
+                microgrip_wire::domain::unwritable_iceoryx2_dir(&config).map_or_else(
+                    || ConnectError::Ipc(ipc("list the iceoryx2 services")(e)),
+                    ConnectError::NotPermitted,
+                )
+            })?;
+        }
+        Domain::Dir(dir) => {
+            let entries = std::fs::read_dir(&dir).map_err(|e| {
+                ConnectError::NotPermitted(format!(
+                    "the gripper domain {} cannot be listed: {e}",
+                    dir.display()
+                ))
+            })?;
+            for e in entries.flatten() {
+                let f = e.file_name().to_string_lossy().into_owned();
+                if let Some(g) = f.strip_suffix(".domain")
+                    && microgrip_wire::services::check_gripper_name(g).is_ok()
+                {
+                    names.push(g.to_string());
+                }
+            }
+        }
+    }
+    names.sort();
+    names.dedup();
+    Ok(names)
 }

@@ -131,6 +131,9 @@ pub fn run<B: Backend>(
         hooks.before_step(tick);
         let sample = tick.step(woke);
         hooks.after_step(&sample);
+        if n == 0 {
+            shared.first_tick_ns.store(woke as u64, Ordering::Relaxed);
+        }
         shared.mode.store(sample.mode as u32, Ordering::Relaxed);
         let fault = sample.fault_code as u32 | (sample.fault_arm as u32) << 16;
         if fault != shared.fault.load(Ordering::Relaxed) {

@@ -123,8 +123,9 @@ struct ConfigArg {
 struct RunArgs {
     #[command(flatten)]
     config: ConfigArg,
-    /// Serve this gripper name instead of the config's `ipc.name`.
-    #[arg(long, value_name = "GRIPPER")]
+    /// Serve this gripper name instead of the config's `ipc.name` (`--gripper` is the same,
+    /// as in gripctl).
+    #[arg(long, visible_alias = "gripper", value_name = "GRIPPER")]
     name: Option<String>,
     /// Run even when a required real-time part fails (the state reports it).
     #[arg(long)]
@@ -469,6 +470,16 @@ fn run_daemon(args: RunArgs) -> ExitCode {
             Err(e) => eprintln!("microgripd: real-time {}: FAILED: {e}", p.name()),
         }
     }
+    // Another process's real-time thread on the loop's CPU takes the CPU from the loop
+    // (a second daemon, an emulated card left there): said before the loop starts.
+    let competing = microgrip_wire::sched::realtime_threads_on(l.cpu as usize);
+    if !competing.is_empty() {
+        eprintln!(
+            "microgripd: WARNING: the control loop's CPU {} also runs real-time threads of other processes: {}. They compete with the loop (missed periods, stale samples): move them to another CPU (microgrip-card --cpu 0) or choose another loop.cpu",
+            l.cpu,
+            microgrip_wire::sched::describe(&competing, 4)
+        );
+    }
     if !report.is_realtime() {
         let allowed = args.allow_non_rt || !l.require_realtime;
         let missing = rt_flags::names(rt_flags::REQUIRED & !report.flags()).join(", ");
@@ -623,15 +634,32 @@ fn spawn_supervisor(
                         &notifier,
                     );
                 }
+                // Wall time since the first tick, beside the ticks' own time: they differ by
+                // the missed periods (the ticks' time alone read as wall time). Lateness
+                // figures are published once a second: before that there are none to show.
+                let first = g(&s.first_tick_ns);
+                let wall_s = if first > 0 {
+                    (microgripd::clock::now_ns() as u64).saturating_sub(first) as f64 / 1e9
+                } else {
+                    0.0
+                };
+                let late_ticks = g(&s.lateness_ticks);
+                let lateness = if late_ticks == 0 {
+                    "lateness not measured yet (published each second)".to_string()
+                } else {
+                    format!(
+                        "lateness over {late_ticks} ticks p50 {:.1} us p99 {:.1} us p99.9 {:.1} us max {:.1} us",
+                        g(&s.lateness_p50_ns) as f64 / 1e3,
+                        g(&s.lateness_p99_ns) as f64 / 1e3,
+                        g(&s.lateness_p999_ns) as f64 / 1e3,
+                        g(&s.lateness_max_ns) as f64 / 1e3,
+                    )
+                };
                 eprintln!(
-                    "microgripd: ticks {} ({:.1} s), mode {mode}, fault {fault}, missed periods {}, lateness p50 {:.1} us p99 {:.1} us p99.9 {:.1} us max {:.1} us, compute max {:.1} us",
+                    "microgripd: ticks {} in {wall_s:.1} s of wall time ({:.1} s of periods), mode {mode}, fault {fault}, missed periods {}, {lateness}, compute max {:.1} us",
                     ticks,
                     ticks as f64 / rate,
                     g(&s.missed_periods),
-                    g(&s.lateness_p50_ns) as f64 / 1e3,
-                    g(&s.lateness_p99_ns) as f64 / 1e3,
-                    g(&s.lateness_p999_ns) as f64 / 1e3,
-                    g(&s.lateness_max_ns) as f64 / 1e3,
                     g(&s.compute_max_ns) as f64 / 1e3,
                 );
             }

@@ -10,13 +10,13 @@ use std::io::{self, Write};
 /// Why one part of the set-up failed, with the underlying cause.
 #[derive(Debug, thiserror::Error)]
 pub enum RtError {
-    #[error("{what}: {source}")]
+    #[error("{what}: {source}{}", os_hint(what, source.raw_os_error()))]
     Os {
         what: String,
         #[source]
         source: io::Error,
     },
-    #[error("{what}: {source}")]
+    #[error("{what}: {}", scheduler_cause(source))]
     Scheduler {
         what: String,
         #[source]
@@ -24,6 +24,41 @@ pub enum RtError {
     },
     #[error("{0}")]
     Invalid(String),
+}
+
+/// What to do about a set-up call the system refused, by call and errno: the permission
+/// is the usual cause on a development machine, and "error code 1" said nothing of it.
+fn os_hint(what: &str, errno: Option<i32>) -> &'static str {
+    match (what, errno) {
+        ("mlockall", Some(libc::EPERM | libc::ENOMEM)) => {
+            ": this user may not lock its memory: run as root, raise RLIMIT_MEMLOCK (ulimit -l unlimited; memlock in /etc/security/limits.conf), grant CAP_IPC_LOCK, or deploy the unit (deploy/install.sh), which grants it"
+        }
+        ("/dev/cpu_dma_latency", Some(libc::EACCES | libc::EPERM)) => {
+            ": only root may hold a CPU latency request (the deployed unit runs without it; see docs/deployment.md)"
+        }
+        (_, Some(libc::EPERM | libc::EINVAL)) if what.starts_with("pin to CPU") => {
+            ": the CPU is not among this process's allowed CPUs (taskset, a cgroup cpuset or the unit's CPUAffinity=)"
+        }
+        _ => "",
+    }
+}
+
+/// thread-priority's error with its errno spelled out ("the operating system returned error
+/// code 1" is EPERM) and, for EPERM, what grants SCHED_FIFO.
+fn scheduler_cause(e: &thread_priority::Error) -> String {
+    match e {
+        thread_priority::Error::OS(c) => {
+            let io = io::Error::from_raw_os_error(*c);
+            if *c == libc::EPERM {
+                format!(
+                    "{io}: this user may not use SCHED_FIFO: run as root, grant CAP_SYS_NICE (sudo setcap cap_sys_nice,cap_ipc_lock+ep microgripd), raise RLIMIT_RTPRIO (rtprio in /etc/security/limits.conf), or deploy the unit (deploy/install.sh), which grants it"
+                )
+            } else {
+                io.to_string()
+            }
+        }
+        other => other.to_string(),
+    }
 }
 
 /// One part of the real-time set-up and its outcome.

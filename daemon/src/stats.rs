@@ -11,6 +11,10 @@ pub struct SharedStats {
     pub lateness_p99_ns: AtomicU64,
     pub lateness_p999_ns: AtomicU64,
     pub lateness_max_ns: AtomicU64,
+    /// Ticks the published lateness figures cover (0: none published yet).
+    pub lateness_ticks: AtomicU64,
+    /// CLOCK_MONOTONIC (ns) of the first tick (0: not yet): wall time for the status line.
+    pub first_tick_ns: AtomicU64,
     pub compute_max_ns: AtomicU64,
     pub compute_last_ns: AtomicU64,
     /// `rt_flags` of the real-time set-up, set once by the main thread.
@@ -53,6 +57,7 @@ impl SharedStats {
         self.lateness_p999_ns
             .store(h.quantile_ns(0.999), Ordering::Relaxed);
         self.lateness_max_ns.store(h.max_ns(), Ordering::Relaxed);
+        self.lateness_ticks.store(h.total(), Ordering::Relaxed);
     }
 
     pub fn get(a: &AtomicU64) -> u64 {

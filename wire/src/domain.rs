@@ -114,6 +114,64 @@ pub fn group_name(gid: u32) -> Option<String> {
     )
 }
 
+/// The name of user `uid` (None when it has none).
+pub fn user_name(uid: u32) -> Option<String> {
+    let mut buf = vec![0u8; 4096];
+    // SAFETY: a zeroed passwd is a valid out-buffer; getpwuid_r writes into it and into `buf`
+    // (of the length given) and sets `out` to it, or to NULL when there is no such user.
+    let mut pw: libc::passwd = unsafe { core::mem::zeroed() };
+    let mut out: *mut libc::passwd = core::ptr::null_mut();
+    // SAFETY: as above: every pointer is to a live local of the right type and length.
+    let r = unsafe { libc::getpwuid_r(uid, &mut pw, buf.as_mut_ptr().cast(), buf.len(), &mut out) };
+    if r != 0 || out.is_null() || pw.pw_name.is_null() {
+        return None;
+    }
+    // SAFETY: pw_name points into `buf`, NUL-terminated by getpwuid_r.
+    Some(
+        unsafe { std::ffi::CStr::from_ptr(pw.pw_name) }
+            .to_string_lossy()
+            .into_owned(),
+    )
+}
+
+/// Why iceoryx2 may have failed to create a node under `config`: the first of its
+/// directories (the root, its `nodes/` and `services/`) that this user cannot create files
+/// in, with its owner, group and mode, and what to do. iceoryx2 itself says only
+/// `UnableToGenerateUniqueNodeId` or "error code 1". None when every directory that exists is
+/// writable (the failure is something else).
+#[cfg(feature = "ipc")]
+pub fn unwritable_iceoryx2_dir(config: &Config) -> Option<String> {
+    use std::os::unix::ffi::OsStrExt;
+    let root = PathBuf::from(std::ffi::OsStr::from_bytes(
+        config.global.root_path().as_bytes(),
+    ));
+    // SAFETY: geteuid has no preconditions.
+    let me = unsafe { libc::geteuid() };
+    let me_name = user_name(me).unwrap_or_else(|| format!("uid {me}"));
+    for dir in [root.clone(), root.join("nodes"), root.join("services")] {
+        let Ok(meta) = std::fs::metadata(&dir) else {
+            continue;
+        };
+        let c = std::ffi::CString::new(dir.as_os_str().as_bytes()).ok()?;
+        // SAFETY: `c` is a NUL-terminated path; access reads it only.
+        if unsafe { libc::access(c.as_ptr(), libc::W_OK | libc::X_OK) } == 0 {
+            continue;
+        }
+        let owner = user_name(meta.uid()).unwrap_or_else(|| format!("uid {}", meta.uid()));
+        let group = group_name(meta.gid()).unwrap_or_else(|| format!("gid {}", meta.gid()));
+        return Some(format!(
+            "iceoryx2's directory {} belongs to {owner}, group {group}, mode {:04o}: this user ({me_name}) cannot create its files there. \
+             Another user's iceoryx2 program made it (often a run under sudo). Either run as {owner}, \
+             or, with no iceoryx2 program running, remove it (sudo rm -rf {}) and start again as one user, \
+             or share a gripper between users the supported way: a deployed domain (ipc.domain, deploy/install.sh, docs/deployment.md)",
+            dir.display(),
+            meta.mode() & 0o7777,
+            root.display()
+        ));
+    }
+    None
+}
+
 /// Below this many free bytes a domain's tmpfs counts as full: too little for a client's
 /// segments (a few hundred KiB), let alone a daemon's.
 pub const FULL_BELOW_BYTES: u64 = 4 << 20;

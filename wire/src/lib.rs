@@ -23,6 +23,7 @@ pub mod domain_service;
 pub mod file;
 pub mod layout;
 pub mod records;
+pub mod sched;
 pub mod services;
 pub mod vocab;
 

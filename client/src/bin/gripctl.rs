@@ -21,18 +21,27 @@ use std::time::{Duration, Instant};
 #[command(
     name = "gripctl",
     version,
-    about = "Command and watch a microgripd gripper"
+    about = "Command and watch a microgripd gripper",
+    after_help = EXIT_CODES
 )]
 struct Cli {
-    /// The gripper's name (the daemon's `ipc.name`).
-    #[arg(long, global = true, default_value = "default", value_name = "NAME", value_parser = gripper_name)]
+    /// The gripper's name (the daemon's `ipc.name`, or its `--gripper`); `--name` is the same.
+    #[arg(long, visible_alias = "name", global = true, default_value = "default", value_name = "NAME", value_parser = gripper_name)]
     gripper: String,
     #[command(subcommand)]
     command: Cmd,
 }
 
+const EXIT_CODES: &str = "\
+Exit codes: 0 ok, 1 other failure, 2 usage, 3 rejected (the reason and the limit are printed),
+4 daemon not running or gone, 5 timeout, 6 wire version mismatch, 7 the daemon at its client
+capacity, 8 not permitted (not in the gripper's group, or another user's iceoryx2 directory),
+9 the domain's file system full.";
+
 #[derive(Subcommand)]
 enum Cmd {
+    /// List the grippers running on this machine (in this user's domain), with their state.
+    List,
     /// Print the latest state.
     Status {
         /// One JSON object, units in the keys.
@@ -59,8 +68,10 @@ enum Cmd {
     },
     /// Set each arm's inward deflection.
     Deflect {
+        /// The left arm's inward deflection (um; within its configured stroke).
         #[arg(value_parser = finite, allow_negative_numbers = true)]
         left_um: f64,
+        /// The right arm's inward deflection (um; within its configured stroke).
         #[arg(value_parser = finite, allow_negative_numbers = true)]
         right_um: f64,
         /// Reference speed per arm (um/s; default: the configured maximum).
@@ -69,7 +80,9 @@ enum Cmd {
     },
     /// Switch the control mode (bumpless).
     Mode {
-        #[arg(value_parser = parse_mode)]
+        /// off (ramp to 0 V), open-loop, ppf (damping only), hac-lac (the paper's PPF + HAC)
+        /// or rst. Motion is refused in off; out of off the arms hold where they are.
+        #[arg(value_parser = mode_parser())]
         mode: Mode,
     },
     /// Ramp both outputs to 0 V, then mode off.
@@ -87,8 +100,10 @@ enum Cmd {
     },
     /// Record full-rate telemetry to a CSV file (fails if a batch was lost).
     Record {
+        /// How long to record (s).
         #[arg(long, value_parser = positive, allow_negative_numbers = true)]
         seconds: f64,
+        /// The CSV file to write (one row per tick, every telemetry field).
         #[arg(long, value_name = "FILE.csv")]
         out: std::path::PathBuf,
     },
@@ -117,8 +132,11 @@ fn positive(s: &str) -> Result<f64, String> {
     }
 }
 
-fn parse_mode(s: &str) -> Result<Mode, String> {
-    s.parse::<Mode>()
+/// The modes by name, listed in `--help` and in the error for an unknown one.
+fn mode_parser() -> impl clap::builder::TypedValueParser<Value = Mode> {
+    use clap::builder::TypedValueParser;
+    clap::builder::PossibleValuesParser::new(Mode::ALL.map(Mode::name))
+        .map(|s| s.parse::<Mode>().expect("a listed mode name parses"))
 }
 
 fn parse_shaping(s: &str) -> Result<Shaping, String> {
@@ -153,6 +171,8 @@ struct StatusJson {
     fault: Option<String>,
     realtime: bool,
     rt_flags: Vec<String>,
+    /// The required real-time parts that are not active (empty when `realtime`).
+    rt_missing: Vec<String>,
     cpu: u32,
     opening_um: f64,
     opening_setpoint_um: f64,
@@ -209,6 +229,7 @@ fn json(s: &State) -> StatusJson {
         fault: t.fault().map(|f| f.to_string()),
         realtime: s.realtime != 0,
         rt_flags: rt_flags::names(s.rt_flags),
+        rt_missing: rt_flags::names(rt_flags::REQUIRED & !s.rt_flags),
         cpu: s.cpu,
         opening_um: t.opening_um,
         opening_setpoint_um: t.opening_setpoint_um,
@@ -241,7 +262,11 @@ fn line(s: &State) -> String {
         if s.realtime != 0 {
             "yes".to_string()
         } else {
-            format!("NO ({})", rt_flags::names(s.rt_flags).join(","))
+            // What failed, not what holds (the list of active parts read as the missing ones).
+            format!(
+                "NO (missing {})",
+                rt_flags::names(rt_flags::REQUIRED & !s.rt_flags).join(",")
+            )
         },
         t.opening_um,
         t.opening_setpoint_um,
@@ -342,6 +367,22 @@ fn stop(gripper: &str) -> Result<(), Failure> {
     }
 }
 
+/// `gripctl list`: every gripper name published here, and what each says (or why it does not).
+fn list() -> Result<(), Failure> {
+    let names = microgrip_client::gripper_names().map_err(ClientError::from)?;
+    if names.is_empty() {
+        println!("no gripper is running in {}", microgrip_client::wire::domain::Domain::for_client().describe());
+        return Ok(());
+    }
+    for n in names {
+        match Gripper::connect(&n).and_then(|mut g| g.state()) {
+            Ok(s) => println!("{n:<20} pid {:<8} {}", s.daemon_pid, line(&s)),
+            Err(e) => println!("{n:<20} not answering: {e}"),
+        }
+    }
+    Ok(())
+}
+
 fn accepted(ack: microgrip_client::Ack) {
     println!("accepted, effective at tick {}", ack.effective_tick);
 }
@@ -358,6 +399,9 @@ fn run(cli: Cli) -> Result<(), Failure> {
     }
     if let Cmd::Stop = cli.command {
         return stop(&cli.gripper);
+    }
+    if let Cmd::List = cli.command {
+        return list();
     }
     let mut g = Gripper::connect(&cli.gripper)?;
     match cli.command {
@@ -379,12 +423,17 @@ fn run(cli: Cli) -> Result<(), Failure> {
             wait,
             timeout,
         } => {
-            accepted(g.move_opening_shaped_um(opening_um, speed.unwrap_or(0.0), shaping)?);
+            let ack = g.move_opening_shaped_um(opening_um, speed.unwrap_or(0.0), shaping)?;
+            accepted(ack);
             if let Some(tol) = wait {
-                let s = g.wait_settled(tol, Duration::from_secs_f64(timeout))?;
+                let s = g.wait_settled_after(&ack, tol, Duration::from_secs_f64(timeout))?;
                 println!(
-                    "settled: opening {:.3} um at tick {}",
-                    s.sample.opening_um, s.sample.tick
+                    "settled: opening {:.3} um within {tol} um after {:.1} ms ({} ticks from tick {}; from the state, to about 1 ms), held 10 ms, at tick {}",
+                    s.state.sample.opening_um,
+                    s.settling_s * 1e3,
+                    s.settling_ticks,
+                    ack.effective_tick,
+                    s.state.sample.tick
                 );
             }
         }
@@ -394,7 +443,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
             speed,
         } => accepted(g.set_deflections_um(left_um, right_um, speed.unwrap_or(0.0))?),
         Cmd::Mode { mode } => accepted(g.set_mode(mode)?),
-        Cmd::Stop => unreachable!("handled before connecting"),
+        Cmd::Stop | Cmd::List => unreachable!("handled before connecting"),
         Cmd::ClearFault => accepted(g.clear_fault()?),
         Cmd::Watch { interval_ms, count } => {
             let interval = Duration::from_secs_f64(interval_ms / 1e3);

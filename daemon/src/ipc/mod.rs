@@ -377,7 +377,7 @@ fn spawn_stop_thread<S: IoxService>(
                 source: Box::new(e),
             })
         })?;
-    wait_ready(&ready_rx, SET_UP_BOUND, life).map(|()| handle)
+    wait_ready(&ready_rx, SET_UP_BOUND, life, cpu).map(|()| handle)
 }
 
 /// How long creating the ports may take (iceoryx2's own creation timeout is 2 s per resource).
@@ -406,12 +406,39 @@ impl IpcThreads {
     }
 }
 
+/// Why the set-up may have timed out: another process's real-time threads on the CPUs of the
+/// IPC and stop threads (every CPU but the control loop's), which starve them (seen: a second
+/// daemon's loop), named; else the damaged or foreign segment that the bound is for.
+fn set_up_timeout_cause(control_cpu: u32) -> String {
+    let cpus = crate::rt::available_cpus();
+    let ipc_cpus: Vec<usize> = (0..cpus)
+        .filter(|&c| cpus == 1 || c as u32 != control_cpu)
+        .collect();
+    let competing: Vec<_> = microgrip_wire::sched::realtime_threads()
+        .into_iter()
+        .filter(|t| t.cpus.iter().any(|c| ipc_cpus.contains(c)))
+        .collect();
+    if competing.is_empty() {
+        format!(
+            "no other process runs a real-time thread on the IPC thread's CPUs ({}), so the likely cause is a damaged or foreign shared-memory segment in the domain",
+            microgrip_wire::sched::cpu_list(&ipc_cpus)
+        )
+    } else {
+        format!(
+            "the IPC thread (CPUs {}) was likely starved by real-time threads of other processes there: {}. Stop or move them (another daemon's loop? an emulated card?) and start again",
+            microgrip_wire::sched::cpu_list(&ipc_cpus),
+            microgrip_wire::sched::describe(&competing, 4)
+        )
+    }
+}
+
 /// Waits for a start-up result on `rx` for at most `bound`, giving up at once when a stop
 /// (SIGTERM) is requested: no wait of the start-up is deaf to it.
 fn wait_ready<T>(
     rx: &mpsc::Receiver<Result<T, PortsError>>,
     bound: Duration,
     life: &Lifecycle,
+    control_cpu: u32,
 ) -> Result<T, PortsError> {
     let start = std::time::Instant::now();
     loop {
@@ -429,7 +456,10 @@ fn wait_ready<T>(
             return Err(PortsError::Interrupted);
         }
         if start.elapsed() >= bound {
-            return Err(PortsError::SetUpTimeout(bound));
+            return Err(PortsError::SetUpTimeout {
+                bound,
+                cause: set_up_timeout_cause(control_cpu),
+            });
         }
     }
 }
@@ -521,10 +551,10 @@ where
         })?;
     // Bounded: a damaged segment must not hang the daemon before it serves (it would be
     // deaf to SIGTERM too). On a timeout the caller exits; the stuck thread goes with it.
-    let config = match wait_ready(&ready_rx, SET_UP_BOUND, life) {
+    let config = match wait_ready(&ready_rx, SET_UP_BOUND, life, params.cpu) {
         Ok(c) => c,
         Err(e) => {
-            if !matches!(e, PortsError::SetUpTimeout(_) | PortsError::Interrupted) {
+            if !matches!(e, PortsError::SetUpTimeout { .. } | PortsError::Interrupted) {
                 let _ = handle.join();
             }
             return Err(e);

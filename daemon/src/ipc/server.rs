@@ -69,14 +69,20 @@ pub enum PortsError {
     /// The domain's file system has no room for the services' shared memory.
     #[error("{0}")]
     DomainFull(String),
+    /// This user cannot create its files in iceoryx2's directories (whose, and what to do).
+    #[error("{0}")]
+    NotPermitted(String),
     /// A stop (SIGTERM) came during start-up.
     #[error("stopped during start-up")]
     Interrupted,
-    /// iceoryx2 did not finish setting up in time (a damaged shared resource?).
-    #[error(
-        "the iceoryx2 set-up did not finish within {0:?} (a damaged or foreign shared-memory segment in the domain?)"
-    )]
-    SetUpTimeout(std::time::Duration),
+    /// iceoryx2 did not finish setting up in time: `cause` says which of the two causes
+    /// seen is the likely one (the IPC thread starved by another process's real-time thread
+    /// on its CPUs, named; else a damaged or foreign shared resource).
+    #[error("the iceoryx2 set-up did not finish within {bound:?}: {cause}")]
+    SetUpTimeout {
+        bound: std::time::Duration,
+        cause: String,
+    },
     #[error(transparent)]
     Ipc(#[from] IpcError),
 }
@@ -216,7 +222,11 @@ impl<S: IoxService> DaemonPorts<S> {
             .config(&config)
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<S>()
-            .map_err(ipc("create node"))?;
+            .map_err(|e| {
+                // iceoryx2 says `UnableToGenerateUniqueNodeId`: say whose directory is in the way.
+                microgrip_wire::domain::unwritable_iceoryx2_dir(&config)
+                    .map_or_else(|| ipc("create node")(e).into(), PortsError::NotPermitted)
+            })?;
         // Node creation already removed the resources of dead nodes (e.g. a SIGKILLed daemon).
         let _ = node.try_cleanup_dead_nodes();
         let v = version()?;

@@ -6,10 +6,13 @@
 //! reach it as the device configured here.
 //!
 //! ```text
-//! microgrip-card --config config/card.ron [--device PATH] [--seconds S] [--cpu C --priority P]
+//! microgrip-card --config config/card.ron [--device PATH] [--seconds S] [--cpu C] [--priority P | --no-realtime]
 //! ```
-//! `--priority` runs the card's clock at SCHED_FIFO P (pinned to `--cpu`, memory locked), as a
-//! card's converters run regardless of the host's load; it says so loudly when it cannot.
+//! By default the card's clock runs at SCHED_FIFO 70 pinned to CPU 0 with its memory locked,
+//! as a card's converters run regardless of the host's load: unpinned and at normal priority
+//! it was starved by the daemon's own loop (stale samples, a compute max of 100 ms). It says
+//! loudly when it cannot, when it runs without real time (`--no-realtime`), and when its CPU
+//! already has another process's real-time thread.
 //! SIGTERM / SIGINT: exit 0 (the registers file stays, so a restarted card serves hosts that
 //! still have the device open).
 
@@ -26,12 +29,34 @@ extern "C" fn on_signal(_: libc::c_int) {
     STOP.store(true, Ordering::Relaxed);
 }
 
-fn usage() -> ExitCode {
-    eprintln!(
-        "usage: microgrip-card --config FILE [--device PATH] [--seconds S] [--cpu C --priority P]"
-    );
+const HELP: &str = "\
+microgrip-card: the emulated DAQ card (an NI PXI-6259 running both simulated arms)
+
+usage: microgrip-card --config FILE [--device PATH] [--seconds S] [--cpu C] [--priority P | --no-realtime]
+
+  --config FILE    the card's configuration (config/card.ron)
+  --device PATH    the device it emulates (default: the config's, /dev/comedi0)
+  --seconds S      stop after S seconds (default: until SIGTERM or SIGINT)
+  --cpu C          the CPU of the card's clock (default 0: not the daemon's loop.cpu, 1 in hil.ron)
+  --priority P     its SCHED_FIFO priority, 1..99 (default 70, below the daemon's loop)
+  --no-realtime    an ordinary process instead (warned: the daemon's loop starves it)
+  -h, --help       this text
+
+Exit codes: 0 stopped by a signal or after --seconds, 1 failure, 2 usage, 78 configuration error.
+The daemon reaches it through libcomedi with the interposer:
+  LD_PRELOAD=target/release/libmicrogrip_comedi_preload.so MICROGRIP_CARD_DEVICE=/dev/comedi0 \\
+      target/release/microgripd --config config/hil.ron
+";
+
+fn usage(why: &str) -> ExitCode {
+    eprintln!("microgrip-card: {why}\nusage: microgrip-card --config FILE [--device PATH] [--seconds S] [--cpu C] [--priority P | --no-realtime] (--help says more)");
     ExitCode::from(2)
 }
+
+/// Where the card's clock runs by default: CPU 0 (the shipped configs put the daemon's loop
+/// on CPU 1) at SCHED_FIFO 70 (the daemon's loop runs at 80).
+const DEFAULT_CPU: usize = 0;
+const DEFAULT_PRIORITY: i32 = 70;
 
 fn load(path: &str, device: Option<String>) -> Result<CardSpec, String> {
     // A regular file of at most 1 MiB: a FIFO or /dev/zero must not hang or exhaust the card.
@@ -115,12 +140,22 @@ fn realtime(cpu: Option<usize>, priority: i32) {
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let (mut config, mut device, mut seconds) = (None, None, None::<f64>);
-    let (mut cpu, mut priority) = (None::<usize>, None::<i32>);
+    let (mut cpu, mut priority, mut no_rt) = (None::<usize>, None::<i32>, false);
     let mut it = args.into_iter();
     while let Some(a) = it.next() {
         match a.as_str() {
-            "--config" => config = it.next(),
-            "--device" => device = it.next(),
+            "-h" | "--help" => {
+                print!("{HELP}");
+                return ExitCode::SUCCESS;
+            }
+            "--config" => match it.next() {
+                Some(c) => config = Some(c),
+                None => return usage("--config needs a file"),
+            },
+            "--device" => match it.next() {
+                Some(d) => device = Some(d),
+                None => return usage("--device needs a path"),
+            },
             "--seconds" => match it.next().map(|v| (v.parse::<f64>(), v)) {
                 Some((Ok(s), _)) if s.is_finite() && s > 0.0 => seconds = Some(s),
                 Some((_, v)) => {
@@ -129,22 +164,26 @@ fn main() -> ExitCode {
                     );
                     return ExitCode::from(2);
                 }
-                None => return usage(),
+                None => return usage("--seconds needs a number"),
             },
             "--cpu" => match it.next().and_then(|v| v.parse().ok()) {
                 Some(c) if c < libc::CPU_SETSIZE as usize => cpu = Some(c),
-                _ => return usage(),
+                _ => return usage("--cpu needs a CPU number"),
             },
             "--priority" => match it.next().and_then(|v| v.parse().ok()) {
                 Some(p) if (1..=99).contains(&p) => priority = Some(p),
-                _ => return usage(),
+                _ => return usage("--priority needs a SCHED_FIFO priority, 1..99"),
             },
-            _ => return usage(),
+            "--no-realtime" => no_rt = true,
+            other => return usage(&format!("unknown argument {other:?}")),
         }
     }
     let Some(config) = config else {
-        return usage();
+        return usage("--config FILE is required");
     };
+    if no_rt && priority.is_some() {
+        return usage("--priority and --no-realtime exclude each other");
+    }
     let spec = match load(&config, device) {
         Ok(s) => s,
         Err(e) => {
@@ -187,8 +226,20 @@ fn main() -> ExitCode {
     };
     // SAFETY: PR_SET_TIMERSLACK takes an integer; a 50 us slack would stretch every period.
     unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong, 0, 0, 0) };
-    if let Some(p) = priority {
-        realtime(cpu, p);
+    let cpu = cpu.unwrap_or(DEFAULT_CPU);
+    if no_rt {
+        eprintln!(
+            "microgrip-card: WARNING: running without real time (--no-realtime): the card's clock shares the CPUs with everything else, and a daemon's SCHED_FIFO loop starves it (stale samples, missed periods)"
+        );
+    } else {
+        realtime(Some(cpu), priority.unwrap_or(DEFAULT_PRIORITY));
+        let others = microgrip_wire::sched::realtime_threads_on(cpu);
+        if !others.is_empty() {
+            eprintln!(
+                "microgrip-card: WARNING: CPU {cpu} already runs real-time threads of other processes ({}): the card's clock competes with them; give it another CPU (--cpu) or move them",
+                microgrip_wire::sched::describe(&others, 4)
+            );
+        }
     }
     let shm = map.shm();
     if shm.heal_torn_sequence() {
