@@ -371,7 +371,10 @@ fn stop(gripper: &str) -> Result<(), Failure> {
 fn list() -> Result<(), Failure> {
     let names = microgrip_client::gripper_names().map_err(ClientError::from)?;
     if names.is_empty() {
-        println!("no gripper is running in {}", microgrip_client::wire::domain::Domain::for_client().describe());
+        println!(
+            "no gripper is running in {}",
+            microgrip_client::wire::domain::Domain::for_client().describe()
+        );
         return Ok(());
     }
     for n in names {

@@ -49,7 +49,9 @@ The daemon reaches it through libcomedi with the interposer:
 ";
 
 fn usage(why: &str) -> ExitCode {
-    eprintln!("microgrip-card: {why}\nusage: microgrip-card --config FILE [--device PATH] [--seconds S] [--cpu C] [--priority P | --no-realtime] (--help says more)");
+    eprintln!(
+        "microgrip-card: {why}\nusage: microgrip-card --config FILE [--device PATH] [--seconds S] [--cpu C] [--priority P | --no-realtime] (--help says more)"
+    );
     ExitCode::from(2)
 }
 
