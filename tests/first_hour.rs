@@ -112,7 +112,7 @@ fn without_sched_fifo_the_daemon_says_what_grants_it_and_status_lists_what_is_mi
         return;
     }
     let name = unique_name("fhnofifo");
-    let mut cmd = daemon_command(&name, None);
+    let cmd = daemon_command(&name, None);
     let daemon = cmd.get_program().to_owned();
     let args: Vec<_> = cmd.get_args().map(|a| a.to_owned()).collect();
     let mut c = Command::new("setpriv");
