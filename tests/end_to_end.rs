@@ -382,20 +382,37 @@ fn gripctl_record_writes_full_rate_csv() {
     let text = std::fs::read_to_string(&path).unwrap();
     let mut lines = text.lines();
     let header: Vec<&str> = lines.next().unwrap().split(',').collect();
-    for col in [
-        "tick",
-        "time_s",
-        "mode",
-        "opening_um",
-        "left_setpoint_um",
-        "left_measured_um",
-        "left_command_v",
-        "right_setpoint_um",
-        "right_measured_um",
-        "right_command_v",
-    ] {
-        assert!(header.contains(&col), "missing column {col}");
+    // Every field of the sample, the flags by name, and the gap marks.
+    let mut want = vec![
+        "tick".to_string(),
+        "time_s".into(),
+        "missed_before".into(),
+        "lost_before".into(),
+        "mode".into(),
+        "shaping".into(),
+        "fault".into(),
+        "opening_um".into(),
+        "opening_setpoint_um".into(),
+    ];
+    for arm in ["left", "right"] {
+        for c in [
+            "setpoint_um",
+            "reference_um",
+            "measured_um",
+            "command_v",
+            "feedforward_v",
+            "adc_v",
+            "dac_v",
+            "limited_high",
+            "limited_low",
+            "sample_held",
+            "shaped",
+            "at_envelope",
+        ] {
+            want.push(format!("{arm}_{c}"));
+        }
     }
+    assert_eq!(header, want);
     let ticks: Vec<u64> = lines
         .map(|l| l.split(',').next().unwrap().parse().unwrap())
         .collect();
@@ -403,6 +420,86 @@ fn gripctl_record_writes_full_rate_csv() {
     assert!(
         ticks.windows(2).all(|w| w[1] == w[0] + 1),
         "every tick, in order"
+    );
+    let _ = std::fs::remove_file(path);
+}
+
+/// A daemon that dies mid-recording leaves a file that says so in its last line, and gripctl
+/// exits non-zero (4: the daemon is gone); before, the partial file said nothing.
+#[test]
+fn a_recording_cut_by_the_daemons_death_says_so_and_fails() {
+    let mut d = Daemon::start("recdeath");
+    let path = std::env::temp_dir().join(format!("{}.csv", d.name));
+    let rec = std::process::Command::new(common::bin("gripctl"))
+        .args(["--gripper", &d.name, "record", "--seconds", "30", "--out"])
+        .arg(&path)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(500));
+    d.child.kill().unwrap();
+    let _ = d.child.wait();
+    let out = rec.wait_with_output().unwrap();
+    let said = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(4), "{said}");
+    assert!(said.contains("is INCOMPLETE"), "{said}");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let last = text.lines().last().unwrap();
+    assert!(
+        last.starts_with("# INCOMPLETE: the recording ended early after ") && last.contains("gone"),
+        "{last}"
+    );
+    assert!(
+        text.lines().count() > 2000,
+        "the rows before the death are kept"
+    );
+    let _ = std::fs::remove_file(path);
+}
+
+/// `record --around-next-command 20` waits for a command to take effect and keeps 20 ms
+/// before it (400 ticks at 20 kHz), like a scope's pre-trigger.
+#[test]
+fn a_capture_around_the_next_command_keeps_its_pre_trigger() {
+    let d = Daemon::start("rectrig");
+    let mut g = d.client();
+    settle_at(&mut g, Mode::HacLac, 95.0);
+    let path = std::env::temp_dir().join(format!("{}.csv", d.name));
+    let rec = std::process::Command::new(common::bin("gripctl"))
+        .args(["--gripper", &d.name, "record", "--seconds", "0.1"])
+        .args(["--around-next-command", "20", "--out"])
+        .arg(&path)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(400));
+    let ack = g.set_opening_um(97.0).unwrap();
+    let out = rec.wait_with_output().unwrap();
+    let said = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{said}");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let rows: Vec<Vec<&str>> = text
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    let first_tick: u64 = rows[0][0].parse().unwrap();
+    let setpoints: Vec<f64> = rows.iter().map(|r| r[9].parse().unwrap()).collect();
+    let change = setpoints
+        .windows(2)
+        .position(|w| w[0] != w[1])
+        .expect("the setpoint change is in the capture")
+        + 1;
+    let change_tick: u64 = rows[change][0].parse().unwrap();
+    assert_eq!(change_tick, ack.effective_tick, "{said}");
+    assert_eq!(change, 400, "20 ms of pre-trigger at 20 kHz");
+    assert_eq!(change_tick - first_tick, 400);
+    // Then 0.1 s after the trigger (at least; batches come whole).
+    assert!(
+        rows.len() - change >= 2000,
+        "{} rows after",
+        rows.len() - change
     );
     let _ = std::fs::remove_file(path);
 }

@@ -20,6 +20,7 @@
 pub mod error;
 pub mod ports;
 
+pub mod csv;
 pub use error::{ClientError, ConnectError, IpcError};
 pub use microgrip_wire as wire;
 pub use microgrip_wire::{

@@ -13,7 +13,6 @@ use clap::{CommandFactory, Parser, Subcommand};
 use microgrip_client::wire::{Lifecycle, mode_name, rt_flags};
 use microgrip_client::{ArmSample, ClientError, Gripper, Mode, Shaping, State};
 use serde::Serialize;
-use std::io::Write;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
@@ -106,6 +105,10 @@ enum Cmd {
         /// The CSV file to write (one row per tick, every telemetry field).
         #[arg(long, value_name = "FILE.csv")]
         out: std::path::PathBuf,
+        /// Wait for the next command to take effect (from any client) and keep this much
+        /// before it (ms), like a scope's pre-trigger; `--seconds` then counts from it.
+        #[arg(long, value_parser = positive, value_name = "PRE_MS", allow_negative_numbers = true)]
+        around_next_command: Option<f64>,
     },
     /// Print shell completions.
     Completions {
@@ -290,56 +293,115 @@ impl From<ClientError> for Failure {
     }
 }
 
-fn record(g: &mut Gripper, seconds: f64, out: &std::path::Path) -> Result<(), Failure> {
+/// What ends the wait for a trigger: the first sample whose setpoints, mode or shaping differ
+/// from the one before (a command took effect, whoever sent it).
+fn commanded(
+    prev: &microgrip_client::TelemetrySample,
+    s: &microgrip_client::TelemetrySample,
+) -> bool {
+    prev.left.setpoint_um != s.left.setpoint_um
+        || prev.right.setpoint_um != s.right.setpoint_um
+        || prev.mode != s.mode
+        || prev.shaping != s.shaping
+}
+
+/// `gripctl record`: every field of every tick into CSV (`microgrip_client::csv`). With
+/// `pre_trigger_ms`, it waits for the next command to take effect and keeps that much before
+/// it, as a scope's pre-trigger. A daemon that goes away mid-recording leaves a file that says
+/// so in its last line, and a non-zero exit.
+fn record(
+    g: &mut Gripper,
+    seconds: f64,
+    out: &std::path::Path,
+    pre_trigger_ms: Option<f64>,
+) -> Result<(), Failure> {
+    use microgrip_client::csv::CsvWriter;
     let sub = g.telemetry()?;
+    let rate_hz = g.state()?.rate_hz;
     let shown = out.display().to_string();
     let io = |e: std::io::Error| Failure::Other(format!("{shown}: {e}"));
-    let mut f = std::io::BufWriter::new(std::fs::File::create(out).map_err(io)?);
-    f.write_all(b"tick,time_s,mode,fault,opening_um,left_setpoint_um,left_reference_um,left_measured_um,left_command_v,right_setpoint_um,right_reference_um,right_measured_um,right_command_v\n").map_err(io)?;
-    let start = Instant::now();
-    let (mut batches, mut samples) = (0u64, 0u64);
-    while start.elapsed().as_secs_f64() < seconds {
+    let file = std::io::BufWriter::new(std::fs::File::create(out).map_err(io)?);
+    let mut w = CsvWriter::new(file, rate_hz).map_err(io)?;
+    let mut batches = 0u64;
+    // Pre-trigger: the last `pre` samples, until a command shows.
+    let pre = pre_trigger_ms.map(|ms| ((ms * 1e-3 * rate_hz as f64).ceil() as usize).max(1));
+    let mut ring: std::collections::VecDeque<microgrip_client::TelemetrySample> =
+        std::collections::VecDeque::new();
+    let mut prev: Option<microgrip_client::TelemetrySample> = None;
+    let mut triggered_at: Option<Instant> = if pre.is_none() {
+        Some(Instant::now())
+    } else {
+        None
+    };
+    if pre.is_some() {
+        eprintln!("gripctl: waiting for the next command to take effect (Ctrl-C to give up)");
+    }
+    let ended = loop {
+        if triggered_at.is_some_and(|t| t.elapsed().as_secs_f64() >= seconds) {
+            break None;
+        }
         let mut got = false;
-        while let Some(b) = sub.receive().map_err(ClientError::from)? {
-            got = true;
-            batches += 1;
-            for s in b.samples() {
-                samples += 1;
-                let (l, r) = (&s.left, &s.right);
-                writeln!(
-                    f,
-                    "{},{:.6},{},{},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6}",
-                    s.tick,
-                    s.time_ns as f64 / 1e9,
-                    mode_name(s.mode),
-                    s.fault().map_or("none".to_string(), |f| f.to_string()),
-                    s.opening_um,
-                    l.setpoint_um,
-                    l.reference_um,
-                    l.measured_um,
-                    l.command_v,
-                    r.setpoint_um,
-                    r.reference_um,
-                    r.measured_um,
-                    r.command_v
-                )
-                .map_err(io)?;
+        match sub.receive() {
+            Err(e) => break Some(ClientError::from(e)),
+            Ok(None) => {}
+            Ok(Some(b)) => {
+                got = true;
+                batches += 1;
+                for s in b.samples() {
+                    if triggered_at.is_none() {
+                        if prev.is_some_and(|p| commanded(&p, s)) {
+                            eprintln!(
+                                "gripctl: triggered at tick {} (a command took effect); {} samples before it",
+                                s.tick,
+                                ring.len()
+                            );
+                            for r in ring.drain(..) {
+                                w.write(&r).map_err(io)?;
+                            }
+                            triggered_at = Some(Instant::now());
+                        } else {
+                            ring.push_back(*s);
+                            if ring.len() > pre.unwrap_or(0) {
+                                ring.pop_front();
+                            }
+                        }
+                    }
+                    if triggered_at.is_some() {
+                        w.write(s).map_err(io)?;
+                    }
+                    prev = Some(*s);
+                }
             }
         }
         if !got {
             // Batches arrive every 3.2 ms; a 1 ms nap keeps up without spinning.
             std::thread::sleep(Duration::from_millis(1));
-            g.state()?; // detects a daemon that went away
+            // Detects a daemon that went away.
+            if let Err(e) = g.state() {
+                break Some(e);
+            }
         }
+    };
+    let lost_batches = sub.lost_batches();
+    if let Some(e) = &ended {
+        w.mark_incomplete(&format!(
+            "the recording ended early after {} rows: {e}",
+            w.rows
+        ))
+        .map_err(io)?;
     }
-    f.flush().map_err(io)?;
-    let gaps = sub.lost_batches();
+    w.flush().map_err(io)?;
     eprintln!(
-        "gripctl: recorded {samples} samples in {batches} batches to {shown}, {gaps} batches lost"
+        "gripctl: recorded {} samples in {batches} batches to {shown}: {} missed periods and {} lost ticks marked in the rows (missed_before, lost_before), {lost_batches} batches lost",
+        w.rows, w.missed_periods, w.lost_ticks
     );
-    if gaps > 0 {
+    if let Some(e) = ended {
+        eprintln!("gripctl: {shown} is INCOMPLETE (its last line says so)");
+        return Err(e.into());
+    }
+    if lost_batches > 0 {
         return Err(Failure::Other(format!(
-            "{gaps} telemetry batches were lost (the recording has gaps)"
+            "{lost_batches} telemetry batches were lost (the recording has gaps, marked in lost_before)"
         )));
     }
     Ok(())
@@ -460,7 +522,11 @@ fn run(cli: Cli) -> Result<(), Failure> {
                 std::thread::sleep(interval);
             }
         }
-        Cmd::Record { seconds, out } => record(&mut g, seconds, &out)?,
+        Cmd::Record {
+            seconds,
+            out,
+            around_next_command,
+        } => record(&mut g, seconds, &out, around_next_command)?,
         Cmd::Completions { .. } => unreachable!("handled above"),
     }
     Ok(())
