@@ -34,7 +34,7 @@ fn the_python_tests_pass_against_this_daemon() {
         !err.contains("skipped"),
         "a Python test was skipped:\n{err}"
     );
-    assert!(err.contains("Ran 10 tests"), "{err}");
+    assert!(err.contains("Ran 12 tests"), "{err}");
 }
 
 /// The rows of a .npy file of TelemetrySample records.

@@ -1,6 +1,7 @@
 """Records full-rate telemetry to a .npy file (a numpy structured array, one row per tick, the
 fields of TelemetrySample): python3 record.py GRIPPER SECONDS OUT.npy"""
 
+import argparse
 import json
 import sys
 import time
@@ -9,8 +10,22 @@ import numpy as np
 
 import microgrip
 
-gripper, seconds, out = sys.argv[1], float(sys.argv[2]), sys.argv[3]
-g = microgrip.connect(gripper)
+parser = argparse.ArgumentParser(
+    description="Record full-rate telemetry to a .npy file (one row per tick, the fields of TelemetrySample).",
+    epilog="Exit codes: 0 recorded without loss, 1 batches were lost, 2 usage, 4 no daemon.",
+)
+parser.add_argument("gripper", help="the gripper's name (the daemon's ipc.name, e.g. default)")
+parser.add_argument("seconds", type=float, help="how long to record (s)")
+parser.add_argument("out", help="the .npy file to write")
+args = parser.parse_args()
+gripper, seconds, out = args.gripper, args.seconds, args.out
+if not seconds > 0:
+    parser.error(f"seconds must be positive, got {seconds}")
+try:
+    g = microgrip.connect(gripper)
+except microgrip.DaemonNotRunning as e:
+    print(f"record.py: {e}", file=sys.stderr)
+    sys.exit(4)
 t = g.telemetry()
 parts = []
 end = time.monotonic() + seconds

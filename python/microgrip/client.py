@@ -355,6 +355,13 @@ class Gripper:
         )
 
     def set_mode(self, mode) -> Ack:
+        """Switches the mode (bumpless): a `wire.Mode`, its name as gripctl takes it
+        (`"hac-lac"`, `"rst"`, `"ppf"`, `"open-loop"`, `"off"`), or its code."""
+        if isinstance(mode, str):
+            names = {m.wire_name: m for m in wire.Mode}
+            if mode not in names:
+                raise ValueError(f"unknown mode {mode!r} (expected one of {', '.join(names)})")
+            mode = names[mode]
         return self._command(wire.Command(kind=wire.CommandKind.SetMode, mode=int(mode)))
 
     def stop(self) -> Ack:

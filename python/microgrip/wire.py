@@ -69,6 +69,14 @@ class TelemetrySample(_Record):
         """The fault, or None."""
         return Fault.decode(self.fault_code, self.fault_arm, self.fault_detail)
 
+    def __repr__(self) -> str:
+        f = self.fault()
+        return (
+            f"TelemetrySample(tick={self.tick}, mode={name_of(Mode, self.mode, 'mode')}, "
+            f"fault={f if f else 'none'}, opening_um={self.opening_um:.3f}, "
+            f"opening_setpoint_um={self.opening_setpoint_um:.3f})"
+        )
+
 
 class TelemetryBatch(_Record):
     _type_name = "microgrip::TelemetryBatch"
@@ -107,6 +115,76 @@ class State(_Record):
         ("connections_dropped", ctypes.c_uint64),
         ("clients_reclaimed", ctypes.c_uint64),
     ]
+
+    def raw_dict(self) -> dict:
+        """Every field as the record holds it (codes as numbers)."""
+        return _Record.to_dict(self)
+
+    def to_dict(self) -> dict:
+        """The state as `gripctl status --json` gives it: the same keys, names for codes
+        (mode, lifecycle, fault, real-time parts and arm flags), times in us and s."""
+
+        def us(ns):
+            return ns / 1e3
+
+        def arm(a):
+            return {
+                "setpoint_um": a.setpoint_um,
+                "reference_um": a.reference_um,
+                "measured_um": a.measured_um,
+                "command_v": a.command_v,
+                "feedforward_v": a.feedforward_v,
+                "adc_v": a.adc_v,
+                "dac_v": a.dac_v,
+                "flags": [n for n, b in ARM_FLAGS.items() if a.flags & b],
+            }
+
+        t = self.sample
+        f = t.fault()
+        return {
+            "tick": t.tick,
+            "time_s": t.time_ns / 1e9,
+            "age_us": us(max(self.published_ns - t.time_ns, 0)),
+            "rate_hz": self.rate_hz,
+            "daemon_pid": self.daemon_pid,
+            "wire_version": self.wire_version,
+            "lifecycle": name_of(Lifecycle, self.lifecycle, "lifecycle"),
+            "mode": name_of(Mode, t.mode, "mode"),
+            "fault": str(f) if f else None,
+            "realtime": bool(self.realtime),
+            "rt_flags": rt_flag_names(self.rt_flags),
+            "rt_missing": rt_flag_names(RT_REQUIRED & ~self.rt_flags),
+            "cpu": self.cpu,
+            "opening_um": t.opening_um,
+            "opening_setpoint_um": t.opening_setpoint_um,
+            "rest_gap_um": self.rest_gap_um,
+            "left": arm(t.left),
+            "right": arm(t.right),
+            "missed_periods": self.missed_periods,
+            "lateness_p50_us": us(self.lateness_p50_ns),
+            "lateness_p99_us": us(self.lateness_p99_ns),
+            "lateness_p999_us": us(self.lateness_p999_ns),
+            "lateness_max_us": us(self.lateness_max_ns),
+            "compute_last_us": us(self.compute_last_ns),
+            "compute_max_us": us(self.compute_max_ns),
+            "commands_accepted": self.commands_accepted,
+            "commands_rejected": self.commands_rejected,
+            "samples_dropped": self.samples_dropped,
+            "connections_dropped": self.connections_dropped,
+            "clients_reclaimed": self.clients_reclaimed,
+        }
+
+    def __repr__(self) -> str:
+        t = self.sample
+        f = t.fault()
+        missing = rt_flag_names(RT_REQUIRED & ~self.rt_flags)
+        rt = "yes" if self.realtime else f"NO (missing {','.join(missing)})"
+        return (
+            f"State(tick={t.tick}, {name_of(Lifecycle, self.lifecycle, 'lifecycle')}, "
+            f"mode={name_of(Mode, t.mode, 'mode')}, fault={f if f else 'none'}, rt={rt}, "
+            f"opening_um={t.opening_um:.3f}, opening_setpoint_um={t.opening_setpoint_um:.3f}, "
+            f"missed_periods={self.missed_periods})"
+        )
 
 
 class Command(_Record):
@@ -220,6 +298,18 @@ RT_FLAGS = {
     "ipc-fifo": 128,
     "ipc-affinity": 256,
 }
+
+# The parts every real-time daemon needs (`rt_flags::REQUIRED`).
+RT_REQUIRED = 1 | 2 | 4 | 8 | 64
+
+
+def rt_flag_names(bits: int) -> list:
+    """The names of the set `rt_flags` bits, unknown bits as `unknown-bit-N` (as Rust names them)."""
+    names = [n for n, b in RT_FLAGS.items() if bits & b]
+    known = sum(RT_FLAGS.values())
+    names += [f"unknown-bit-{i}" for i in range(32) if bits & ~known & (1 << i)]
+    return names
+
 
 ARM_FLAGS = {"limited-high": 1, "limited-low": 2, "sample-held": 4, "shaped": 8, "at-envelope": 16}
 

@@ -85,8 +85,51 @@ class AgainstTheDaemon(unittest.TestCase):
             with self.assertRaises(microgrip.Rejected) as e:
                 call()
             self.assertEqual(e.exception.reason, reason)
+        # The refusal names the range it broke, as the Rust client does.
+        with self.assertRaises(microgrip.Rejected) as e:
+            g.set_opening_um(50.0)
+        self.assertEqual(e.exception.limit, (50.0, 90.0, 110.0))
+        self.assertIn("the opening 50 um is outside the configured stroke: 90 to 110 um", str(e.exception))
         # The loop keeps controlling.
         self.assertIsNone(g.state().sample.fault())
+
+    def test_modes_by_name_and_a_state_that_reads_like_gripctl_json(self):
+        import json
+
+        g = self.g
+        g.set_mode("rst")
+        self.assertEqual(g.state().sample.mode, wire.Mode.RST)
+        g.set_mode("hac-lac")
+        self.assertEqual(g.state().sample.mode, wire.Mode.HAC_LAC)
+        with self.assertRaises(ValueError) as e:
+            g.set_mode("pid")
+        self.assertIn("hac-lac", str(e.exception))
+        s = g.state()
+        r = repr(s)
+        self.assertTrue(r.startswith("State(tick=") and "mode=hac-lac" in r and "fault=none" in r, r)
+        mine = s.to_dict()
+        out = subprocess.run(
+            [os.path.join(BIN_DIR, "gripctl"), "--gripper", self.name, "status", "--json"],
+            capture_output=True, check=True, text=True,
+        )
+        theirs = json.loads(out.stdout)
+        self.assertEqual(sorted(mine), sorted(theirs))
+        self.assertEqual(sorted(mine["left"]), sorted(theirs["left"]))
+        for k in ["mode", "lifecycle", "fault", "realtime", "rt_flags", "rt_missing", "rate_hz",
+                  "daemon_pid", "wire_version", "cpu", "rest_gap_um"]:
+            self.assertEqual(mine[k], theirs[k], k)
+        self.assertEqual(mine["mode"], "hac-lac")
+        self.assertIsInstance(mine["rt_flags"], list)
+
+    def test_record_py_without_arguments_prints_its_usage(self):
+        here = os.path.dirname(os.path.abspath(__file__))
+        out = subprocess.run(
+            ["python3", os.path.join(here, "..", "examples", "record.py")],
+            capture_output=True, text=True,
+        )
+        self.assertEqual(out.returncode, 2, out.stderr)
+        self.assertIn("usage:", out.stderr)
+        self.assertNotIn("Traceback", out.stderr)
 
     def test_telemetry_streams_into_numpy_without_loss(self):
         t = self.g.telemetry()

@@ -57,6 +57,8 @@ class Layout(unittest.TestCase):
         self.assertEqual(codes["fault (`fault_code`; 0 = none)"], named(wire.FaultCode))
         self.assertEqual(codes["rejection reason (`Reply::reason`; 0 = accepted)"], named(wire.Reason))
         self.assertEqual(codes["real-time flag (`State::rt_flags`)"], wire.RT_FLAGS)
+        required = codes["required real-time flag (`rt_flags::REQUIRED`: `State::realtime` is 1 when all are set)"]
+        self.assertEqual(sum(required.values()), wire.RT_REQUIRED)
         self.assertEqual(codes["arm flag (`ArmSample::flags`)"], wire.ARM_FLAGS)
         self.assertEqual(codes["lifecycle (`State::lifecycle`)"], named(wire.Lifecycle))
 

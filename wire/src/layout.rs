@@ -118,6 +118,14 @@ pub fn markdown() -> String {
     for (b, n) in rt_flags::NAMES {
         s.push_str(&format!("| `{n}` | {b} |\n"));
     }
+    s.push_str(
+        "\n| required real-time flag (`rt_flags::REQUIRED`: `State::realtime` is 1 when all are set) | bit value |\n| --- | ---: |\n",
+    );
+    for (b, n) in rt_flags::NAMES {
+        if rt_flags::REQUIRED & b != 0 {
+            s.push_str(&format!("| `{n}` | {b} |\n"));
+        }
+    }
     s.push_str("\n| arm flag (`ArmSample::flags`) | bit value |\n| --- | ---: |\n");
     for (b, n) in arm_flags::NAMES {
         s.push_str(&format!("| `{n}` | {b} |\n"));
