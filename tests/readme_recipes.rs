@@ -1,0 +1,192 @@
+//! The README's recipes, run as they are written (issue #23): the command lines are read out
+//! of README.md's `sh` blocks, not copied here, so that a recipe that stops working fails
+//! this test. What is changed, and only that: a trailing `# comment` is dropped; a line that
+//! the README runs in the background (`&`) or in its own shell (the daemon) is a child process
+//! here; `record --out run.csv` writes into a scratch directory instead of the checkout. The
+//! daemon runs under the README's name, `default`: the sim recipe and the HIL recipe run in
+//! turn in one test.
+
+mod common;
+
+use std::os::unix::process::CommandExt;
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+const ROOT: &str = env!("CARGO_MANIFEST_DIR");
+
+/// The lines of the first `sh` block after `marker`, comments dropped.
+fn block_after(marker: &str) -> Vec<String> {
+    let readme = std::fs::read_to_string(format!("{ROOT}/README.md")).unwrap();
+    let at = readme
+        .find(marker)
+        .unwrap_or_else(|| panic!("README.md has no {marker:?}"));
+    let rest = &readme[at..];
+    let start = rest.find("```sh\n").expect("an sh block") + 6;
+    let end = start + rest[start..].find("```").unwrap();
+    rest[start..end]
+        .lines()
+        .map(|l| match l.find("  #") {
+            Some(i) => l[..i].trim_end().to_string(),
+            None => l.trim_end().to_string(),
+        })
+        .filter(|l| !l.is_empty())
+        .collect()
+}
+
+fn shell(line: &str) -> Command {
+    let mut c = Command::new("bash");
+    c.args(["-c", line]).current_dir(ROOT);
+    c
+}
+
+fn run(line: &str) -> Output {
+    let out = shell(line).output().unwrap();
+    assert!(
+        out.status.success(),
+        "`{line}` failed ({}):\n{}{}",
+        out.status,
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+/// A line of its own shell: a child in its own process group (Ctrl-C goes to the group, as
+/// a terminal's does).
+fn spawn(line: &str) -> Child {
+    shell(line)
+        .process_group(0)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+fn ctrl_c(child: &mut Child) -> (std::process::ExitStatus, String) {
+    // SAFETY: kill with a negative pid signals the child's own process group.
+    unsafe { libc::kill(-(child.id() as i32), libc::SIGINT) };
+    common::wait_child_exit(child, Duration::from_secs(15))
+}
+
+/// Waits until a gripper named `default` answers (the daemon's set-up and the card's).
+fn wait_for_default(daemon: &mut Child) {
+    let start = Instant::now();
+    while microgrip_client::Gripper::connect("default").is_err() {
+        if let Some(s) = daemon.try_wait().unwrap() {
+            let (_, err) = common::wait_child_exit(daemon, Duration::from_secs(1));
+            panic!("the daemon exited with {s} before serving:\n{err}");
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(120),
+            "no daemon came up"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+/// The "With the daemon running, in another shell" block, against the running daemon.
+fn client_recipe(scratch: &std::path::Path) {
+    let lines = block_after("With the daemon running, in another shell:");
+    assert!(lines.len() >= 5, "{lines:?}");
+    let csv = scratch.join("run.csv");
+    let mut said = Vec::new();
+    for l in &lines {
+        let l = l.replace("--out run.csv", &format!("--out {}", csv.display()));
+        let out = run(&l);
+        said.push(format!(
+            "{}{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        ));
+    }
+    let all = said.join("\n");
+    assert!(all.contains("mode hac-lac"), "status: {all}");
+    assert!(all.contains("settled: opening 95."), "open --wait: {all}");
+    let rows = std::fs::read_to_string(&csv).unwrap().lines().count();
+    assert!(rows > 2 * 15_000, "record --seconds 2: {rows} rows");
+}
+
+#[test]
+fn the_readmes_sim_and_hil_recipes_work_as_written() {
+    if microgrip_client::Gripper::connect("default").is_ok() {
+        panic!(
+            "a gripper named `default` already runs on this machine: the README's recipes use that name; stop it first"
+        );
+    }
+    let scratch = std::env::temp_dir().join(format!("mg-readme-{}", std::process::id()));
+    std::fs::create_dir_all(&scratch).unwrap();
+
+    // The main job: the daemon on the simulated plant with the embedded config; Ctrl-C ramps
+    // to 0 V and exits 0.
+    let two = block_after("## Two commands");
+    let main_job = two
+        .iter()
+        .find(|l| l.contains("cargo run --release -p microgripd"))
+        .expect("the main job's command")
+        .split("&& ")
+        .last()
+        .unwrap()
+        .to_string();
+    let mut daemon = spawn(&main_job);
+    wait_for_default(&mut daemon);
+    client_recipe(&scratch);
+    let (status, log) = ctrl_c(&mut daemon);
+    assert!(status.success(), "Ctrl-C: {status}\n{log}");
+    assert!(log.contains("microgripd: stopped after"), "{log}");
+
+    // Hardware in the loop: the card, comedi_board_info through the interposer, the daemon
+    // on the card; then the same client recipe.
+    let hil = block_after("## Hardware in the loop, without hardware");
+    assert_eq!(hil[0], "cargo build --release --workspace");
+    run(&hil[0]);
+    let card_line = hil
+        .iter()
+        .find(|l| l.contains("microgrip-card"))
+        .expect("the card's line");
+    let card_line = card_line
+        .strip_suffix('&')
+        .expect("the card runs in the background")
+        .trim_end();
+    common::remove_card_file("/dev/comedi0");
+    let mut card = spawn(card_line);
+    let info = hil
+        .iter()
+        .find(|l| l.contains("comedi_board_info"))
+        .expect("comedi_board_info's line");
+    // The card needs a moment to publish its registers.
+    let start = Instant::now();
+    let board = loop {
+        let out = shell(info).output().unwrap();
+        if out.status.success() {
+            break String::from_utf8_lossy(&out.stdout).into_owned();
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(10),
+            "`{info}`: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    assert!(
+        board.contains("ni_pcimio") || board.contains("pxi-6259"),
+        "{board}"
+    );
+    let daemon_line = hil
+        .iter()
+        .find(|l| l.contains("microgripd --config config/hil.ron"))
+        .expect("the daemon's line");
+    let mut daemon = spawn(daemon_line);
+    wait_for_default(&mut daemon);
+    client_recipe(&scratch);
+    let (status, log) = ctrl_c(&mut daemon);
+    assert!(status.success(), "Ctrl-C: {status}\n{log}");
+    // Stable with the card's default real time: no fault, and the loop kept its periods.
+    assert!(log.contains("fault none"), "{log}");
+    let (_, card_log) = ctrl_c(&mut card);
+    assert!(
+        !card_log.contains("WARNING"),
+        "the card warned with its defaults:\n{card_log}"
+    );
+    common::remove_card_file("/dev/comedi0");
+    let _ = std::fs::remove_dir_all(&scratch);
+}
