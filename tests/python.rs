@@ -66,8 +66,18 @@ fn a_python_recorder_and_a_rust_one_see_identical_samples() {
         .stdout(std::process::Stdio::piped())
         .spawn()
         .unwrap();
-    let rust = collect(&sub, Duration::from_secs(4), |_| false);
-    let status = py.wait().unwrap();
+    // The Rust recording covers the Python one whatever the machine's load: it runs until the
+    // Python recorder has exited (its start can take seconds on a loaded machine), then a
+    // batch more.
+    let mut status = None;
+    let rust = collect(&sub, Duration::from_secs(120), |_| {
+        if status.is_none() {
+            status = py.try_wait().unwrap();
+            return false;
+        }
+        true
+    });
+    let status = status.unwrap_or_else(|| py.wait().unwrap());
     let mut summary = String::new();
     use std::io::Read;
     py.stdout

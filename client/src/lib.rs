@@ -354,8 +354,16 @@ impl Gripper {
         }
     }
 
-    /// A subscriber to full-rate telemetry (batches of [`TELEMETRY_BATCH`] ticks).
+    /// A subscriber to full-rate telemetry (batches of [`TELEMETRY_BATCH`] ticks), returned
+    /// once it is connected (its first batch arrived, within [`CONNECT_TIMEOUT`]): every tick
+    /// from then on reaches it, so a command sent after this call takes effect in a tick it
+    /// sees.
     pub fn telemetry(&self) -> Result<TelemetrySubscriber, ClientError> {
-        Ok(self.ports.telemetry()?)
+        let sub = self.ports.telemetry()?;
+        if sub.wait_connected(CONNECT_TIMEOUT)? {
+            Ok(sub)
+        } else {
+            Err(ClientError::Timeout)
+        }
     }
 }

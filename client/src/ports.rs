@@ -180,6 +180,7 @@ impl ClientPorts {
             },
             last_seq: Cell::new(None),
             lost: Cell::new(0),
+            first: Cell::new(None),
         })
     }
 }
@@ -338,6 +339,9 @@ pub struct TelemetrySubscriber {
     sub: AnySubscriber,
     last_seq: Cell<Option<u64>>,
     lost: Cell<u64>,
+    /// The batch that showed the subscription connected ([`TelemetrySubscriber::wait_connected`]),
+    /// handed out first.
+    first: Cell<Option<Box<TelemetryBatch>>>,
 }
 
 enum AnySubscriber {
@@ -346,8 +350,30 @@ enum AnySubscriber {
 }
 
 impl TelemetrySubscriber {
+    /// Waits (napping 1 ms) until the first batch arrives, at most `bound`; true if it did.
+    /// A new subscriber is connected by the daemon's IPC thread at its next cycle: until then
+    /// ticks go by unseen, so a command sent right after subscribing could take effect in a
+    /// tick this subscriber never gets (seen under load). The batch is kept and handed out
+    /// first by [`TelemetrySubscriber::receive`].
+    pub fn wait_connected(&self, bound: Duration) -> Result<bool, IpcError> {
+        let start = std::time::Instant::now();
+        loop {
+            if let Some(b) = self.receive()? {
+                self.first.set(Some(Box::new(b)));
+                return Ok(true);
+            }
+            if start.elapsed() >= bound {
+                return Ok(false);
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+
     /// The next batch, if one is there.
     pub fn receive(&self) -> Result<Option<TelemetryBatch>, IpcError> {
+        if let Some(b) = self.first.take() {
+            return Ok(Some(*b));
+        }
         let r = ipc("receive telemetry");
         let b = match &self.sub {
             AnySubscriber::Posix(s) => s.receive().map_err(r)?.map(|s| *s),

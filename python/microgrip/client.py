@@ -146,18 +146,39 @@ class TelemetryReader:
     def __init__(self, subscriber):
         self._sub = subscriber
         self._last_seq = None
+        self._first = None
         self.lost = 0
+
+    def _receive(self):
+        if self._first is not None:
+            b, self._first = self._first, None
+            return b
+        s = self._sub.receive()
+        if s is None:
+            return None
+        return wire.TelemetryBatch.from_buffer_copy(
+            ctypes.string_at(ctypes.addressof(s.payload().contents), ctypes.sizeof(wire.TelemetryBatch))
+        )
+
+    def wait_connected(self, timeout_s: float) -> bool:
+        """Waits for the first batch (kept for `read`): the daemon connects a new subscriber at
+        its next IPC cycle, and ticks before that are never seen (as the Rust client)."""
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            b = self._receive()
+            if b is not None:
+                self._first = b
+                return True
+            time.sleep(0.001)
+        return False
 
     def read(self) -> list:
         """The samples received since the last call (TelemetrySample copies), in tick order."""
         out = []
         while True:
-            s = self._sub.receive()
-            if s is None:
+            b = self._receive()
+            if b is None:
                 return out
-            b = wire.TelemetryBatch.from_buffer_copy(
-                ctypes.string_at(ctypes.addressof(s.payload().contents), ctypes.sizeof(wire.TelemetryBatch))
-            )
             if self._last_seq is not None and b.seq != self._last_seq + 1:
                 self.lost += b.seq - self._last_seq - 1
             self._last_seq = b.seq
@@ -380,7 +401,11 @@ class Gripper:
             .publish_subscribe(wire.TelemetryBatch)
             .open()
         )
-        return TelemetryReader(svc.subscriber_builder().buffer_size(256).create())
+        t = TelemetryReader(svc.subscriber_builder().buffer_size(256).create())
+        # Returned once connected: every tick from here on reaches it.
+        if not t.wait_connected(CONNECT_TIMEOUT_S):
+            raise Timeout(f"no telemetry within {CONNECT_TIMEOUT_S * 1e3:.0f} ms")
+        return t
 
 
 def connect(gripper: str = "default") -> Gripper:

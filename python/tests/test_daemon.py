@@ -31,7 +31,9 @@ class AgainstTheDaemon(unittest.TestCase):
             try:
                 cls.g = microgrip.connect(cls.name)
                 return
-            except microgrip.DaemonNotRunning:
+            except (microgrip.DaemonNotRunning, microgrip.DaemonGone):
+                # Not serving yet, or serving but not yet ticking (a loaded machine sets up
+                # slowly): wait while the process lives, up to 20 s.
                 if cls.daemon.poll() is not None or time.monotonic() - start > 20:
                     cls.tearDownClass()
                     raise
