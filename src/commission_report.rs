@@ -6,7 +6,7 @@
 use crate::commission::{ArmCommissioning, Commissioned, utc_date};
 use crate::loop_sweep::MarginCheck;
 use crate::plots::locus;
-use crate::svg::{Plot, Series};
+use crate::svg::{Mark, Plot, Series};
 use microgrip_config::Spec;
 use microgrip_control::models::Dynamics;
 use serde::Serialize;
@@ -151,24 +151,27 @@ fn frequency_response(a: &ArmCommissioning) -> Plot {
                     .iter()
                     .map(|&(w, m)| (w, 20.0 * m.log10()))
                     .collect(),
-                markers: true,
+                mark: Mark::Big,
+                ..Series::default()
             },
             Series {
                 name: "fitted modal model".into(),
                 points: fitted,
-                markers: false,
+                ..Series::default()
             },
         ],
+        ..Plot::default()
     }
 }
 
 /// Each mode's step on the backend against the design model's.
 fn steps(a: &ArmCommissioning) -> Plot {
+    // A colour per mode and kind of step; the measured solid, the prediction dashed.
     let mut series = Vec::new();
-    for c in &a.steps {
-        for (what, run, markers) in [
+    for (k, c) in a.steps.iter().enumerate() {
+        for (what, run, dashed) in [
             ("measured", &c.measured, false),
-            ("predicted", &c.predicted, false),
+            ("predicted", &c.predicted, true),
         ] {
             series.push(Series {
                 name: format!("{} {} {what}", c.mode.name(), c.kind()),
@@ -178,20 +181,22 @@ fn steps(a: &ArmCommissioning) -> Plot {
                     .enumerate()
                     .map(|(k, y)| (k as f64 * run.tick_s * 1e3, *y))
                     .collect(),
-                markers,
+                color: Some(k),
+                dashed,
+                ..Series::default()
             });
         }
     }
     Plot {
         title: format!(
-            "{} arm: {} um closed-loop steps, measured on the backend and predicted",
+            "{} arm: {} um steps of its deflection, measured on the backend and predicted",
             a.name,
             crate::commission::VERIFY_STEP_UM
         ),
         x_label: "t (ms)".into(),
-        y_label: "deflection (um)".into(),
-        log_x: false,
+        y_label: "arm deflection (um)".into(),
         series,
+        ..Plot::default()
     }
 }
 
@@ -256,10 +261,7 @@ pub fn write(
             &format!("{}-frequency-response.svg", a.name),
             &frequency_response(a).render(),
         )?;
-        put(
-            &format!("{}-ppf-locus.svg", a.name),
-            &locus(&setup).render(),
-        )?;
+        put(&format!("{}-ppf-locus.svg", a.name), &locus(&setup))?;
         put(&format!("{}-steps.svg", a.name), &steps(a).render())?;
     }
     Ok(())

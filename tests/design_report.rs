@@ -324,18 +324,66 @@ fn plot_writes_the_figures() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    let read = |f: &str| std::fs::read_to_string(dir.join(f)).unwrap();
     for f in [
-        "bode_magnitude.svg",
-        "bode_phase.svg",
+        "bode.svg",
         "ppf_root_locus.svg",
         "steps.svg",
+        "feedforward_steps.svg",
         "hysteresis.svg",
     ] {
-        let text = std::fs::read_to_string(dir.join(f)).unwrap();
+        let text = read(f);
         assert!(
             text.starts_with("<svg") && (text.contains("<path") || text.contains("<circle")),
             "{f}"
         );
     }
+    // What a control engineer reads them for (issue #23): the Bode diagram is one figure
+    // with the loop's crossovers and margins, the loop's magnitude without a unit; the
+    // locus marks its open-loop poles and zeros on an s-plane in rad/s; the steps show the
+    // reference and the +-5 % band and say which step convention they use.
+    let bode = read("bode.svg");
+    assert!(bode.contains("margin 78.6 deg"), "the paper's PM, marked");
+    assert!(bode.contains("margin 16.6 dB"), "the paper's GM, marked");
+    assert!(bode.contains("|L| (dB, no unit)") && bode.contains("dB re 1 um/V"));
+    assert!(!bode.contains("(dB, um/V)"));
+    let locus = read("ppf_root_locus.svg");
+    assert!(locus.contains("open-loop poles (g = 0)") && locus.contains("open-loop zeros"));
+    assert!(locus.contains("Re s (rad/s)") && locus.contains("Im s (rad/s)"));
+    assert!(
+        locus.contains("clip-path"),
+        "branches off the plot are clipped"
+    );
+    for f in ["steps.svg", "feedforward_steps.svg"] {
+        let t = read(f);
+        assert!(t.contains("reference"), "{f}: no reference trace");
+        assert!(t.contains("+-5 % of the step"), "{f}: no settling band");
+        assert!(
+            t.contains("step of each arm&apos;s deflection")
+                || t.contains("step of each arm's deflection"),
+            "{f}"
+        );
+    }
+    // Eight feedforward curves, eight colours (solid and dashed by mode).
+    let ff = read("feedforward_steps.svg");
+    let strokes: std::collections::HashSet<(String, bool)> = ff
+        .lines()
+        .filter(|l| l.starts_with("<path") && l.contains("stroke-width=\"1.6\""))
+        .map(|l| {
+            let c = l
+                .split("stroke=\"")
+                .nth(1)
+                .unwrap()
+                .split('"')
+                .next()
+                .unwrap();
+            (c.to_string(), l.contains("dasharray"))
+        })
+        .collect();
+    assert_eq!(
+        strokes.len(),
+        9,
+        "8 cases and the reference, each its own style: {strokes:?}"
+    );
     let _ = std::fs::remove_dir_all(dir);
 }
