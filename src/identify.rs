@@ -196,54 +196,124 @@ impl<'a, B: Backend> Driver<'a, B> {
     }
 }
 
-/// Progress of a long step on stderr: a bar redrawn in place on a terminal, a line per 10 %
-/// otherwise (logs, CI).
+/// Progress of one long phase on stderr. On a terminal: a bar redrawn in place with the
+/// elapsed time and an estimate of what is left, or, for a phase whose length is not known
+/// in advance (a loop repeated until it converges), a counter with its note. Elsewhere (logs,
+/// CI): one line when the phase starts and one when it ends, and nothing between.
 pub struct Progress {
     what: &'static str,
-    total: usize,
-    last_decile: usize,
+    /// None: a counter (the length is not known).
+    total: Option<usize>,
+    started: std::time::Instant,
     tty: bool,
     quiet: bool,
+    finished: bool,
 }
 
 impl Progress {
+    /// A bar over `total` steps.
     pub fn new(what: &'static str, total: usize, quiet: bool) -> Self {
+        Progress::start(what, Some(total.max(1)), quiet)
+    }
+
+    /// A counter, for a phase that ends when something converges.
+    pub fn counter(what: &'static str, quiet: bool) -> Self {
+        Progress::start(what, None, quiet)
+    }
+
+    fn start(what: &'static str, total: Option<usize>, quiet: bool) -> Self {
         // SAFETY: isatty only inspects the descriptor.
         let tty = unsafe { libc::isatty(2) } == 1;
+        if !quiet && !tty {
+            eprintln!("{what}: started");
+        }
         Progress {
             what,
-            total: total.max(1),
-            last_decile: usize::MAX,
+            total,
+            started: std::time::Instant::now(),
             tty,
             quiet,
+            finished: false,
+        }
+    }
+
+    /// A note that must not be lost in the redraws (a retry), on its own line.
+    pub fn say(&mut self, note: &str) {
+        if self.quiet {
+            return;
+        }
+        if self.tty {
+            eprintln!("\r\x1b[K{}: {note}", self.what);
+        } else {
+            eprintln!("{}: {note}", self.what);
         }
     }
 
     pub fn update(&mut self, done: usize, note: &str) {
-        if self.quiet {
+        if self.quiet || self.finished {
             return;
         }
-        let frac = done.min(self.total) as f64 / self.total as f64;
-        if self.tty {
-            let n = (frac * 30.0).round() as usize;
-            eprint!(
-                "\r{} [{}{}] {:>3.0} % {note}   ",
-                self.what,
-                "#".repeat(n),
-                "-".repeat(30 - n),
-                frac * 100.0
-            );
-            if done >= self.total {
-                eprintln!();
+        let elapsed = self.started.elapsed().as_secs_f64();
+        match self.total {
+            Some(total) if done >= total => {
+                self.finished = true;
+                if self.tty {
+                    eprintln!(
+                        "\r\x1b[K{} [{}] 100 % in {}  {note}",
+                        self.what,
+                        "#".repeat(30),
+                        clock(elapsed)
+                    );
+                } else {
+                    eprintln!("{}: done in {} ({note})", self.what, clock(elapsed));
+                }
             }
-        } else {
-            let decile = (frac * 10.0).floor() as usize;
-            if decile != self.last_decile {
-                self.last_decile = decile;
-                eprintln!("{}: {:.0} % {note}", self.what, frac * 100.0);
+            Some(total) if self.tty => {
+                let frac = done as f64 / total as f64;
+                let n = (frac * 30.0).round() as usize;
+                let eta = if done > 0 {
+                    clock(elapsed / frac * (1.0 - frac))
+                } else {
+                    "?".into()
+                };
+                eprint!(
+                    "\r\x1b[K{} [{}{}] {:>3.0} %  {} elapsed, about {eta} left  {note}",
+                    self.what,
+                    "#".repeat(n),
+                    "-".repeat(30 - n),
+                    frac * 100.0,
+                    clock(elapsed),
+                );
             }
+            None if self.tty => {
+                eprint!("\r\x1b[K{} {}  {note}", self.what, clock(elapsed));
+            }
+            _ => {}
         }
         let _ = std::io::stderr().flush();
+    }
+
+    /// The end of a counter (or of a bar stopped early), with what it came to.
+    pub fn finish(&mut self, note: &str) {
+        if self.quiet || self.finished {
+            return;
+        }
+        self.finished = true;
+        let elapsed = clock(self.started.elapsed().as_secs_f64());
+        if self.tty {
+            eprintln!("\r\x1b[K{}: done in {elapsed}  {note}", self.what);
+        } else {
+            eprintln!("{}: done in {elapsed} ({note})", self.what);
+        }
+    }
+}
+
+/// Seconds as `42 s` or `3 min 05 s`.
+fn clock(s: f64) -> String {
+    if s < 60.0 {
+        format!("{s:.0} s")
+    } else {
+        format!("{} min {:02.0} s", (s / 60.0).floor(), s % 60.0)
     }
 }
 
@@ -261,7 +331,9 @@ pub fn identify_hysteresis<B: Backend>(
     let w = 2.0 * PI * frequency_hz;
     let mut last = f64::INFINITY;
     let mut calm = 0;
-    let mut progress = Progress::new("identify: hysteresis loop", 3, quiet);
+    // How many periods it takes is not known: a counter, not a percentage (a percentage
+    // of the calm periods went back to 0 at every change).
+    let mut progress = Progress::counter("identify: hysteresis loop", quiet);
     for period in 1..=MAX_PERIODS {
         let (mut us, mut ys) = (
             Vec::with_capacity(per_period),
@@ -283,8 +355,14 @@ pub fn identify_hysteresis<B: Backend>(
             0
         };
         last = marker;
-        progress.update(calm, &format!("period {period}, width {marker:.4} um"));
+        progress.update(
+            period,
+            &format!("period {period}: loop width {marker:.4} um, {calm} of 3 periods within 3 nm"),
+        );
         if calm >= 3 {
+            progress.finish(&format!(
+                "closed after {period} periods, width {marker:.4} um"
+            ));
             d.rest()?;
             return Ok(q);
         }
@@ -297,32 +375,77 @@ pub fn identify_hysteresis<B: Backend>(
 /// One point of the swept sine: the fundamental of the response, by a least-squares fit of
 /// `a sin + b cos + c` to the samples at their true times (exact for uniform sampling, and
 /// unbiased when a real clock makes the samples uneven).
-fn response_at<B: Backend>(d: &mut Driver<B>, w: f64, amp_v: f64) -> Result<Complex, String> {
+fn response_at<B: Backend>(
+    d: &mut Driver<B>,
+    w: f64,
+    amp_v: f64,
+    progress: &mut Progress,
+) -> Result<Complex, String> {
     // Settle five time constants of the slowest mode (zeta ~ 2 %), then integrate whole
     // periods (at least 50 ms of them).
     let settle_s = 0.16;
     let period_s = 2.0 * PI / w;
     let measure_s = (0.05 / period_s).ceil().max(4.0) * period_s;
-    let mut ys = Vec::with_capacity((measure_s / d.tick_s()) as usize + 2);
-    d.drive(
-        settle_s + measure_s,
-        |t| amp_v * (w * t).sin(),
-        |t, _, y| {
-            if t >= settle_s {
-                ys.push((t, y))
-            }
-        },
-    )?;
-    let mut fit = SineFit::default();
-    for (t, y) in &ys {
-        fit.add(w * t, *y);
-    }
-    let x = fit
-        .solve()
-        .ok_or_else(|| format!("too few samples at {w:.0} rad/s"))?;
+    let tick_s = d.tick_s();
+    let x = fit_with_retries(w, measure_s, tick_s, progress, |window_s| {
+        let mut ys = Vec::with_capacity((window_s / tick_s) as usize + 2);
+        d.drive(
+            settle_s + window_s,
+            |t| amp_v * (w * t).sin(),
+            |t, _, y| {
+                if t >= settle_s {
+                    ys.push((t, y))
+                }
+            },
+        )?;
+        Ok(ys)
+    })?;
     // Only the magnitude is used (peaks, bandwidths, the antiresonance), so the I/O delay is
     // not removed from the phase.
     Ok(x / amp_v)
+}
+
+/// Measurements of one point a stall starved of samples (seen once on the emulated card: "too
+/// few samples at 2402 rad/s", and the whole run was lost) are made again over a window twice
+/// as long, at most this many times in all, each retry said.
+const MEASURE_ATTEMPTS: usize = 3;
+
+/// The fundamental at `w` of the samples `measure(window_s)` returns, fitted once at least a
+/// quarter of the window's ticks came; else measured again (`MEASURE_ATTEMPTS`).
+fn fit_with_retries(
+    w: f64,
+    mut window_s: f64,
+    tick_s: f64,
+    progress: &mut Progress,
+    mut measure: impl FnMut(f64) -> Result<Vec<(f64, f64)>, String>,
+) -> Result<Complex, String> {
+    let mut last_count = 0;
+    for attempt in 1..=MEASURE_ATTEMPTS {
+        let ys = measure(window_s)?;
+        let expected = window_s / tick_s;
+        let mut fit = SineFit::default();
+        for (t, y) in &ys {
+            fit.add(w * t, *y);
+        }
+        match fit.solve() {
+            Some(x) if ys.len() as f64 >= 0.25 * expected => return Ok(x),
+            _ => {
+                last_count = ys.len();
+                if attempt < MEASURE_ATTEMPTS {
+                    progress.say(&format!(
+                        "{w:.0} rad/s got {} samples of about {expected:.0}: measuring it again over {:.0} ms (attempt {} of {MEASURE_ATTEMPTS})",
+                        ys.len(),
+                        2.0 * window_s * 1e3,
+                        attempt + 1
+                    ));
+                    window_s *= 2.0;
+                }
+            }
+        }
+    }
+    Err(format!(
+        "too few samples at {w:.0} rad/s: {last_count} in the last of {MEASURE_ATTEMPTS} attempts (the backend delivered too few readings: a stalled card or an overloaded host?)"
+    ))
 }
 
 /// Least squares of x(t) = a sin(wt) + b cos(wt) + c at one frequency, sample by sample (the
@@ -554,7 +677,9 @@ pub fn identify_modes<B: Backend>(
 ) -> Result<ModalIdentification, String> {
     let f = filter_tf();
     let w_dc = 2.0 * PI * 5.0;
-    let dc = response_at(d, w_dc, amp_v)?.norm() / f.freq(w_dc).norm();
+    let mut progress = Progress::counter("identify: static gain at 5 Hz", quiet);
+    let dc = response_at(d, w_dc, amp_v, &mut progress)?.norm() / f.freq(w_dc).norm();
+    progress.finish(&format!("{:.4} um/V", dc));
     // The coarse grid from 600 rad/s, and below it a sparser scan down to 200 rad/s: no mode
     // of this family sits there, and one that does is found and named (the design refuses a
     // first mode under 500 rad/s) instead of being missed.
@@ -576,7 +701,7 @@ pub fn identify_modes<B: Backend>(
     let mut progress = Progress::new("identify: swept sine", total, quiet);
     let mut done = 0;
     let mut measure = |d: &mut Driver<B>, w: f64, done: &mut usize| -> Result<f64, String> {
-        let r = response_at(d, w, amp_v).map(|r| (r / f.freq(w)).norm() / dc);
+        let r = response_at(d, w, amp_v, &mut progress).map(|r| (r / f.freq(w)).norm() / dc);
         *done += 1;
         progress.update(*done, &format!("{w:.0} rad/s"));
         r
@@ -661,4 +786,49 @@ pub fn ron_fragment(
         term(&m1),
         term(&m2)
     ))
+}
+
+#[cfg(test)]
+mod retry_tests {
+    use super::*;
+
+    /// A window starved by a stall (a handful of samples, as "too few samples at 2402 rad/s"
+    /// once on the emulated card) is measured again over a longer one, and the fit is the
+    /// full window's; a point that stays starved fails after the last attempt, saying why.
+    #[test]
+    fn a_point_starved_by_a_stall_is_measured_again() {
+        let (w, tick_s) = (2402.0, 50e-6);
+        let sine = |window_s: f64, every: usize| -> Vec<(f64, f64)> {
+            (0..(window_s / tick_s) as usize)
+                .step_by(every)
+                .map(|k| {
+                    let t = k as f64 * tick_s;
+                    (t, 0.7 * (w * t).sin() + 0.2 * (w * t).cos())
+                })
+                .collect()
+        };
+        let mut windows = Vec::new();
+        let mut p = Progress::counter("test", true);
+        // First a stall: 3 samples of 1000. Then the full longer window.
+        let x = fit_with_retries(w, 0.05, tick_s, &mut p, |win| {
+            windows.push(win);
+            Ok(if windows.len() == 1 {
+                sine(win, 400)
+            } else {
+                sine(win, 1)
+            })
+        })
+        .unwrap();
+        assert_eq!(windows, vec![0.05, 0.1]);
+        assert!(
+            (x.re - 0.7).abs() < 1e-6 && (x.im - 0.2).abs() < 1e-6,
+            "{x}"
+        );
+        // Starved every time: an error that says what happened.
+        let e = fit_with_retries(w, 0.05, tick_s, &mut p, |win| Ok(sine(win, 500))).unwrap_err();
+        assert!(
+            e.contains("too few samples at 2402 rad/s") && e.contains("3 attempts"),
+            "{e}"
+        );
+    }
 }

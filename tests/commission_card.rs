@@ -65,7 +65,7 @@ fn two_off_nominal_grippers_commissioned_on_the_card_run_as_predicted() {
         // The progress of every long phase, and the time of each.
         for phase in [
             "identify: hysteresis",
-            "identify: swept sine: 100 %",
+            "identify: swept sine: done in ",
             "verification",
         ] {
             assert!(text.contains(phase), "gripper {k}: no {phase:?}");
