@@ -153,7 +153,7 @@ fn without_sched_fifo_the_daemon_says_what_grants_it_and_status_lists_what_is_mi
     );
 }
 
-/// A real-time thread of another process on the loop's CPU (here a `sleep` at SCHED_FIFO 10
+/// A real-time thread of another process on the loop's CPU (here a `sleep` at SCHED_FIFO 95
 /// pinned to CPU 1, the sim config's loop.cpu) is named when the daemon starts; so is one on
 /// the emulated card's CPU when the card starts, and a card without real time is warned.
 #[test]
@@ -167,7 +167,7 @@ fn another_processs_real_time_thread_on_the_loops_cpu_is_named_at_start() {
         return;
     }
     let mut rival = Command::new("chrt")
-        .args(["-f", "10", "taskset", "-c", "1", "sleep", "30"])
+        .args(["-f", "95", "taskset", "-c", "1", "sleep", "30"])
         .spawn()
         .unwrap();
     std::thread::sleep(Duration::from_millis(200));
@@ -175,7 +175,7 @@ fn another_processs_real_time_thread_on_the_loops_cpu_is_named_at_start() {
     let mut d = Daemon::start("fhrival");
     d.signal(libc::SIGTERM);
     let (_, log) = d.wait_exit(Duration::from_secs(5));
-    let warning = format!("pid {pid} thread {pid} (sleep) SCHED_FIFO 10 on CPU 1");
+    let warning = format!("pid {pid} thread {pid} (sleep) SCHED_FIFO 95 on CPU 1");
     assert!(
         log.contains("the control loop's CPU 1 also runs real-time threads of other processes")
             && log.contains(&warning),
@@ -340,4 +340,34 @@ fn the_status_line_gives_wall_time_and_open_wait_gives_the_settling_time() {
         last.contains("s of wall time (") && last.contains("lateness over "),
         "{last}"
     );
+}
+
+/// `config/rig.ron` on a development machine, where the deployed domain does not exist: the
+/// refusal says how it comes to exist (deploy/install.sh) and what to do instead (the default
+/// domain), not only "No such file or directory".
+#[test]
+fn a_missing_deployed_domain_says_how_to_make_it_or_what_to_use() {
+    let rig =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/config/rig.ron")).unwrap();
+    let missing = format!("/run/microgrip-missing-{}", std::process::id());
+    let edited = rig.replacen("Dir(\"/run/microgrip\")", &format!("Dir(\"{missing}\")"), 1);
+    assert_ne!(edited, rig, "rig.ron names its domain");
+    let path = std::env::temp_dir().join(format!("rig-{}.ron", std::process::id()));
+    std::fs::write(&path, edited).unwrap();
+    let out = Command::new(bin("microgripd"))
+        .arg("--config")
+        .arg(&path)
+        .args(["--name", &unique_name("fhrig")])
+        .output()
+        .unwrap();
+    let text = said(&out);
+    let _ = std::fs::remove_file(&path);
+    assert!(!out.status.success(), "{text}");
+    for part in [
+        &format!("refusing the gripper domain {missing}"),
+        "deploy/install.sh creates it",
+        "drop `ipc.domain` (the default domain)",
+    ] {
+        assert!(text.contains(part), "{part:?}:\n{text}");
+    }
 }

@@ -105,8 +105,8 @@ fn allowed_cpus(task: &Path) -> Option<Vec<usize>> {
     parse_cpu_list(list)
 }
 
-/// Every real-time thread of every user process but this one (threads that end while they
-/// are read are left out).
+/// Every real-time thread of every user process but this one, the highest priority first
+/// (the one that starves the others); threads that end while they are read are left out.
 pub fn realtime_threads() -> Vec<RtThread> {
     let me = std::process::id();
     let mut found = Vec::new();
@@ -146,6 +146,7 @@ pub fn realtime_threads() -> Vec<RtThread> {
             });
         }
     }
+    found.sort_by(|a, b| b.priority.cmp(&a.priority).then(a.tid.cmp(&b.tid)));
     found
 }
 
@@ -212,12 +213,12 @@ mod tests {
     #[test]
     fn a_real_fifo_thread_of_another_process_is_found() {
         let mut child = std::process::Command::new("chrt")
-            .args(["-f", "10", "taskset", "-c", "0", "sleep", "5"])
+            .args(["-f", "95", "taskset", "-c", "0", "sleep", "5"])
             .spawn()
             .expect("chrt");
         std::thread::sleep(std::time::Duration::from_millis(300));
         if child.try_wait().unwrap().is_some() {
-            eprintln!("SKIPPED: chrt -f 10 failed here (no permission for SCHED_FIFO)");
+            eprintln!("SKIPPED: chrt -f 95 failed here (no permission for SCHED_FIFO)");
             return;
         }
         let found = realtime_threads_on(0);
@@ -226,7 +227,7 @@ mod tests {
         assert!(
             found
                 .iter()
-                .any(|t| t.comm == "sleep" && t.priority == 10 && t.cpus == vec![0]),
+                .any(|t| t.comm == "sleep" && t.priority == 95 && t.cpus == vec![0]),
             "{found:?}"
         );
     }
