@@ -169,6 +169,14 @@ pub fn describe(threads: &[RtThread], n: usize) -> String {
 
 #[cfg(test)]
 mod tests {
+    /// Says that the test did not run; a failure where skips are (`MICROGRIP_NO_SKIPS=1`, CI).
+    fn skipped(why: &str) {
+        if std::env::var("MICROGRIP_NO_SKIPS").is_ok_and(|v| v == "1") {
+            panic!("would be SKIPPED ({why}), and MICROGRIP_NO_SKIPS=1 makes a skip a failure");
+        }
+        eprintln!("SKIPPED: {why}");
+    }
+
     use super::*;
 
     #[test]
@@ -218,7 +226,7 @@ mod tests {
             .expect("chrt");
         std::thread::sleep(std::time::Duration::from_millis(300));
         if child.try_wait().unwrap().is_some() {
-            eprintln!("SKIPPED: chrt -f 95 failed here (no permission for SCHED_FIFO)");
+            skipped("chrt -f 95 failed here (no permission for SCHED_FIFO)");
             return;
         }
         let found = realtime_threads_on(0);

@@ -566,13 +566,21 @@ where
 
 #[cfg(test)]
 mod tests {
+    /// Says that the test did not run; a failure where skips are (`MICROGRIP_NO_SKIPS=1`, CI).
+    fn skipped(why: &str) {
+        if std::env::var("MICROGRIP_NO_SKIPS").is_ok_and(|v| v == "1") {
+            panic!("would be SKIPPED ({why}), and MICROGRIP_NO_SKIPS=1 makes a skip a failure");
+        }
+        eprintln!("SKIPPED: {why}");
+    }
+
     /// A set-up that timed out while another process's real-time thread ran on the IPC
     /// thread's CPU names that thread as the likely cause (the 10 s timeout once blamed "a
     /// damaged or foreign shared-memory segment" when the IPC thread was starved).
     #[test]
     fn a_timeout_beside_a_rival_real_time_thread_names_it() {
         if crate::rt::available_cpus() < 2 {
-            eprintln!("SKIPPED: needs two CPUs (the IPC thread runs off the control CPU)");
+            skipped("needs two CPUs (the IPC thread runs off the control CPU)");
             return;
         }
         let mut rival = std::process::Command::new("chrt")
@@ -581,7 +589,7 @@ mod tests {
             .expect("chrt");
         std::thread::sleep(std::time::Duration::from_millis(300));
         if rival.try_wait().unwrap().is_some() {
-            eprintln!("SKIPPED: chrt -f 95 failed here (no permission for SCHED_FIFO)");
+            skipped("chrt -f 95 failed here (no permission for SCHED_FIFO)");
             return;
         }
         // The control loop on CPU 1: the IPC thread's CPU is 0, the rival's. (At 95 it is
