@@ -2,9 +2,12 @@
 //! of README.md's `sh` blocks, not copied here, so that a recipe that stops working fails
 //! this test. What is changed, and only that: a trailing `# comment` is dropped; a line that
 //! the README runs in the background (`&`) or in its own shell (the daemon) is a child process
-//! here; `record --out run.csv` writes into a scratch directory instead of the checkout. The
-//! daemon runs under the README's name, `default`: the sim recipe and the HIL recipe run in
-//! turn in one test.
+//! here; `record --out run.csv` writes into a scratch directory instead of the checkout;
+//! `cargo run --release -p PKG [--bin BIN] -- ARGS` runs the binary this test run built,
+//! `target/release/BIN ARGS`, once `cargo metadata` confirms that the package has that binary
+//! (building it again under the README's own feature set took minutes of CI), and `cargo build`
+//! is not run again for the same reason. The daemon runs under the README's name, `default`:
+//! the sim recipe and the HIL recipe run in turn in one test.
 
 mod common;
 
@@ -33,9 +36,65 @@ fn block_after(marker: &str) -> Vec<String> {
         .collect()
 }
 
+/// The binary targets of each workspace package (`cargo metadata`, no build).
+fn binaries() -> Vec<(String, String)> {
+    let out = Command::new(env!("CARGO"))
+        .args(["metadata", "--no-deps", "--format-version", "1"])
+        .current_dir(ROOT)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "cargo metadata");
+    let m: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let mut v = Vec::new();
+    for p in m["packages"].as_array().unwrap() {
+        for t in p["targets"].as_array().unwrap() {
+            if t["kind"].as_array().unwrap().iter().any(|k| k == "bin") {
+                v.push((
+                    p["name"].as_str().unwrap().to_string(),
+                    t["name"].as_str().unwrap().to_string(),
+                ));
+            }
+        }
+    }
+    v
+}
+
+/// `cargo run --release -p PKG [--bin BIN] [-- ARGS]` as the built binary with ARGS, after
+/// checking that PKG has BIN (or exactly one binary); any other line unchanged.
+fn built(line: &str) -> String {
+    let Some(rest) = line.strip_prefix("cargo run --release -p ") else {
+        return line.to_string();
+    };
+    let (head, args) = rest.split_once(" -- ").unwrap_or((rest, ""));
+    let mut words = head.split_whitespace();
+    let pkg = words.next().expect("a package");
+    let bins: Vec<String> = binaries()
+        .into_iter()
+        .filter(|(p, _)| p == pkg)
+        .map(|(_, b)| b)
+        .collect();
+    let bin = match (words.next(), words.next()) {
+        (Some("--bin"), Some(b)) => {
+            assert!(
+                bins.iter().any(|x| x == b),
+                "`{line}`: {pkg} has no binary {b}: {bins:?}"
+            );
+            b.to_string()
+        }
+        (None, _) => {
+            assert_eq!(bins.len(), 1, "`{line}`: {pkg} has binaries {bins:?}");
+            bins[0].clone()
+        }
+        other => panic!("`{line}`: {other:?}"),
+    };
+    format!("target/release/{bin} {args}")
+        .trim_end()
+        .to_string()
+}
+
 fn shell(line: &str) -> Command {
     let mut c = Command::new("bash");
-    c.args(["-c", line]).current_dir(ROOT);
+    c.args(["-c", &built(line)]).current_dir(ROOT);
     c
 }
 
@@ -137,8 +196,8 @@ fn the_readmes_sim_and_hil_recipes_work_as_written() {
     // Hardware in the loop: the card, comedi_board_info through the interposer, the daemon
     // on the card; then the same client recipe.
     let hil = block_after("## Hardware in the loop, without hardware");
+    // The build this test run made already (see the module's comment).
     assert_eq!(hil[0], "cargo build --release --workspace");
-    run(&hil[0]);
     let card_line = hil
         .iter()
         .find(|l| l.contains("microgrip-card"))

@@ -24,7 +24,10 @@ fn misuse_is_a_usage_error_before_connecting() {
     for (args, says) in [
         (vec![], "Usage"),
         (vec!["frobnicate"], "frobnicate"),
-        (vec!["mode", "pid"], "[possible values: off, open-loop, ppf, hac-lac, rst]"),
+        (
+            vec!["mode", "pid"],
+            "[possible values: off, open-loop, ppf, hac-lac, rst]",
+        ),
         (vec!["mode"], "<MODE>"),
         (vec!["--gripper"], "--gripper"),
         (vec!["open", "1", "--speed", "fast"], "--speed"),
