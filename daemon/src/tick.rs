@@ -184,11 +184,14 @@ impl<B: Backend> Tick<B> {
         let from = self.mode();
         for i in 0..2 {
             let y = self.last_y_um[i];
-            if from == Mode::Off && mode != Mode::Off {
+            let leaving_off = from == Mode::Off && mode != Mode::Off;
+            if leaving_off {
                 let a = &self.gripper.arms[i];
                 self.setpoint_um[i] = y.clamp(a.min_deflection_um, a.max_deflection_um);
             }
-            if mode.has_integral_action() && !from.has_integral_action() {
+            // The reference starts from the measurement too: into a mode without integral
+            // action as well, whose command follows the reference at once.
+            if leaving_off || (mode.has_integral_action() && !from.has_integral_action()) {
                 self.shaper[i].reset_to(y);
             }
             self.ctrl[i].switch_mode(mode, self.shaper[i].value(), y);
