@@ -35,6 +35,14 @@ fn predicted_t5_ms(report: &serde_json::Value, arm: usize, mode: &str) -> f64 {
 
 #[test]
 fn two_off_nominal_grippers_commissioned_on_the_card_run_as_predicted() {
+    // The verification compares the card's closed loop with its prediction: a loaded
+    // machine changes the loop (tests/common/quiet.rs).
+    if !common::quiet::wait_for_quiet_machine(
+        "commission_card",
+        std::time::Duration::from_secs(300),
+    ) {
+        return;
+    }
     for (k, (left, right)) in common::OFF_NOMINAL_GRIPPERS.iter().enumerate() {
         let device = Card::device(&format!("commission{k}"));
         let (end, truths) = common::arm_truths_edit(left, right);

@@ -4,6 +4,7 @@
 pub mod domain;
 pub mod nspawn;
 pub mod ptrace;
+pub mod quiet;
 pub mod users;
 
 use microgrip_client::{Gripper, TelemetrySample, TelemetrySubscriber};
