@@ -28,6 +28,20 @@ fn id(kind: &str, name: &str) -> Option<u32> {
         .and_then(|v| v.trim().parse().ok())
 }
 
+/// `deploy/<name>` for the service `user`:`group`, installing under `tmp`.
+fn script(name: &str, user: &str, group: &str, tmp: &std::path::Path) -> Command {
+    let mut c = Command::new("bash");
+    c.arg(format!("{ROOT}/deploy/{name}"))
+        .env("SVC_USER", user)
+        .env("SVC_GROUP", group)
+        .env("BIN_DIR", common::bin("microgripd").parent().unwrap())
+        .env("CPUS", "0-1")
+        .env("PREFIX", tmp.join("usr"))
+        .env("SYSCONFDIR", tmp.join("etc"))
+        .env("UNITDIR", tmp.join("units"));
+    c
+}
+
 #[test]
 fn install_then_uninstall() {
     if !root_or_skip("deploy") {
@@ -43,19 +57,7 @@ fn install_then_uninstall() {
         ("SYSCONFDIR", tmp.join("etc")),
         ("UNITDIR", tmp.join("units")),
     ];
-    let bin_dir = common::bin("microgripd").parent().unwrap().to_path_buf();
-    let script = |name: &str| {
-        let mut c = Command::new("bash");
-        c.arg(format!("{ROOT}/deploy/{name}"))
-            .env("SVC_USER", &user)
-            .env("SVC_GROUP", &group)
-            .env("BIN_DIR", &bin_dir)
-            .env("CPUS", "0-1");
-        for (k, v) in &dirs {
-            c.env(k, v);
-        }
-        c
-    };
+    let script = |name: &str| script(name, &user, &group, &tmp);
     let everything = || {
         dirs.iter()
             .map(|(_, d)| d.exists() && std::fs::read_dir(d).unwrap().next().is_some())
@@ -283,19 +285,7 @@ fn a_user_and_group_that_existed_before_the_install_survive_the_uninstall() {
         &user,
     ]);
     let (uid, gid) = (id("passwd", &user).unwrap(), id("group", &group).unwrap());
-    let bin_dir = common::bin("microgripd").parent().unwrap().to_path_buf();
-    let script = |name: &str| {
-        let mut c = Command::new("bash");
-        c.arg(format!("{ROOT}/deploy/{name}"))
-            .env("SVC_USER", &user)
-            .env("SVC_GROUP", &group)
-            .env("BIN_DIR", &bin_dir)
-            .env("CPUS", "0-1")
-            .env("PREFIX", tmp.join("usr"))
-            .env("SYSCONFDIR", tmp.join("etc"))
-            .env("UNITDIR", tmp.join("units"));
-        c
-    };
+    let script = |name: &str| script(name, &user, &group, &tmp);
     let out = script("install.sh")
         .arg(format!("{ROOT}/config/rig.ron"))
         .output()

@@ -154,8 +154,9 @@ fn without_sched_fifo_the_daemon_says_what_grants_it_and_status_lists_what_is_mi
 }
 
 /// A real-time thread of another process on the loop's CPU (here a `sleep` at SCHED_FIFO 95
-/// pinned to CPU 1, the sim config's loop.cpu) is named when the daemon starts; so is one on
-/// the emulated card's CPU when the card starts, and a card without real time is warned.
+/// pinned to CPU 1, the sim config's loop.cpu) is named when the daemon starts, on the
+/// emulated card's CPU when the card starts, and as the likely cause of a set-up timeout; a
+/// card without real time is warned.
 #[test]
 fn another_processs_real_time_thread_on_the_loops_cpu_is_named_at_start() {
     if !root_or_skip("first_hour") {
@@ -205,6 +206,15 @@ fn another_processs_real_time_thread_on_the_loops_cpu_is_named_at_start() {
         text.contains("CPU 1 already runs real-time threads of other processes")
             && text.contains(&warning),
         "{text}"
+    );
+    // A start-up that timed out beside it names it as the likely cause (the 10 s timeout
+    // once blamed "a damaged or foreign shared-memory segment" when the IPC thread was
+    // starved): the IPC thread runs off the loop's CPU, so with the loop on CPU 0 it is CPU 1.
+    let cause = microgripd::ipc::set_up_timeout_cause(0);
+    assert!(
+        cause.contains("likely starved by real-time threads of other processes")
+            && cause.contains(&warning),
+        "{cause}"
     );
     let _ = rival.kill();
     let _ = rival.wait();

@@ -169,14 +169,6 @@ pub fn describe(threads: &[RtThread], n: usize) -> String {
 
 #[cfg(test)]
 mod tests {
-    /// Says that the test did not run; a failure where skips are (`MICROGRIP_NO_SKIPS=1`, CI).
-    fn skipped(why: &str) {
-        if std::env::var("MICROGRIP_NO_SKIPS").is_ok_and(|v| v == "1") {
-            panic!("would be SKIPPED ({why}), and MICROGRIP_NO_SKIPS=1 makes a skip a failure");
-        }
-        eprintln!("SKIPPED: {why}");
-    }
-
     use super::*;
 
     #[test]
@@ -213,30 +205,6 @@ mod tests {
         assert_eq!(
             parse_stat(&format!("2 (migration/0) {}", f.join(" "))),
             None
-        );
-    }
-
-    /// A real SCHED_FIFO thread of another process is found, on its CPU (needs the
-    /// permission to set SCHED_FIFO: skipped without it, as it says).
-    #[test]
-    fn a_real_fifo_thread_of_another_process_is_found() {
-        let mut child = std::process::Command::new("chrt")
-            .args(["-f", "95", "taskset", "-c", "0", "sleep", "5"])
-            .spawn()
-            .expect("chrt");
-        std::thread::sleep(std::time::Duration::from_millis(300));
-        if child.try_wait().unwrap().is_some() {
-            skipped("chrt -f 95 failed here (no permission for SCHED_FIFO)");
-            return;
-        }
-        let found = realtime_threads_on(0);
-        let _ = child.kill();
-        let _ = child.wait();
-        assert!(
-            found
-                .iter()
-                .any(|t| t.comm == "sleep" && t.priority == 95 && t.cpus == vec![0]),
-            "{found:?}"
         );
     }
 }

@@ -409,7 +409,7 @@ impl IpcThreads {
 /// Why the set-up may have timed out: another process's real-time threads on the CPUs of the
 /// IPC and stop threads (every CPU but the control loop's), which starve them (seen: a second
 /// daemon's loop), named; else the damaged or foreign segment that the bound is for.
-fn set_up_timeout_cause(control_cpu: u32) -> String {
+pub fn set_up_timeout_cause(control_cpu: u32) -> String {
     let cpus = crate::rt::available_cpus();
     let ipc_cpus: Vec<usize> = (0..cpus)
         .filter(|&c| cpus == 1 || c as u32 != control_cpu)
@@ -562,48 +562,4 @@ where
     };
     let stop = spawn_stop_thread::<S>(config, &params, shared, life)?;
     Ok(IpcThreads { ipc: handle, stop })
-}
-
-#[cfg(test)]
-mod tests {
-    /// Says that the test did not run; a failure where skips are (`MICROGRIP_NO_SKIPS=1`, CI).
-    fn skipped(why: &str) {
-        if std::env::var("MICROGRIP_NO_SKIPS").is_ok_and(|v| v == "1") {
-            panic!("would be SKIPPED ({why}), and MICROGRIP_NO_SKIPS=1 makes a skip a failure");
-        }
-        eprintln!("SKIPPED: {why}");
-    }
-
-    /// A set-up that timed out while another process's real-time thread ran on the IPC
-    /// thread's CPU names that thread as the likely cause (the 10 s timeout once blamed "a
-    /// damaged or foreign shared-memory segment" when the IPC thread was starved).
-    #[test]
-    fn a_timeout_beside_a_rival_real_time_thread_names_it() {
-        if crate::rt::available_cpus() < 2 {
-            skipped("needs two CPUs (the IPC thread runs off the control CPU)");
-            return;
-        }
-        let mut rival = std::process::Command::new("chrt")
-            .args(["-f", "95", "taskset", "-c", "0", "sleep", "10"])
-            .spawn()
-            .expect("chrt");
-        std::thread::sleep(std::time::Duration::from_millis(300));
-        if rival.try_wait().unwrap().is_some() {
-            skipped("chrt -f 95 failed here (no permission for SCHED_FIFO)");
-            return;
-        }
-        // The control loop on CPU 1: the IPC thread's CPU is 0, the rival's. (At 95 it is
-        // listed first, whatever else runs real-time here.)
-        let cause = super::set_up_timeout_cause(1);
-        let pid = rival.id();
-        let _ = rival.kill();
-        let _ = rival.wait();
-        assert!(
-            cause.contains("likely starved by real-time threads of other processes")
-                && cause.contains(&format!(
-                    "pid {pid} thread {pid} (sleep) SCHED_FIFO 95 on CPU 0"
-                )),
-            "{cause}"
-        );
-    }
 }
