@@ -409,7 +409,7 @@ fn identification_on_the_card_recovers_its_plant() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{text}{err}");
     assert!(
-        err.contains("identify: swept sine: 100 %"),
+        err.contains("identify: swept sine: done in "),
         "the progress is shown: {err}"
     );
     eprintln!("{text}");
