@@ -6,8 +6,10 @@
 //! `cargo run --release -p PKG [--bin BIN] -- ARGS` runs the binary this test run built,
 //! `target/release/BIN ARGS`, once `cargo metadata` confirms that the package has that binary
 //! (building it again under the README's own feature set took minutes of CI), and `cargo build`
-//! is not run again for the same reason. The daemon runs under the README's name, `default`:
-//! the sim recipe and the HIL recipe run in turn in one test.
+//! is not run again for the same reason (`cargo run --release --bin BIN` likewise); the
+//! design tool's `plot --out plots` and the commissioning's `my-rig*` files go to a scratch
+//! directory, and `my-rig.ron`, the reader's own rig, is the simulated one (`config/sim.ron`).
+//! The daemon runs under the README's name, `default`: the recipes run in turn in one test.
 
 mod common;
 
@@ -62,6 +64,16 @@ fn binaries() -> Vec<(String, String)> {
 /// `cargo run --release -p PKG [--bin BIN] [-- ARGS]` as the built binary with ARGS, after
 /// checking that PKG has BIN (or exactly one binary); any other line unchanged.
 fn built(line: &str) -> String {
+    if let Some(rest) = line.strip_prefix("cargo run --release --bin ") {
+        let (bin, args) = rest.split_once(" -- ").unwrap_or((rest, ""));
+        assert!(
+            binaries().iter().any(|(_, b)| b == bin),
+            "`{line}`: no workspace package has a binary {bin}"
+        );
+        return format!("target/release/{bin} {args}")
+            .trim_end()
+            .to_string();
+    }
     let Some(rest) = line.strip_prefix("cargo run --release -p ") else {
         return line.to_string();
     };
@@ -247,5 +259,36 @@ fn the_readmes_sim_and_hil_recipes_work_as_written() {
         "the card warned with its defaults:\n{card_log}"
     );
     common::remove_card_file("/dev/comedi0");
+
+    // The design tool: the report, its JSON, the figures, the identification.
+    for l in block_after("## The design tool") {
+        let l = l.replace(
+            "--out plots",
+            &format!("--out {}", scratch.join("plots").display()),
+        );
+        let out = run(&l);
+        if l.contains("--json") {
+            serde_json::from_slice::<serde_json::Value>(&out.stdout)
+                .unwrap_or_else(|e| panic!("`{l}`: {e}"));
+        }
+    }
+    assert!(scratch.join("plots/bode.svg").exists());
+
+    // Commissioning a new gripper, on a rig that is the simulated one: probe, commission,
+    // then the daemon on what it wrote.
+    std::fs::copy(format!("{ROOT}/config/sim.ron"), scratch.join("my-rig.ron")).unwrap();
+    let rig = scratch.join("my-rig").display().to_string();
+    let lines = block_after("## Commissioning a new gripper");
+    assert_eq!(lines.len(), 3, "{lines:?}");
+    for l in &lines[..2] {
+        run(&l.replace("my-rig", &rig));
+    }
+    let tuned = std::fs::read_to_string(scratch.join("my-rig-tuned.ron")).unwrap();
+    assert!(tuned.contains("microgrip-design commission"), "the header");
+    assert!(scratch.join("my-rig-report/report.json").exists());
+    let mut daemon = spawn(&lines[2].replace("my-rig", &rig));
+    wait_for_default(&mut daemon);
+    let (status, log) = ctrl_c(&mut daemon);
+    assert!(status.success(), "Ctrl-C: {status}\n{log}");
     let _ = std::fs::remove_dir_all(&scratch);
 }
