@@ -468,10 +468,7 @@ pub fn gripper_names() -> Result<Vec<String>, ConnectError> {
                 .map_err(|e| ConnectError::Domain(e.to_string()))?;
             ipc::Service::list(&config, |s| {
                 let name = s.static_details.name().to_string();
-                if let Some(g) = name
-                    .strip_prefix("microgrip/")
-                    .and_then(|r| r.strip_suffix("/state"))
-                    && microgrip_wire::services::check_gripper_name(g).is_ok()
+                if let Some(g) = microgrip_wire::services::gripper_of_service(&name, Service::State)
                 {
                     names.push(g.to_string());
                 }

@@ -66,6 +66,16 @@ pub fn service_path(gripper: &str, s: Service) -> String {
     format!("microgrip/{gripper}/{}", s.leaf())
 }
 
+/// The gripper of a service path made by [`service_path`] for `s`, if it is one (a valid
+/// gripper name between the prefix and `s`'s leaf).
+pub fn gripper_of_service(path: &str, s: Service) -> Option<&str> {
+    let g = path
+        .strip_prefix("microgrip/")?
+        .strip_suffix(s.leaf())?
+        .strip_suffix('/')?;
+    check_gripper_name(g).is_ok().then_some(g)
+}
+
 /// A value quoted for an error message, cut to at most `max` characters (a 40 MB value must not
 /// come back whole in a message).
 pub fn quote_prefix(v: &str, max: usize) -> String {

@@ -112,3 +112,27 @@ fn gripper_names_and_quoting() {
     );
     assert!(e.contains("40000000 characters"), "{e}");
 }
+
+#[test]
+fn a_service_path_gives_back_its_gripper() {
+    use microgrip_wire::services::{Service, gripper_of_service, service_path};
+    for s in [
+        Service::State,
+        Service::Telemetry,
+        Service::Command,
+        Service::Stop,
+    ] {
+        assert_eq!(
+            gripper_of_service(&service_path("rig-2", s), s),
+            Some("rig-2")
+        );
+    }
+    let telemetry = service_path("rig", Service::Telemetry);
+    assert_eq!(gripper_of_service(&telemetry, Service::State), None);
+    assert_eq!(
+        gripper_of_service("microgrip/a b/state", Service::State),
+        None
+    );
+    assert_eq!(gripper_of_service("other/rig/state", Service::State), None);
+    assert_eq!(gripper_of_service("microgrip//state", Service::State), None);
+}
