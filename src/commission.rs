@@ -27,7 +27,9 @@ use microgrip_config::{
 };
 use microgrip_control::analysis::{Response, step_metrics_from};
 use microgrip_control::arm::{ArmController, ArmControllerParams, Mode};
-use microgrip_control::autotune::{ArmModel, ArmTuning, TuneTargets, hac_margins, tune_arm};
+use microgrip_control::autotune::{
+    ArmModel, ArmTuning, PaperComparison, TuneTargets, against_paper, hac_margins, tune_arm,
+};
 use microgrip_control::models::Dynamics;
 use microgrip_plant_sim::arm::{ArmPlantParams, SensorParams};
 use microgrip_plant_sim::coleman::{ColemanParams, ColemanReading};
@@ -284,6 +286,8 @@ pub struct ArmCommissioning {
     pub hysteresis: ColemanParams,
     pub model: ArmModel,
     pub tuning: ArmTuning,
+    /// The paper's hand design on this arm's model beside the automatic one.
+    pub against_paper: PaperComparison,
     pub design: ArmDesignConfig,
     /// Wall time per phase (s).
     pub phases_s: Vec<(&'static str, f64)>,
@@ -294,24 +298,8 @@ pub struct ArmCommissioning {
     pub history: Vec<f32>,
     pub steps: Vec<StepCheck>,
     pub margins: Vec<MarginCheck>,
-}
-
-impl ArmCommissioning {
-    /// The shaped steps slower or other than the feedforward's trajectory by more than the
-    /// tolerances. Said loudly and recorded in the config's header and the report, but they do
-    /// not stop the config from being written: a shaped step that lags its trajectory is the
-    /// feedforward's hysteresis inverse meeting the state the identification left (3.2 to
-    /// 3.3 ms against 2.5 on the softest arms), not a loop that runs otherwise than designed;
-    /// the loops themselves are verified by the feedback-only steps and the margins. Issue #17
-    /// asks for shaped steps within 20 % too; that is open.
-    pub fn shaped_shortfalls(&self) -> Vec<String> {
-        self.steps
-            .iter()
-            .filter(|c| c.shaped)
-            .filter_map(|c| c.agreement().err())
-            .map(|e| format!("{} arm, {e}", self.name))
-            .collect()
-    }
+    /// Each trajectory commissioning lengthened, and why (`TRAJECTORY_LENGTHENING`).
+    pub trajectory_changes: Vec<String>,
 }
 
 /// How close the verification on the backend must come to the design (issue #17).
@@ -322,7 +310,8 @@ pub const PHASE_MARGIN_TOLERANCE_DEG: f64 = 10.0;
 impl ArmCommissioning {
     /// Every way the backend's behaviour departs from the design's by more than the
     /// tolerances, and every designed margin under the targets; empty when it all holds. A
-    /// config is written only then. Shaped steps are not in it: see `shaped_shortfalls`.
+    /// config is written only then. A shaped step is judged against the trajectory its
+    /// feedforward was finally given (`trajectory_changes`).
     pub fn disagreements(&self) -> Vec<String> {
         let mut out = Vec::new();
         let t = self.targets;
@@ -346,7 +335,7 @@ impl ArmCommissioning {
                 ));
             }
         }
-        for c in self.steps.iter().filter(|c| !c.shaped) {
+        for c in &self.steps {
             if let Err(e) = c.agreement() {
                 out.push(format!("{} arm, {e}", self.name));
             }
@@ -465,6 +454,7 @@ pub fn commission_arm<B: Backend>(
         tune_arm(&model, targets, spec.tick_s()).map_err(|e| format!("the {name} arm: {e}"))?;
     limit_hac_overshoot(spec, i, &model, hysteresis, &mut tuning)?;
     phases.push(("design", t.elapsed().as_secs_f64()));
+    let against_paper = against_paper(&model, targets, spec.tick_s(), &tuning);
     let feedforward = scaled_feedforward(configured.feedforward, hysteresis);
     let design = crate::tune_fragment::arm_design(&model, "identified", &tuning, feedforward)?;
     Ok(ArmCommissioning {
@@ -475,12 +465,14 @@ pub fn commission_arm<B: Backend>(
         hysteresis,
         model,
         tuning,
+        against_paper,
         design,
         phases_s: phases,
         sweep: m.points,
         history,
         steps: Vec::new(),
         margins: Vec::new(),
+        trajectory_changes: Vec::new(),
     })
 }
 
@@ -550,8 +542,8 @@ pub fn config_header(spec: &Spec, backend: &str, arms: &[ArmCommissioning; 2]) -
                 c.measured.overshoot_pct
             );
         }
-        for why in a.shaped_shortfalls() {
-            h += &format!("//   WARNING: {why}\n");
+        for why in &a.trajectory_changes {
+            h += &format!("//   {why}\n");
         }
         for m in &a.margins {
             h += &format!(
@@ -571,6 +563,12 @@ pub fn config_header(spec: &Spec, backend: &str, arms: &[ArmCommissioning; 2]) -
     h
 }
 
+/// How much slower each retry makes a trajectory that the arm's shaped step did not follow
+/// within the tolerances, and how many retries there are (x2.44 at most): the configured
+/// trajectory t5 is the user's wish, the written one the fastest of that ladder the arm
+/// follows. A shaped step that follows none of them is a disagreement.
+pub const TRAJECTORY_LENGTHENING: f64 = 1.25;
+pub const MAX_TRAJECTORY_LENGTHENINGS: usize = 4;
 /// The verification step's size (um): half of issue #17's 5 um opening step, per arm.
 pub const VERIFY_STEP_UM: f64 = 2.5;
 
@@ -595,6 +593,14 @@ pub fn closed_loop_step<B: Backend>(
     let h = spec.tick_s();
     let mut ctrl = ArmController::new(p).map_err(|e| e.to_string())?;
     let mut d = Driver::new(b, spec, i);
+    // The rig's hysteresis state is wherever the phases before left it (a clipped step of a
+    // trajectory too fast, a swept sine); the feedforward's model starts at the origin. So
+    // every step starts from the same erased state, on the rig and on the design's model.
+    let stroke_um = {
+        let a = spec.gripper.arms[i];
+        a.max_deflection_um.min(-a.min_deflection_um)
+    };
+    d.wipe_hysteresis(0.9 * stroke_um / (1.3 * p.alpha0_um_v))?;
     ctrl.switch_mode(mode, 0.0, 0.0);
     // Shaped as the daemon shapes motion commands by default: every move of the sequence, the
     // cycle before the step included, goes through the feedforward, as a user's moves would.
@@ -759,6 +765,65 @@ pub fn condition_model_arm(
     d.rest()
 }
 
+/// Whether arm `i`'s shaped step in `mode` keeps to its trajectory on a fresh copy of the
+/// design's model (noise-free, its hysteresis at the origin as the feedforward's model starts):
+/// if not, and fewer than `MAX_TRAJECTORY_LENGTHENINGS` were made, the trajectory's t5 is
+/// lengthened by `TRAJECTORY_LENGTHENING` in the arm's design, and the change is returned with
+/// why. A trajectory faster than the arm's modes and slew limit allow makes the inverse ask
+/// for voltage the limits clip, and the step then settles many times slower. On the model
+/// rather than the rig: a clipped step leaves the rig's hysteresis on branches (return-point
+/// memory beyond the stroke's voltage) that the following steps would inherit.
+fn lengthen_trajectory(
+    tuned: &Spec,
+    arms: &mut [ArmCommissioning; 2],
+    i: usize,
+    mode: Mode,
+) -> Result<Option<String>, String> {
+    let Some(ff) = arms[i].design.feedforward.as_ref() else {
+        return Ok(None);
+    };
+    let ff_mode = match mode {
+        Mode::Rst => &ff.rst,
+        _ => &ff.hac_lac,
+    };
+    let from_ms = ff_mode.t5_ms;
+    if arms[i]
+        .trajectory_changes
+        .iter()
+        .filter(|c| c.starts_with(mode.name()))
+        .count()
+        >= MAX_TRAJECTORY_LENGTHENINGS
+    {
+        return Ok(None);
+    }
+    let mut model = SimBackend::open(&design_model_plant(tuned, arms));
+    let p = &tuned.controller.arms[i];
+    let settle_s = settle_time_s(&arms[i].model.dynamics);
+    let measured = closed_loop_step(&mut model, tuned, p, i, mode, true, settle_s)?;
+    let check = StepCheck {
+        mode,
+        shaped: true,
+        predicted: measured.trajectory(),
+        measured,
+        linear_t5_ms: None,
+        linear_overshoot_pct: f64::NAN,
+    };
+    let Err(why) = check.agreement() else {
+        return Ok(None);
+    };
+    let ff = arms[i].design.feedforward.as_mut().expect("checked above");
+    let m = match mode {
+        Mode::Rst => &mut ff.rst,
+        _ => &mut ff.hac_lac,
+    };
+    m.t5_ms = (from_ms * TRAJECTORY_LENGTHENING * 1e3).round() / 1e3;
+    Ok(Some(format!(
+        "{}: trajectory t5 lengthened from {from_ms} to {} ms (x{TRAJECTORY_LENGTHENING}): on the design's model, {why}",
+        mode.name(),
+        m.t5_ms
+    )))
+}
+
 /// Arm `i`'s step in `mode` on the backend and on the design's model, with the linear
 /// model's prediction beside them.
 pub fn verify_step<B: Backend>(
@@ -886,10 +951,23 @@ pub fn commission_gripper<B: Backend>(
             t.rst.tc_s * 1e3,
             t.rst.why
         ));
+        for d in &a.against_paper.differences {
+            say(format!("  against the paper's hand design: {d}"));
+        }
         arms.push(a);
     }
     let mut arms: [ArmCommissioning; 2] = arms.try_into().map_err(|_| "two arms".to_string())?;
-    let (text, tuned) = commissioned_config(spec, &arms, file)?;
+    let (mut text, mut tuned) = commissioned_config(spec, &arms, file)?;
+    // Each trajectory the design's model cannot follow is lengthened before the backend runs.
+    for i in 0..2 {
+        for mode in [Mode::HacLac, Mode::Rst] {
+            while let Some(change) = lengthen_trajectory(&tuned, &mut arms, i, mode)? {
+                say(format!("{} arm, {change}", arms[i].name));
+                arms[i].trajectory_changes.push(change);
+                (text, tuned) = commissioned_config(spec, &arms, file)?;
+            }
+        }
+    }
     let mut model = SimBackend::open(&design_model_plant(&tuned, &arms));
     for (i, a) in arms.iter_mut().enumerate() {
         let t = Instant::now();
@@ -952,13 +1030,6 @@ pub fn commission_gripper<B: Backend>(
                 .join(", "),
             a.phases_s.iter().map(|p| p.1).sum::<f64>()
         ));
-    }
-    for a in &arms {
-        for why in a.shaped_shortfalls() {
-            say(format!(
-                "WARNING: {why}: the shaped step does not keep to its trajectory (the config is written all the same; see `ArmCommissioning::shaped_shortfalls`)"
-            ));
-        }
     }
     let config_text = format!("{}{text}", config_header(spec, backend_name, &arms));
     Ok(Commissioned {

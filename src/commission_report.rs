@@ -41,6 +41,8 @@ struct ArmJson<'a> {
     hysteresis_amplitude_v: f64,
     modes: Vec<(f64, f64)>,
     choices: Vec<ChoiceJson>,
+    /// Where the automatic design differs from the paper's hand design on this arm, and why.
+    against_paper: &'a [String],
     steps: Vec<StepJson>,
     margins: &'a [MarginCheck],
     phases_s: &'a [(&'static str, f64)],
@@ -53,9 +55,9 @@ struct ReportJson<'a> {
     backend: &'a str,
     verified: bool,
     disagreements: &'a [String],
-    /// Shaped steps off their trajectory (`ArmCommissioning::shaped_shortfalls`): reported,
-    /// not gating.
-    shaped_shortfalls: Vec<String>,
+    /// The trajectories commissioning lengthened for a shaped step to follow them
+    /// (`ArmCommissioning::trajectory_changes`).
+    trajectory_changes: Vec<String>,
     arms: Vec<ArmJson<'a>>,
 }
 
@@ -110,6 +112,7 @@ fn arm_json(a: &ArmCommissioning) -> ArmJson<'_> {
                 why: t.rst.why.clone(),
             },
         ],
+        against_paper: &a.against_paper.differences,
         steps: a
             .steps
             .iter()
@@ -213,7 +216,15 @@ pub fn json(
         backend,
         verified: disagreements.is_empty(),
         disagreements,
-        shaped_shortfalls: c.arms.iter().flat_map(|a| a.shaped_shortfalls()).collect(),
+        trajectory_changes: c
+            .arms
+            .iter()
+            .flat_map(|a| {
+                a.trajectory_changes
+                    .iter()
+                    .map(|w| format!("{} arm, {w}", a.name))
+            })
+            .collect(),
         arms: c.arms.iter().map(arm_json).collect(),
     };
     serde_json::to_string_pretty(&json).map_err(|e| e.to_string())
@@ -240,9 +251,6 @@ pub fn write(
     for l in &c.account {
         text += l;
         text.push('\n');
-    }
-    for why in c.arms.iter().flat_map(|a| a.shaped_shortfalls()) {
-        text += &format!("\nWARNING, shaped step: {why}");
     }
     text += if disagreements.is_empty() {
         "\nverified: every step and margin agrees with the design\n".to_string()

@@ -192,9 +192,9 @@ fn every_plant_of_the_seeded_set_is_commissioned_and_verified() {
     let mut rng = SplitMix64::new(17);
     let mut figures = Figures::default();
     let mut failures = Vec::new();
-    // Arms whose shaped steps keep to their trajectory within the tolerances (reported: see
-    // `ArmCommissioning::shaped_shortfalls`).
-    let (mut arms, mut shaped_short) = (0usize, 0usize);
+    // Arms whose configured trajectory (2.5 ms) had to be lengthened for a shaped step to
+    // follow it (`ArmCommissioning::trajectory_changes`).
+    let (mut arms, mut lengthened) = (0usize, 0usize);
     // COMMISSION_ONLY=3,17 runs those plants of the set alone (the draws stay the same).
     let only: Option<Vec<usize>> = std::env::var("COMMISSION_ONLY")
         .ok()
@@ -257,10 +257,9 @@ fn every_plant_of_the_seeded_set_is_commissioned_and_verified() {
                         failures.push(format!("plant {k} {d:?}: {why}"));
                     }
                     arms += 1;
-                    let short = a.shaped_shortfalls();
-                    if !short.is_empty() {
-                        eprintln!("plant {k}: {}", short.join("; "));
-                        shaped_short += 1;
+                    if !a.trajectory_changes.is_empty() {
+                        eprintln!("plant {k}: {}", a.trajectory_changes.join("; "));
+                        lengthened += 1;
                     }
                 }
             }
@@ -284,8 +283,8 @@ fn every_plant_of_the_seeded_set_is_commissioned_and_verified() {
         100.0 * (ran - failed_plants) as f64 / ran as f64
     );
     eprintln!(
-        "shaped steps within 20 % of their trajectory: {} of {arms} arms",
-        arms - shaped_short
+        "shaped steps within 20 % of the configured 2.5 ms trajectory: {} of {arms} arms (the others' trajectories lengthened)",
+        arms - lengthened
     );
     eprintln!("| figure (per arm) | min | median | max |\n|---|---|---|---|");
     for (name, xs) in &figures.rows {
@@ -298,11 +297,11 @@ fn every_plant_of_the_seeded_set_is_commissioned_and_verified() {
 /// Issue #17's first check, on the paper's plant (`sim.ron` as shipped): the automatic design
 /// against the paper's hand design (sim.ron's controller), all measured by the same code on
 /// the same simulated arm. With the default targets (10 dB, 60 deg) it settles faster than the
-/// hand design and damps the first mode more. With the paper's margins as its targets
-/// (16.6 dB, 78.6 deg) it holds them, but settles slower than the issue's 11.5 ms: its PPF,
-/// chosen for the most first-mode damping (issue #17's criterion), raises the damped plant's
-/// gain, and at those margins the HAC's crossover falls (BENCHMARKS.md; with the paper's PPF
-/// the HAC design recovers the paper's HAC, control/tests/autotune.rs).
+/// hand design. With the paper's margins as its targets (16.6 dB, 78.6 deg) it holds them,
+/// settles within the issue's 11.5 ms, and damps the first mode more than the hand design.
+/// The PPF that damps most is not the one chosen: it raises the damped plant's gain, and at
+/// the paper's margins its HAC settled in 13.7 ms; the joint design keeps half its damping for
+/// a faster HAC (`autotune::design_ppf_and_hac`, BENCHMARKS.md).
 #[test]
 fn on_the_paper_plant_the_automatic_design_is_at_least_as_good_as_the_hand_design() {
     use microgrip::commission::closed_loop_step;
@@ -438,35 +437,101 @@ fn on_the_paper_plant_the_automatic_design_is_at_least_as_good_as_the_hand_desig
         "2.5 um step, shaped (the feedforward's 2.5 ms trajectory): t5",
         &|c| format!("{:.2} ms", c.shaped_t5_ms),
     );
-    // Both designs verify on the backend. The strict one's shaped HAC/LAC step may lag its
-    // trajectory: its slow integral corrects the feedforward's residual error (the hysteresis
-    // state the identification left) slowly, 3.2 ms against 2.5; reported, not hidden.
+    // Both designs verify on the backend, shaped steps included, on the configured trajectory.
     for c in [&fast, &strict] {
         let why = c.arms[0].disagreements();
         assert!(why.is_empty(), "{why:?}");
+        assert!(
+            c.arms[0].trajectory_changes.is_empty(),
+            "{:?}",
+            c.arms[0].trajectory_changes
+        );
     }
-    eprintln!(
-        "automatic, 16.6 dB / 78.6 deg, shaped steps: {:?}",
-        strict.arms[0].shaped_shortfalls()
+    eprintln!("{}", strict.arms[0].against_paper.differences.join("\n"));
+    // The report says where the automatic design differs from the paper's and why.
+    let against = &strict.arms[0].against_paper.differences;
+    assert_eq!(against.len(), 3, "{against:?}");
+    assert!(
+        against[0].starts_with("PPF: the paper's (g 4.70"),
+        "{against:?}"
     );
     let [hand, fast, strict] = &cols;
     assert!(fast.t5_ms < hand.t5_ms, "{} vs {}", fast.t5_ms, hand.t5_ms);
-    assert!(fast.damping > hand.damping);
     assert!(
         fast.gm_pm.0 >= 10.0 - 1e-9 && fast.gm_pm.1 >= 60.0,
         "{:?}",
         fast.gm_pm
     );
+    // The issue's target: at the paper's margins, feedback alone within 11.5 ms.
     assert!(
         strict.gm_pm.0 >= 16.6 - 1e-9 && strict.gm_pm.1 >= 78.6,
         "{:?}",
         strict.gm_pm
     );
-    // Higher margins cost speed: the strict design is the slowest of the three.
+    assert!(strict.t5_ms <= 11.5, "{} ms", strict.t5_ms);
     assert!(
-        strict.t5_ms > hand.t5_ms,
+        strict.damping > hand.damping,
+        "{} vs {}",
+        strict.damping,
+        hand.damping
+    );
+    // Higher margins cost speed.
+    assert!(
+        strict.t5_ms > fast.t5_ms,
         "{} vs {}",
         strict.t5_ms,
-        hand.t5_ms
+        fast.t5_ms
     );
+}
+
+/// A trajectory faster than the arm can follow (the paper's plant asked for 1 ms where it
+/// follows 2.5) is lengthened by commissioning until the shaped step follows it within 20 %,
+/// and the written config carries the lengthened t5, not the one asked for.
+#[test]
+fn a_trajectory_the_arm_cannot_follow_is_lengthened_until_it_does() {
+    let text = microgrip_config::EMBEDDED_SIM_RON.replace("t5_ms: 2.5,", "t5_ms: 1.0,");
+    assert_eq!(text.matches("t5_ms: 1.0,").count(), 2);
+    let file = "<sim.ron, 1 ms trajectories>";
+    let spec = Config::from_ron(&text, file).unwrap();
+    let BackendSpec::Sim(plant) = &spec.backend else {
+        panic!("sim.ron names the sim")
+    };
+    let c = commission_gripper(
+        &mut SimBackend::open(plant),
+        &spec,
+        &run(file, TuneTargets::default()),
+        &mut |l| eprintln!("{l}"),
+    )
+    .unwrap();
+    for a in &c.arms {
+        assert!(a.disagreements().is_empty(), "{:?}", a.disagreements());
+        assert!(
+            a.trajectory_changes
+                .iter()
+                .any(|w| w.starts_with("hac-lac: trajectory t5 lengthened from 1 to 1.25 ms")),
+            "{:?}",
+            a.trajectory_changes
+        );
+    }
+    let written = Config::from_ron(&c.config_text, file).unwrap();
+    for (i, a) in written.controller.arms.iter().enumerate() {
+        let ff = a.feedforward.as_ref().expect("sim.ron has a feedforward");
+        let shaped: Vec<_> = c.arms[i].steps.iter().filter(|s| s.shaped).collect();
+        for s in shaped {
+            let t5 = match s.mode {
+                microgrip_control::arm::Mode::Rst => ff.rst.t5_s,
+                _ => ff.hac_lac.t5_s,
+            };
+            assert!(
+                t5 > 1.0e-3,
+                "the written trajectory is still the one asked for"
+            );
+            // The step that passed ran on the written trajectory.
+            let predicted = s.predicted.t5_ms.unwrap();
+            assert!(
+                (predicted / (t5 * 1e3) - 1.0).abs() < 0.25,
+                "{predicted} ms against {t5} s"
+            );
+        }
+    }
 }

@@ -44,23 +44,37 @@ pub fn phase_deg(z: Complex) -> f64 {
 /// Margins of the loop `l(w)` (its value at s = jw or z = e^{jwh}) over `[w_lo, w_hi]`,
 /// sampled on `points` log-spaced frequencies and refined by bisection.
 pub fn margins(l: impl Fn(f64) -> Complex, w_lo: f64, w_hi: f64, points: usize) -> Margins {
-    let ws: Vec<f64> = (0..points)
-        .map(|i| w_lo * (w_hi / w_lo).powf(i as f64 / (points - 1) as f64))
-        .collect();
+    let ws = log_grid(w_lo, w_hi, points);
     let vals: Vec<Complex> = ws.iter().map(|&w| l(w)).collect();
-    // Unwrapped phase along the grid.
+    margins_sampled(&ws, &vals, l)
+}
+
+/// `points` log-spaced frequencies from `w_lo` to `w_hi`, the grid of `margins`.
+pub fn log_grid(w_lo: f64, w_hi: f64, points: usize) -> Vec<f64> {
+    (0..points)
+        .map(|i| w_lo * (w_hi / w_lo).powf(i as f64 / (points - 1) as f64))
+        .collect()
+}
+
+/// `margins` from the loop's values `vals` already sampled at `ws` (a search that varies one
+/// factor of the loop reuses the others' samples); `l` refines the crossings.
+pub fn margins_sampled(ws: &[f64], vals: &[Complex], l: impl Fn(f64) -> Complex) -> Margins {
+    let points = ws.len();
+    // Each sample's phase once, then unwrapped along the grid.
+    let raw: Vec<f64> = vals.iter().map(|v| phase_deg(*v)).collect();
     let mut ph = Vec::with_capacity(points);
-    ph.push(phase_deg(vals[0]));
+    ph.push(raw[0]);
     for i in 1..points {
-        let step = wrap_deg(phase_deg(vals[i]) - phase_deg(vals[i - 1]));
+        let step = wrap_deg(raw[i] - raw[i - 1]);
         ph.push(ph[i - 1] + step);
     }
+    let above: Vec<bool> = vals.iter().map(|v| v.norm_sqr() > 1.0).collect();
     let mut gain_crossings = Vec::new();
     let mut phase_crossings = Vec::new();
     for i in 0..points - 1 {
-        let (m0, m1) = (vals[i].norm().ln(), vals[i + 1].norm().ln());
-        if (m0 > 0.0) != (m1 > 0.0) {
-            let w = bisect(ws[i], ws[i + 1], |w| l(w).norm().ln(), m0);
+        if above[i] != above[i + 1] {
+            let side = if above[i] { 1.0 } else { -1.0 };
+            let w = bisect(ws[i], ws[i + 1], |w| l(w).norm().ln(), side);
             let pm = wrap_deg(phase_deg(l(w)) + 180.0);
             gain_crossings.push(Crossing {
                 w_rad_s: w,
@@ -73,8 +87,8 @@ pub fn margins(l: impl Fn(f64) -> Complex, w_lo: f64, w_hi: f64, points: usize) 
         if k0 != k1 {
             let target = -180.0 + 360.0 * k0.max(k1);
             let p_left = ph[i];
-            let v_left = vals[i];
-            let f = |w: f64| p_left + wrap_deg(phase_deg(l(w)) - phase_deg(v_left)) - target;
+            let raw_left = raw[i];
+            let f = |w: f64| p_left + wrap_deg(phase_deg(l(w)) - raw_left) - target;
             let w = bisect(ws[i], ws[i + 1], f, p_left - target);
             let gm = -20.0 * l(w).norm().log10();
             phase_crossings.push(Crossing {
@@ -96,9 +110,12 @@ pub fn margins(l: impl Fn(f64) -> Complex, w_lo: f64, w_hi: f64, points: usize) 
     }
 }
 
+/// A root of `f` between two neighbours of the grid, whose sign at `lo` is `f_lo`'s. 48
+/// geometric halvings of a grid cell (a ratio of at most a few percent) reach the last bit of
+/// an f64.
 fn bisect(mut lo: f64, mut hi: f64, f: impl Fn(f64) -> f64, f_lo: f64) -> f64 {
     let s_lo = f_lo > 0.0;
-    for _ in 0..80 {
+    for _ in 0..48 {
         let mid = (lo * hi).sqrt();
         if (f(mid) > 0.0) == s_lo {
             lo = mid;

@@ -214,84 +214,266 @@ fn worst_damping(
     Some(worst)
 }
 
+/// The PPF search's space and its uncertainty set: x = (ln(wf / w1), ln zeta_f, ln(g / g_max)).
+struct PpfSearch<'a> {
+    m: &'a ArmModel,
+    t: &'a TuneTargets,
+    tick_s: f64,
+    w1: f64,
+    w2: f64,
+    g_max: f64,
+    set: Vec<(f64, Dynamics)>,
+}
+
+impl<'a> PpfSearch<'a> {
+    fn new(m: &'a ArmModel, t: &'a TuneTargets, tick_s: f64) -> Result<Self, TuneError> {
+        let (w1, w2) = first_modes(m, t)?;
+        let alpha_max = m.alpha0_um_v + m.alpha_e_um_v;
+        Ok(PpfSearch {
+            m,
+            t,
+            tick_s,
+            w1,
+            w2,
+            g_max: 10f64.powf(-t.ppf_dc_margin_db / 20.0) / alpha_max,
+            set: uncertainty_set(m, t),
+        })
+    }
+
+    fn params(&self, x: &[f64]) -> PpfParams {
+        PpfParams {
+            wf_rad_s: self.w1 * x[0].exp(),
+            zeta: x[1].exp(),
+            gain: self.g_max * x[2].exp().min(1.0),
+        }
+    }
+
+    /// Minus the worst first-mode damping over the set (1 outside the space or unstable).
+    fn cost(&self, x: &[f64]) -> f64 {
+        let p = self.params(x);
+        if !(0.1..=1.2).contains(&p.zeta) || !(0.5..=3.0).contains(&(p.wf_rad_s / self.w1)) {
+            return 1.0;
+        }
+        match worst_damping(&self.set, &p, self.w1, self.w2, self.t.frequency_spread) {
+            Some(z) => -z,
+            None => 1.0,
+        }
+    }
+
+    /// The PPF loop itself, with the runtime's delay, at every plant of the set: what the
+    /// damping alone does not see (a filter so sharp that the delay takes its margin).
+    fn holds(&self, p: &PpfParams) -> bool {
+        let tau = loops::runtime_delay_s(self.tick_s, 1);
+        self.set.iter().all(|(a, d)| {
+            loops::check_ppf(*a, d, p, self.tick_s, tau).holds(self.t.ppf_dc_margin_db, -180.0)
+        })
+    }
+
+    /// Every point of a log grid over (wf / w1 in 0.5..3, zeta_f in 0.1..1.2, g / g_max in
+    /// 0.1..1) that damps every plant of the set, best damped first (not yet checked by
+    /// `holds`).
+    fn ranked_grid(&self) -> Vec<(f64, Vec<f64>)> {
+        let mut ranked: Vec<(f64, Vec<f64>)> = Vec::new();
+        for i in 0..12 {
+            let r = 0.5 * (3.0f64 / 0.5).powf(i as f64 / 11.0);
+            for j in 0..8 {
+                let z = 0.1 * (1.2f64 / 0.1).powf(j as f64 / 7.0);
+                for k in 0..8 {
+                    let gr = 0.1 * (1.0f64 / 0.1).powf(k as f64 / 7.0);
+                    let x = vec![r.ln(), z.ln(), gr.ln()];
+                    let c = self.cost(x.as_slice());
+                    if c < 0.0 {
+                        ranked.push((c, x));
+                    }
+                }
+            }
+        }
+        ranked.sort_by(|a, b| a.0.total_cmp(&b.0));
+        ranked
+    }
+
+    /// The criterion's common words: the condition and the filter's place.
+    fn conditions(&self, p: &PpfParams) -> String {
+        let alpha_max = self.m.alpha0_um_v + self.m.alpha_e_um_v;
+        format!(
+            "over alpha0 +- alphaE = {:.4} +- {:.4} um/V and modal frequencies +-{:.0} %; g = {:.3} keeps g (alpha0 + alphaE) = {:.3} < 1 by {:.1} dB (the negative-imaginary DC condition); wf = {:.2} x the first mode ({:.0} rad/s)",
+            self.m.alpha0_um_v,
+            self.m.alpha_e_um_v,
+            100.0 * self.t.frequency_spread,
+            p.gain,
+            p.gain * alpha_max,
+            -20.0 * (p.gain * alpha_max).log10(),
+            p.wf_rad_s / self.w1,
+            self.w1
+        )
+    }
+}
+
 /// The PPF (wf, zeta_f, g) that maximises the first mode's worst closed-loop damping over
 /// alpha0 +- alphaE and +- the modal spread, under the negative-imaginary DC condition
 /// `g (alpha0 + alphaE) < 1` with `ppf_dc_margin_db`, and the PPF loop's gain margin with
 /// the runtime's delay at every plant of the set. A grid over (wf / w1, zeta_f, g / g_max),
-/// then Nelder-Mead from the best point.
+/// then Nelder-Mead from the best point. `tune_arm` starts from it and may trade some of this
+/// damping for tracking speed (`design_ppf_and_hac`).
 pub fn design_ppf(m: &ArmModel, t: &TuneTargets, tick_s: f64) -> Result<PpfChoice, TuneError> {
-    let (w1, w2) = first_modes(m, t)?;
-    let set = uncertainty_set(m, t);
-    let alpha_max = m.alpha0_um_v + m.alpha_e_um_v;
-    let g_max = 10f64.powf(-t.ppf_dc_margin_db / 20.0) / alpha_max;
-    let tau = loops::runtime_delay_s(tick_s, 1);
-    // x = (ln(wf / w1), ln zeta_f, ln(g / g_max)); the value to minimise is -worst damping.
-    let params = |x: &[f64]| PpfParams {
-        wf_rad_s: w1 * x[0].exp(),
-        zeta: x[1].exp(),
-        gain: g_max * x[2].exp().min(1.0),
-    };
-    let cost = |x: &[f64]| -> f64 {
-        let p = params(x);
-        if !(0.1..=1.2).contains(&p.zeta) || !(0.5..=3.0).contains(&(p.wf_rad_s / w1)) {
-            return 1.0;
-        }
-        match worst_damping(&set, &p, w1, w2, t.frequency_spread) {
-            Some(z) => -z,
-            None => 1.0,
-        }
-    };
-    // The PPF loop itself, with the runtime's delay, at every plant of the set: what the
-    // damping alone does not see (a filter so sharp that the delay takes its margin).
-    let holds = |p: &PpfParams| {
-        set.iter()
-            .all(|(a, d)| loops::check_ppf(*a, d, p, tick_s, tau).holds(t.ppf_dc_margin_db, -180.0))
-    };
-    let mut ranked: Vec<(f64, Vec<f64>)> = Vec::new();
-    for i in 0..12 {
-        let r = 0.5 * (3.0f64 / 0.5).powf(i as f64 / 11.0);
-        for j in 0..8 {
-            let z = 0.1 * (1.2f64 / 0.1).powf(j as f64 / 7.0);
-            for k in 0..8 {
-                let gr = 0.1 * (1.0f64 / 0.1).powf(k as f64 / 7.0);
-                let x = vec![r.ln(), z.ln(), gr.ln()];
-                let c = cost(x.as_slice());
-                if c < 0.0 {
-                    ranked.push((c, x));
-                }
-            }
-        }
-    }
-    ranked.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let s = PpfSearch::new(m, t, tick_s)?;
+    let ranked = s.ranked_grid();
     // The best grid point whose loop holds, then Nelder-Mead from it among points whose loop
     // holds too (checked only for a point that would be an improvement).
-    let Some((c0, x0)) = ranked.iter().find(|(_, x)| holds(&params(x))).cloned() else {
+    let Some((c0, x0)) = ranked.iter().find(|(_, x)| s.holds(&s.params(x))).cloned() else {
         return Err(TuneError::Infeasible(
             "no PPF of the grid keeps every plant of the uncertainty set stable with its loop's gain margin".into(),
         ));
     };
     let refined = |x: &[f64]| -> f64 {
-        let c = cost(x);
-        if c < c0 && !holds(&params(x)) { 1.0 } else { c }
+        let c = s.cost(x);
+        if c < c0 && !s.holds(&s.params(x)) {
+            1.0
+        } else {
+            c
+        }
     };
     let (x, c) = nelder_mead(refined, &x0, &[0.1, 0.1, 0.1], 1e-6, 150);
     let (x, c) = if c < c0 { (x, c) } else { (x0, c0) };
-    let p = params(&x);
+    let p = s.params(&x);
     let why = format!(
-        "maximises the first mode's least closed-loop damping ({:.3}) over alpha0 +- alphaE = {:.4} +- {:.4} um/V and modal frequencies +-{:.0} %; g = {:.3} keeps g (alpha0 + alphaE) = {:.3} < 1 by {:.1} dB (the negative-imaginary DC condition); wf = {:.2} x the first mode ({w1:.0} rad/s)",
+        "maximises the first mode's least closed-loop damping ({:.3}) {}",
         -c,
-        m.alpha0_um_v,
-        m.alpha_e_um_v,
-        100.0 * t.frequency_spread,
-        p.gain,
-        p.gain * alpha_max,
-        -20.0 * (p.gain * alpha_max).log10(),
-        p.wf_rad_s / w1
+        s.conditions(&p)
     );
     Ok(PpfChoice {
         params: p,
         worst_damping: -c,
         why,
+    })
+}
+
+/// The share of the best achievable first-mode damping (`design_ppf`'s) that the joint design
+/// keeps at least. The most damping and the fastest tracking pull the PPF apart: the PPF that
+/// damps most raises the damped plant's gain below the mode, so that at high margins the HAC's
+/// crossover falls (on the paper's model at 16.6 dB / 78.6 deg: 126 rad/s, against 166 rad/s
+/// for a PPF that keeps 53 % of the damping; feedback-only t5 13.7 against 9.8 ms on the
+/// simulated arm). Half the damping raises the first mode's closed-loop resonance by at most
+/// 6 dB over the best PPF's, which the HAC's gain margin, checked over alpha0 +- alphaE,
+/// already accounts for.
+pub const MIN_DAMPING_SHARE: f64 = 0.5;
+
+/// The lead/lag shapes (x 1 / w1) of the HAC's search: the full grid, and the coarse one the
+/// joint design screens PPFs with.
+const HAC_LEADS: [f64; 6] = [0.0, 0.05, 0.1, 0.2, 0.4, 0.8];
+const HAC_LAGS: [f64; 7] = [0.02, 0.05, 0.1, 0.2, 0.4, 0.8, 1.6];
+const HAC_SCREEN_LEADS: [f64; 3] = [0.0, 0.1, 0.4];
+const HAC_SCREEN_LAGS: [f64; 3] = [0.02, 0.1, 0.4];
+/// How many of the best screened PPFs the joint design designs the HAC for in full.
+const JOINT_FINALISTS: usize = 3;
+
+/// The PPF and the HAC together, by issue #17's two criteria in order: of the PPFs that keep
+/// at least `MIN_DAMPING_SHARE` of the best achievable first-mode damping over the set (and
+/// whose loop holds), the one whose HAC (`design_hac`) reaches the largest crossover at the
+/// targets. Every grid point over the floor is screened with a coarse lead/lag grid, then the
+/// best few designed in full; the damping-only PPF is always a finalist, so the result never
+/// crosses lower than it.
+pub fn design_ppf_and_hac(
+    m: &ArmModel,
+    t: &TuneTargets,
+    tick_s: f64,
+) -> Result<(PpfChoice, HacChoice), TuneError> {
+    let best = design_ppf(m, t, tick_s)?;
+    let s = PpfSearch::new(m, t, tick_s)?;
+    let floor = MIN_DAMPING_SHARE * best.worst_damping;
+    // Every grid point over the floor (a few dozen: the grid's 768 points mostly damp less).
+    let picked: Vec<(f64, PpfParams)> = s
+        .ranked_grid()
+        .into_iter()
+        .filter(|(c, _)| -c >= floor)
+        .map(|(c, x)| (-c, s.params(&x)))
+        .collect();
+    let screen = |(z, p): &(f64, PpfParams)| -> Option<(f64, f64, PpfParams)> {
+        if !s.holds(p) {
+            return None;
+        }
+        let h = design_hac_over(m, p, t, tick_s, &HAC_SCREEN_LEADS, &HAC_SCREEN_LAGS, 10).ok()?;
+        Some((h.crossover_rad_s, *z, *p))
+    };
+    let mut screened: Vec<(f64, f64, PpfParams)> = parallel_map(&picked, screen)
+        .into_iter()
+        .flatten()
+        .collect();
+    screened.sort_by(|a, b| b.0.total_cmp(&a.0));
+    let mut finalists: Vec<(f64, PpfParams)> = screened
+        .iter()
+        .take(JOINT_FINALISTS)
+        .map(|(_, z, p)| (*z, *p))
+        .collect();
+    finalists.push((best.worst_damping, best.params));
+    let designed = parallel_map(&finalists, |(z, p)| {
+        design_hac(m, p, t, tick_s).ok().map(|h| (*z, *p, h))
+    });
+    let damping_only_wc = designed
+        .last()
+        .and_then(|d| d.as_ref())
+        .map(|(_, _, h)| h.crossover_rad_s);
+    let Some((z, p, h)) = designed.into_iter().flatten().max_by(|a, b| {
+        a.2.crossover_rad_s
+            .total_cmp(&b.2.crossover_rad_s)
+            .then(a.0.total_cmp(&b.0))
+    }) else {
+        return Err(TuneError::Infeasible(format!(
+            "no HAC keeps {} dB and {} deg over alpha0 +- alphaE with any PPF that keeps {:.0} % of the best first-mode damping",
+            t.min_gain_margin_db,
+            t.min_phase_margin_deg,
+            100.0 * MIN_DAMPING_SHARE
+        )));
+    };
+    let traded = match damping_only_wc {
+        Some(wc0) if p != best.params => format!(
+            "; it trades damping for tracking: the PPF of the most damping ({:.3}) let the HAC reach only {wc0:.0} rad/s against {:.0} rad/s",
+            best.worst_damping, h.crossover_rad_s
+        ),
+        None if p != best.params => format!(
+            "; it trades damping for tracking: the PPF of the most damping ({:.3}) let no HAC meet the targets",
+            best.worst_damping
+        ),
+        _ => String::new(),
+    };
+    let why = format!(
+        "of the PPFs keeping at least {:.0} % of the best achievable first-mode least damping ({:.3}), the one whose HAC reaches the largest crossover ({:.0} rad/s; {} screened on a coarse lead/lag grid, {} designed in full); its least damping {z:.3} {}{traded}",
+        100.0 * MIN_DAMPING_SHARE,
+        best.worst_damping,
+        h.crossover_rad_s,
+        picked.len(),
+        finalists.len(),
+        s.conditions(&p)
+    );
+    Ok((
+        PpfChoice {
+            params: p,
+            worst_damping: z,
+            why,
+        },
+        h,
+    ))
+}
+
+/// `f` over `items` on the machine's cores (design time: at most two threads here, the
+/// control loop's CPU is not the design's concern while commissioning waits for it).
+fn parallel_map<T: Sync, R: Send>(items: &[T], f: impl Fn(&T) -> R + Sync) -> Vec<R> {
+    let threads = std::thread::available_parallelism()
+        .map_or(1, |n| n.get())
+        .min(items.len().max(1));
+    let chunk = items.len().div_ceil(threads).max(1);
+    std::thread::scope(|scope| {
+        let handles: Vec<_> = items
+            .chunks(chunk)
+            .map(|c| {
+                let f = &f;
+                scope.spawn(move || c.iter().map(f).collect::<Vec<R>>())
+            })
+            .collect();
+        handles
+            .into_iter()
+            .flat_map(|h| h.join().expect("a design thread panicked"))
+            .collect()
     })
 }
 
@@ -304,9 +486,16 @@ pub fn hac_margins(
     tick_s: f64,
 ) -> Option<(f64, f64, f64)> {
     let tau = loops::runtime_delay_s(tick_s, 1);
+    let checks = m
+        .alphas()
+        .map(|a| loops::check_hac_lac(a, &m.dynamics, ppf, hac, tick_s, tau));
+    least_margins(&checks)
+}
+
+/// The least margins and the lowest crossover of the loops at each alpha (`hac_margins`).
+fn least_margins(checks: &[loops::LoopCheck]) -> Option<(f64, f64, f64)> {
     let (mut gm, mut pm, mut wc) = (f64::INFINITY, f64::INFINITY, f64::INFINITY);
-    for a in m.alphas() {
-        let l = loops::check_hac_lac(a, &m.dynamics, ppf, hac, tick_s, tau);
+    for l in checks {
         if !l.stable {
             return None;
         }
@@ -329,16 +518,33 @@ pub fn design_hac(
     t: &TuneTargets,
     tick_s: f64,
 ) -> Result<HacChoice, TuneError> {
+    design_hac_over(m, ppf, t, tick_s, &HAC_LEADS, &HAC_LAGS, 14)
+}
+
+/// `design_hac` over the given lead and lag grids (x 1 / w1) with `steps` bisections.
+fn design_hac_over(
+    m: &ArmModel,
+    ppf: &PpfParams,
+    t: &TuneTargets,
+    tick_s: f64,
+    leads: &[f64],
+    lags: &[f64],
+    steps: usize,
+) -> Result<HacChoice, TuneError> {
     let (w1, _) = first_modes(m, t)?;
+    let tau = loops::runtime_delay_s(tick_s, 1);
+    let checkers = m
+        .alphas()
+        .map(|a| loops::HacLacChecker::new(a, &m.dynamics, ppf, tick_s, tau));
     let meets = |h: &HacParams| {
-        hac_margins(m, ppf, h, tick_s)
+        least_margins(&checkers.each_ref().map(|c| c.check(h)))
             .filter(|(gm, pm, _)| *gm >= t.min_gain_margin_db && *pm >= t.min_phase_margin_deg)
     };
     let mut best: Option<(HacParams, (f64, f64, f64))> = None;
     // Lead and lag around the first mode's time scale (the paper's: 0.19 and 0.38 / w1).
     let scale = 1.0 / w1;
-    for lead_k in [0.0, 0.05, 0.1, 0.2, 0.4, 0.8] {
-        for lag_k in [0.02, 0.05, 0.1, 0.2, 0.4, 0.8, 1.6] {
+    for &lead_k in leads {
+        for &lag_k in lags {
             let shape = |k: f64| HacParams {
                 gain_per_s: k,
                 lead_s: lead_k * scale,
@@ -353,7 +559,7 @@ pub fn design_hac(
             if meets(&shape(lo.exp())).is_none() {
                 continue;
             }
-            for _ in 0..14 {
+            for _ in 0..steps {
                 let mid = 0.5 * (lo + hi);
                 if meets(&shape(mid.exp())).is_some() {
                     lo = mid;
@@ -456,10 +662,9 @@ pub fn design_rst_horizon(
     )))
 }
 
-/// The whole arm: PPF, then the HAC on the plant it damps, then the RST.
+/// The whole arm: the PPF and the HAC on the plant it damps together, then the RST.
 pub fn tune_arm(m: &ArmModel, t: &TuneTargets, tick_s: f64) -> Result<ArmTuning, TuneError> {
-    let ppf = design_ppf(m, t, tick_s)?;
-    let hac = design_hac(m, &ppf.params, t, tick_s)?;
+    let (ppf, hac) = design_ppf_and_hac(m, t, tick_s)?;
     let rst = design_rst_horizon(m, t, tick_s)?;
     Ok(ArmTuning { ppf, hac, rst })
 }
@@ -469,4 +674,94 @@ pub fn tune_arm(m: &ArmModel, t: &TuneTargets, tick_s: f64) -> Result<ArmTuning,
 pub fn ppf_worst_damping(m: &ArmModel, t: &TuneTargets, ppf: &PpfParams) -> Option<f64> {
     let (w1, w2) = first_modes(m, t).ok()?;
     worst_damping(&uncertainty_set(m, t), ppf, w1, w2, t.frequency_spread)
+}
+
+/// The paper's hand design (its PPF, HAC and RST horizon, `paper`) judged on this arm's model
+/// by the criteria the automatic design is held to, beside the automatic one: issue #17 asks
+/// the report to say where the two differ and why.
+#[derive(Clone, Debug)]
+pub struct PaperComparison {
+    /// The paper's PPF's worst first-mode damping over the uncertainty set (`None`: a plant
+    /// of the set is unstable with it).
+    pub paper_ppf_worst_damping: Option<f64>,
+    /// The paper's PPF and HAC: least GM (dB), PM (deg) and lowest crossover (rad/s) over
+    /// alpha0 +- alphaE (`None`: a loop of the range is unstable).
+    pub paper_hac_margins: Option<(f64, f64, f64)>,
+    /// One sentence per controller: what differs and why.
+    pub differences: Vec<String>,
+}
+
+pub fn against_paper(
+    m: &ArmModel,
+    t: &TuneTargets,
+    tick_s: f64,
+    chosen: &ArmTuning,
+) -> PaperComparison {
+    let (ppf, hac) = (PpfParams::default(), HacParams::default());
+    let damping = ppf_worst_damping(m, t, &ppf);
+    let margins = hac_margins(m, &ppf, &hac, tick_s);
+    let dc = ppf.gain * (m.alpha0_um_v + m.alpha_e_um_v);
+    let ppf_line = match damping {
+        None => format!(
+            "PPF: the paper's (g {:.2}, wf {:.0} rad/s, zeta {:.2}) leaves a plant of the uncertainty set (alpha0 +- alphaE, modes +-{:.0} %) unstable{}; the automatic one holds them all with least damping {:.3}",
+            ppf.gain,
+            ppf.wf_rad_s,
+            ppf.zeta,
+            100.0 * t.frequency_spread,
+            if dc >= 1.0 {
+                format!(
+                    " (g (alpha0 + alphaE) = {dc:.2} breaks the negative-imaginary DC condition)"
+                )
+            } else {
+                ": it is not robust to the modal spread the design must hold".into()
+            },
+            chosen.ppf.worst_damping
+        ),
+        Some(z) => format!(
+            "PPF: the paper's (g {:.2}, wf {:.0} rad/s, zeta {:.2}) damps this arm's first mode to {z:.3} at worst over the uncertainty set, the automatic one (g {:.2}, wf {:.0} rad/s, zeta {:.2}) to {:.3}: chosen for the HAC's crossover among PPFs keeping {:.0} % of the best damping",
+            ppf.gain,
+            ppf.wf_rad_s,
+            ppf.zeta,
+            chosen.ppf.params.gain,
+            chosen.ppf.params.wf_rad_s,
+            chosen.ppf.params.zeta,
+            chosen.ppf.worst_damping,
+            100.0 * MIN_DAMPING_SHARE
+        ),
+    };
+    let targets = format!(
+        "{} dB / {} deg",
+        t.min_gain_margin_db, t.min_phase_margin_deg
+    );
+    let hac_line = match margins {
+        None => format!(
+            "HAC: the paper's (k {:.0} /s) with the paper's PPF is unstable somewhere on alpha0 +- alphaE of this arm; the automatic one crosses at {:.0} rad/s with {:.1} dB / {:.1} deg (targets {targets})",
+            hac.gain_per_s,
+            chosen.hac.crossover_rad_s,
+            chosen.hac.gain_margin_db,
+            chosen.hac.phase_margin_deg
+        ),
+        Some((gm, pm, wc)) => format!(
+            "HAC: the paper's (k {:.0} /s) with the paper's PPF holds {gm:.1} dB / {pm:.1} deg at its lowest crossover {wc:.0} rad/s on this arm, the runtime's delay included ({} the targets {targets}); the automatic one crosses at {:.0} rad/s with {:.1} dB / {:.1} deg",
+            hac.gain_per_s,
+            if gm >= t.min_gain_margin_db && pm >= t.min_phase_margin_deg {
+                "meeting"
+            } else {
+                "missing"
+            },
+            chosen.hac.crossover_rad_s,
+            chosen.hac.gain_margin_db,
+            chosen.hac.phase_margin_deg
+        ),
+    };
+    let rst_line = format!(
+        "RST: the paper's horizon {:.2} ms against {:.3} ms here, scaled to this arm's first mode (the rule of `design_rst_horizon`)",
+        paper::RST_TC_S * 1e3,
+        chosen.rst.tc_s * 1e3
+    );
+    PaperComparison {
+        paper_ppf_worst_damping: damping,
+        paper_hac_margins: margins,
+        differences: vec![ppf_line, hac_line, rst_line],
+    }
 }

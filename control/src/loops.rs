@@ -5,7 +5,7 @@
 //! with the runtime's delays included.
 
 use crate::Complex;
-use crate::analysis::{Margins, is_stable_continuous, margins};
+use crate::analysis::{Margins, is_stable_continuous, log_grid, margins, margins_sampled};
 use crate::bezout::RstDesign;
 use crate::error::DesignError;
 use crate::models::{
@@ -47,7 +47,7 @@ pub fn hac_lac_loop(
     let (g, k, h) = (plant_tf(alpha, d), ppf.tf(), hac.tf());
     move |w| {
         let gg = g.freq(w) * delay(w, tau_s);
-        h.freq(w) * gg / (Complex::new(1.0, 0.0) - k.freq(w) * gg)
+        h.freq(w) * (gg / (Complex::new(1.0, 0.0) - k.freq(w) * gg))
     }
 }
 
@@ -107,11 +107,18 @@ impl LoopCheck {
 }
 
 /// The grid of the checks: 1 rad/s to the Nyquist frequency.
+const CHECK_W_LO_RAD_S: f64 = 1.0;
+const CHECK_POINTS: usize = 4000;
+
+fn check_w_hi_rad_s(tick_s: f64) -> f64 {
+    0.999 * core::f64::consts::PI / tick_s
+}
+
 fn check(alpha: f64, stable: bool, l: impl Fn(f64) -> Complex, tick_s: f64) -> LoopCheck {
     LoopCheck {
         alpha_um_v: alpha,
         stable,
-        margins: margins(l, 1.0, 0.999 * core::f64::consts::PI / tick_s, 4000),
+        margins: margins(l, CHECK_W_LO_RAD_S, check_w_hi_rad_s(tick_s), CHECK_POINTS),
     }
 }
 
@@ -149,4 +156,56 @@ pub fn check_rst(
     let cl = plant_ss(alpha, d).close_two_input(&rst.controller_ss())?;
     let stable = is_stable_continuous(&cl.poles());
     Ok(check(alpha, stable, rst_loop(alpha, d, rst, tau_s), tick_s))
+}
+
+/// `check_hac_lac` for many HACs on one damped plant (a HAC design's search): the damped
+/// plant G_d is sampled on the checks' grid once, so that each HAC costs its own first-order
+/// factor per point. Same grid, same refinement, same result as `check_hac_lac`.
+pub struct HacLacChecker {
+    alpha_um_v: f64,
+    dynamics: Dynamics,
+    ppf: PpfParams,
+    tau_s: f64,
+    ws: Vec<f64>,
+    damped: Vec<Complex>,
+}
+
+impl HacLacChecker {
+    pub fn new(alpha: f64, d: &Dynamics, ppf: &PpfParams, tick_s: f64, tau_s: f64) -> Self {
+        let ws = log_grid(CHECK_W_LO_RAD_S, check_w_hi_rad_s(tick_s), CHECK_POINTS);
+        let (g, k) = (plant_tf(alpha, d), ppf.tf());
+        let damped = ws
+            .iter()
+            .map(|&w| {
+                let gg = g.freq(w) * delay(w, tau_s);
+                gg / (Complex::new(1.0, 0.0) - k.freq(w) * gg)
+            })
+            .collect();
+        HacLacChecker {
+            alpha_um_v: alpha,
+            dynamics: *d,
+            ppf: *ppf,
+            tau_s,
+            ws,
+            damped,
+        }
+    }
+
+    pub fn check(&self, hac: &HacParams) -> LoopCheck {
+        let (a, d, ppf) = (self.alpha_um_v, &self.dynamics, &self.ppf);
+        let stable =
+            hac_lac_closed_loop_ss(a, d, ppf, hac).is_ok_and(|s| is_stable_continuous(&s.poles()));
+        let h = hac.tf();
+        let vals: Vec<Complex> = self
+            .ws
+            .iter()
+            .zip(&self.damped)
+            .map(|(&w, gd)| h.freq(w) * gd)
+            .collect();
+        LoopCheck {
+            alpha_um_v: a,
+            stable,
+            margins: margins_sampled(&self.ws, &vals, hac_lac_loop(a, d, ppf, hac, self.tau_s)),
+        }
+    }
 }
