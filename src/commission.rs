@@ -25,6 +25,7 @@ use microgrip_config::{
     ArmDesignConfig, ArmSpec, Config, FeedforwardConfig, HysteresisCompensationConfig, SafetySpec,
     Spec,
 };
+use microgrip_control::analysis::Mode as PoleMode;
 use microgrip_control::analysis::{Response, step_metrics_from};
 use microgrip_control::arm::{ArmController, ArmControllerParams, Mode};
 use microgrip_control::autotune::{
@@ -300,6 +301,9 @@ pub struct ArmCommissioning {
     pub margins: Vec<MarginCheck>,
     /// Each trajectory commissioning lengthened, and why (`TRAJECTORY_LENGTHENING`).
     pub trajectory_changes: Vec<String>,
+    /// Modes the swept sine found beyond eq (4)'s two, far enough from the first to be left
+    /// out of the design model (`refuse_unmodelled_modes`); said in the account.
+    pub unmodelled_modes: Vec<PoleMode>,
 }
 
 /// How close the verification on the backend must come to the design (issue #17).
@@ -404,6 +408,40 @@ fn scaled_feedforward(
     Some(f)
 }
 
+/// How close (as a ratio of natural frequencies) a mode beyond eq (4)'s two may come to the
+/// first before commissioning refuses the arm: the PPF's band is the first mode's, and the
+/// design's own limit for the second mode (`autotune`) is the same factor.
+pub const NEAR_FIRST_MODE_RATIO: f64 = 1.5;
+
+/// Refuses an arm whose swept sine found more lightly damped modes than eq (4)'s two with one
+/// of them near the first: the design model would hold two of the three, and one PPF tuned
+/// to the first mode excites its neighbour. Every mode found is named.
+fn refuse_unmodelled_modes(name: &str, modes: &[PoleMode]) -> Result<(), String> {
+    let [first, rest @ ..] = modes else {
+        return Ok(());
+    };
+    if rest.len() < 2 {
+        return Ok(());
+    }
+    let list = modes
+        .iter()
+        .map(|m| format!("{:.0} rad/s (zeta {:.3})", m.wn_rad_s, m.zeta))
+        .collect::<Vec<_>>()
+        .join(", ");
+    match rest
+        .iter()
+        .find(|m| m.wn_rad_s / first.wn_rad_s < NEAR_FIRST_MODE_RATIO)
+    {
+        Some(near) => Err(format!(
+            "the {name} arm: the method cannot handle this arm: its swept sine found {} lightly damped modes ({list}), where eq (4) has two; the one at {:.0} rad/s is within a factor {NEAR_FIRST_MODE_RATIO} of the first ({:.0} rad/s), so one PPF cannot damp the first without exciting it",
+            modes.len(),
+            near.wn_rad_s,
+            first.wn_rad_s
+        )),
+        None => Ok(()),
+    }
+}
+
 /// Sanity, identification and design of arm `i` on an open backend.
 pub fn commission_arm<B: Backend>(
     b: &mut B,
@@ -436,6 +474,7 @@ pub fn commission_arm<B: Backend>(
     let m = identify_modes(&mut d, 2.0, points, quiet)?;
     let history = d.take_history();
     phases.push(("swept sine", t.elapsed().as_secs_f64()));
+    refuse_unmodelled_modes(name, &m.modes)?;
     let dynamics = m.dynamics().ok_or_else(|| {
         format!(
             "the {name} arm's swept sine found {} lightly damped mode(s), not the two of eq (4) with an antiresonance",
@@ -473,6 +512,7 @@ pub fn commission_arm<B: Backend>(
         steps: Vec::new(),
         margins: Vec::new(),
         trajectory_changes: Vec::new(),
+        unmodelled_modes: m.modes.iter().skip(2).copied().collect(),
     })
 }
 
@@ -951,6 +991,12 @@ pub fn commission_gripper<B: Backend>(
             t.rst.tc_s * 1e3,
             t.rst.why
         ));
+        for u in &a.unmodelled_modes {
+            say(format!(
+                "  WARNING: a mode at {:.0} rad/s (zeta {:.3}) beyond eq (4)'s two is left out of the design model; the verification below measures the loops with it",
+                u.wn_rad_s, u.zeta
+            ));
+        }
         for d in &a.against_paper.differences {
             say(format!("  against the paper's hand design: {d}"));
         }

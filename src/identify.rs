@@ -504,6 +504,11 @@ pub const LOW_SCAN_POINTS: usize = 10;
 pub const MAX_MODE_ZETA: f64 = 0.2;
 /// Modes of the reduced model (eq 4: the two dominant ones).
 pub const STRUCTURAL_MODES: usize = 2;
+/// How far (peak over the higher of its two surrounding minima) a peak beyond the two most
+/// prominent must stand to count as a structural mode: 8 dB (the paper's first mode stands
+/// 3.5 over the antiresonance beside it). No plant of the randomized set of 100 shows such a
+/// third peak (tests/commission_set.rs, BENCHMARKS.md).
+const MIN_EXTRA_MODE_PROMINENCE: f64 = 2.5;
 
 /// How far a peak stands out: its height over the higher of the two lowest points between it
 /// and a higher peak (or the end) on either side. A resonance stands well out of its
@@ -568,9 +573,17 @@ pub fn modes_from_response(ws: &[f64], mag: &[f64]) -> Vec<PoleMode> {
         .map(|f| (f.0, f.3))
         .collect();
     // The reduced model has the dominant modes (eq 4): the most prominent peaks, in frequency
-    // order; the rest are noise (where F(s) attenuates the response, or on a flank).
+    // order. Beyond those two, a peak standing `MIN_EXTRA_MODE_PROMINENCE` over its
+    // surroundings is a mode too, returned for commissioning to judge (a third mode near the
+    // first is a plant the method cannot handle); lesser ones are noise (where F(s)
+    // attenuates the response, or on a flank).
     kept.sort_by(|a, b| b.0.total_cmp(&a.0));
-    kept.truncate(STRUCTURAL_MODES);
+    let extra = kept
+        .iter()
+        .skip(STRUCTURAL_MODES)
+        .take_while(|k| k.0 >= MIN_EXTRA_MODE_PROMINENCE)
+        .count();
+    kept.truncate(STRUCTURAL_MODES + extra);
     kept.sort_by(|a, b| a.1.wn_rad_s.total_cmp(&b.1.wn_rad_s));
     kept.into_iter().map(|k| k.1).collect()
 }

@@ -182,6 +182,32 @@ fn a_first_mode_under_500_rad_s_is_found_named_and_refused() {
     let _ = std::fs::remove_file(&cfg);
 }
 
+/// Issue #17: a third mode near the first is a plant the method cannot handle. The right
+/// arm's simulated truth has one at 2000 rad/s (x1.25 of the first, 1597 rad/s) beside eq
+/// (4)'s two; the swept sine must find it, and commissioning must refuse naming every mode
+/// found, and write nothing.
+#[test]
+fn a_third_mode_near_the_first_is_found_named_and_refused() {
+    let cfg = gripper(
+        "comm3",
+        "gain_scale: 1.0, mode_frequency_scales: (1.0, 1.0), mode_damping_scales: (1.0, 1.0), sensor_scale: 1.0",
+        "gain_scale: 1.0, mode_frequency_scales: (1.0, 1.0), mode_damping_scales: (1.0, 1.0), sensor_scale: 1.0, extra_mode: Some((gain: 0.2, wn_rad_s: 2000.0, zeta: 0.02))",
+    );
+    let out = std::env::temp_dir().join(format!("{}.ron", unique_name("never")));
+    let (o, text) = commission(&cfg, &out);
+    eprintln!("{text}");
+    assert!(!o.status.success(), "{text}");
+    assert!(
+        text.contains("right arm: the method cannot handle this arm: its swept sine found 3 lightly damped modes")
+            && text.contains("within a factor 1.5 of the first"),
+        "{text}"
+    );
+    // The left arm, the paper's, was commissioned before the right one was refused.
+    assert!(text.contains("left arm: sanity"), "{text}");
+    assert!(!out.exists(), "a config was written");
+    let _ = std::fs::remove_file(&cfg);
+}
+
 #[test]
 fn ctrl_c_parks_and_writes_nothing() {
     let cfg = gripper(

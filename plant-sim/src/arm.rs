@@ -5,8 +5,9 @@ use crate::coleman::{ColemanParams, ColemanReading};
 use crate::hysteresis::Hysteresis;
 use crate::lti::DiscreteLti;
 use crate::noise::SplitMix64;
-use microgrip_control::models::{Dynamics, PlantVariant, filter_ss};
+use microgrip_control::models::{Dynamics, ModalTerm, PlantVariant, filter_ss};
 use microgrip_control::paper;
+use microgrip_control::ss::StateSpace;
 
 /// Rounds to the nearest integer (ties to even) for |x| < 2^51 with two additions: without
 /// SSE4.1, `f64::round` is a libm call, which would dominate the sensor model's cost.
@@ -66,6 +67,8 @@ pub struct ArmPlantParams {
     /// Multiplies the hysteresis output: a plant whose static gain is off the nominal one
     /// (1 = the model as identified).
     pub gain_scale: f64,
+    /// A structural mode beside D(s)'s, in parallel with it (None: D alone).
+    pub extra_mode: Option<ModalTerm>,
     /// Amplifier ratio (x50) and its output saturation (piezo volts).
     pub amplifier_gain: f64,
     pub amplifier_max_v: f64,
@@ -88,6 +91,7 @@ impl ArmPlantParams {
             dynamics: Dynamics::paper(PlantVariant::Modal),
             coleman: ColemanParams::paper(ColemanReading::AmplifierInputVolts),
             gain_scale: 1.0,
+            extra_mode: None,
             amplifier_gain: paper::AMPLIFIER_GAIN,
             amplifier_max_v: paper::PIEZO_VOLTAGE_MAX_V,
             dac: Converter {
@@ -130,6 +134,8 @@ pub struct ArmPlant {
     creep_um: f64,
     creep_decay: f64,
     lti: DiscreteLti<8>,
+    /// The extra mode then F(s): 2 + 4 states.
+    extra: Option<DiscreteLti<6>>,
     rng: SplitMix64,
     piezo_v: f64,
 }
@@ -146,7 +152,17 @@ impl ArmPlant {
             *v = d.c[(0, j)];
         }
         let c_meas: Vec<f64> = (0..8).map(|j| sys.c[(0, j)]).collect();
+        let extra = p.extra_mode.map(|m| {
+            let mode = StateSpace::second_order(m.gain, m.wn_rad_s, m.zeta);
+            let sys = mode.series(&filter_ss());
+            let c_true: Vec<f64> = (0..6)
+                .map(|j| if j < 2 { mode.c[(0, j)] } else { 0.0 })
+                .collect();
+            let c_meas: Vec<f64> = (0..6).map(|j| sys.c[(0, j)]).collect();
+            DiscreteLti::from_discrete(&sys.c2d_zoh(p.tick_s), &c_true, &c_meas, 2)
+        });
         ArmPlant {
+            extra,
             coleman: Hysteresis::new(p.coleman.into()),
             creep_um: 0.0,
             creep_decay: (-p.tick_s / p.creep_tau_s).exp(),
@@ -162,7 +178,7 @@ impl ArmPlant {
     }
 
     pub fn true_deflection_um(&self) -> f64 {
-        self.lti.true_output()
+        self.lti.true_output() + self.extra.as_ref().map_or(0.0, |e| e.true_output())
     }
 
     pub fn piezo_v(&self) -> f64 {
@@ -182,7 +198,8 @@ impl ArmPlant {
     #[inline]
     pub fn read(&mut self) -> ArmReading {
         let s = &self.p.sensor;
-        let mut y = self.lti.measured_output();
+        let mut y =
+            self.lti.measured_output() + self.extra.as_ref().map_or(0.0, |e| e.measured_output());
         if s.noise_rms_um > 0.0 {
             y += s.noise_rms_um * self.rng.gaussian();
         }
@@ -190,7 +207,7 @@ impl ArmPlant {
         ArmReading {
             adc_v: self.p.adc.quantize(s.offset_v + y * s.v_per_um),
             measured_um: y,
-            true_um: self.lti.true_output(),
+            true_um: self.true_deflection_um(),
         }
     }
 
@@ -219,8 +236,11 @@ impl ArmPlant {
         // adding it at D's input equals adding it at the tip.
         self.creep_um =
             self.creep_decay * self.creep_um + (1.0 - self.creep_decay) * self.p.creep_gain * h;
-        self.lti
-            .step(h + self.creep_um - self.p.compliance_um_per_n * force_n);
+        let input_um = h + self.creep_um - self.p.compliance_um_per_n * force_n;
+        self.lti.step(input_um);
+        if let Some(e) = self.extra.as_mut() {
+            e.step(input_um);
+        }
     }
 }
 

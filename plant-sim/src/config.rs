@@ -6,7 +6,7 @@ use crate::arm::{ArmPlantParams, Converter, SensorParams};
 use crate::coleman::{ColemanParams, ColemanReading};
 use crate::gripper::{ContactObject, GripperPlantParams, MAX_CONTACT_LOOP_GAIN};
 use microgrip_control::check::{Checker, FieldError};
-use microgrip_control::models::{Dynamics, DynamicsConfig};
+use microgrip_control::models::{Dynamics, DynamicsConfig, ModalTerm};
 use microgrip_control::paper;
 use serde::{Deserialize, Serialize};
 
@@ -61,6 +61,11 @@ pub struct ArmTruthConfig {
     /// The sensor's true V/um against the calibration the gripper section gives (1 = as
     /// calibrated; 1.1 reads 10 % more deflection than there is; -1 a sensor wired reversed).
     pub sensor_scale: f64,
+    /// A third structural mode beside eq (4)'s two, `Some((gain: .., wn_rad_s: .., zeta: ..))`
+    /// in parallel with D(s) (its gain adds to the static gain): a plant the method's model
+    /// cannot hold, which commissioning must find and refuse when it sits near the first mode.
+    #[serde(default)]
+    pub extra_mode: Option<ModalTerm>,
 }
 
 impl ArmTruthConfig {
@@ -70,6 +75,7 @@ impl ArmTruthConfig {
         mode_frequency_scales: [1.0, 1.0],
         mode_damping_scales: [1.0, 1.0],
         sensor_scale: 1.0,
+        extra_mode: None,
     };
 
     fn validate(&self, c: &Checker, dynamics: &Dynamics) -> Result<(), FieldError> {
@@ -88,6 +94,11 @@ impl ArmTruthConfig {
             2.0,
             "(its magnitude)",
         )?;
+        if let Some(m) = self.extra_mode {
+            c.range("extra_mode.gain", m.gain, 1e-3, 1.0, "")?;
+            c.range("extra_mode.wn_rad_s", m.wn_rad_s, 100.0, 50_000.0, "rad/s")?;
+            c.range("extra_mode.zeta", m.zeta, 1e-3, 1.0, "")?;
+        }
         let per_mode =
             self.mode_frequency_scales != [1.0, 1.0] || self.mode_damping_scales != [1.0, 1.0];
         if per_mode && !matches!(dynamics, Dynamics::Modal(_)) {
@@ -214,6 +225,7 @@ impl PlantModelConfig {
             dynamics: t.apply(dynamics.frequency_scaled(self.frequency_scale)),
             coleman: ColemanParams::paper(coleman),
             gain_scale: self.gain_scale * t.gain_scale,
+            extra_mode: t.extra_mode,
             amplifier_gain: a.amplifier_gain,
             amplifier_max_v: a.amplifier_max_v,
             dac,
