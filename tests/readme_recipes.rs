@@ -2,7 +2,7 @@
 //! of README.md's `sh` blocks, not copied here, so that a recipe that stops working fails
 //! this test. What is changed, and only that: a trailing `# comment` is dropped; a line that
 //! the README runs in the background (`&`) or in its own shell (the daemon) is a child process
-//! here; `record --out run.csv` writes into a scratch directory instead of the checkout;
+//! here; `record --out run.mcap` writes into a scratch directory instead of the checkout;
 //! `cargo run --release -p PKG [--bin BIN] -- ARGS` runs the binary this test run built,
 //! `target/release/BIN ARGS`, once `cargo metadata` confirms that the package has that binary
 //! (building it again under the README's own feature set took minutes of CI), and `cargo build`
@@ -159,10 +159,10 @@ fn wait_for_default(daemon: &mut Child) {
 fn client_recipe(scratch: &std::path::Path) {
     let lines = block_after("With the daemon running, in another shell:");
     assert!(lines.len() >= 5, "{lines:?}");
-    let csv = scratch.join("run.csv");
+    let recording = scratch.join("run.mcap");
     let mut said = Vec::new();
     for l in &lines {
-        let l = l.replace("--out run.csv", &format!("--out {}", csv.display()));
+        let l = l.replace("--out run.mcap", &format!("--out {}", recording.display()));
         let out = run(&l);
         said.push(format!(
             "{}{}",
@@ -173,8 +173,21 @@ fn client_recipe(scratch: &std::path::Path) {
     let all = said.join("\n");
     assert!(all.contains("mode hac-lac"), "status: {all}");
     assert!(all.contains("settled: opening 95."), "open --wait: {all}");
-    let rows = std::fs::read_to_string(&csv).unwrap().lines().count();
-    assert!(rows > 2 * 15_000, "record --seconds 2: {rows} rows");
+    // tests/recording.rs reads recordings back field by field; here, that this one is MCAP
+    // and holds two seconds' ticks.
+    let samples: u64 = all
+        .split("recorded ")
+        .nth(1)
+        .and_then(|t| t.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("record: {all}"));
+    assert!(
+        samples > 2 * 15_000,
+        "record --seconds 2: {samples} samples"
+    );
+    assert!(all.contains("(MCAP)"), "record: {all}");
+    let magic = std::fs::read(&recording).unwrap();
+    assert!(magic.starts_with(b"\x89MCAP0\r\n"), "not an MCAP file");
 }
 
 #[test]

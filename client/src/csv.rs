@@ -5,6 +5,7 @@
 //! ticks this recorder did not receive (lost telemetry batches; the tick numbers jump).
 //! A recording that ended early says so in a last `# INCOMPLETE:` line.
 
+use crate::gaps::GapTracker;
 use microgrip_wire::{ArmSample, TelemetrySample, arm_flags, mode_name};
 use std::io::Write;
 
@@ -49,8 +50,7 @@ pub fn header() -> String {
 /// Writes rows, tracking the previous tick for the gap columns.
 pub struct CsvWriter<W: Write> {
     out: W,
-    period_ns: f64,
-    last: Option<(u64, u64)>,
+    gaps: GapTracker,
     /// Rows written, missed periods and lost ticks seen between them.
     pub rows: u64,
     pub missed_periods: u64,
@@ -86,8 +86,7 @@ impl<W: Write> CsvWriter<W> {
         writeln!(out, "{}", header())?;
         Ok(CsvWriter {
             out,
-            period_ns: 1e9 / rate_hz.max(1) as f64,
-            last: None,
+            gaps: GapTracker::new(rate_hz),
             rows: 0,
             missed_periods: 0,
             lost_ticks: 0,
@@ -95,20 +94,12 @@ impl<W: Write> CsvWriter<W> {
     }
 
     pub fn write(&mut self, s: &TelemetrySample) -> std::io::Result<()> {
-        let (missed, lost) = match self.last {
-            None => (0, 0),
-            Some((tick, time_ns)) => {
-                let lost = s.tick.saturating_sub(tick + 1);
-                // Periods between the two wake-ups beyond the ticks that ran in them.
-                let periods = (s.time_ns.saturating_sub(time_ns) as f64 / self.period_ns).round();
-                let missed = (periods as u64).saturating_sub(lost + 1);
-                (missed, lost)
-            }
-        };
-        self.last = Some((s.tick, s.time_ns));
-        self.missed_periods += missed;
-        self.lost_ticks += lost;
-        self.rows += 1;
+        let (missed, lost) = self.gaps.next(s);
+        (self.rows, self.missed_periods, self.lost_ticks) = (
+            self.gaps.samples,
+            self.gaps.missed_periods,
+            self.gaps.lost_ticks,
+        );
         let w = &mut self.out;
         write!(
             w,

@@ -21,6 +21,9 @@ pub mod error;
 pub mod ports;
 
 pub mod csv;
+pub mod gaps;
+#[cfg(feature = "mcap")]
+pub mod mcap;
 pub use error::{ClientError, ConnectError, IpcError};
 pub use microgrip_wire as wire;
 pub use microgrip_wire::{
@@ -85,6 +88,7 @@ pub fn monotonic_ns() -> u64 {
 
 /// A connection to one gripper's daemon.
 pub struct Gripper {
+    name: String,
     ports: ClientPorts,
     next_id: u64,
     last: Option<State>,
@@ -93,10 +97,16 @@ pub struct Gripper {
 }
 
 impl Gripper {
+    /// The gripper's name, as connected to.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
     /// Connects to the daemon serving `gripper` and waits for its first state.
     pub fn connect(gripper: &str) -> Result<Self, ClientError> {
         let ports = ClientPorts::connect(gripper)?;
         let mut g = Gripper {
+            name: gripper.to_string(),
             ports,
             next_id: 1,
             last: None,

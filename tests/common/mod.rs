@@ -262,10 +262,11 @@ pub fn with_card_env(c: &mut Command, device: &str) {
         .env("MICROGRIP_CARD_DEVICE", device);
 }
 
-/// A running microgrip-card for a device of its own; SIGKILLed on drop.
+/// A running microgrip-card for a device of its own; SIGKILLed on drop, its config removed.
 pub struct Card {
     pub child: Child,
     pub device: String,
+    config: PathBuf,
 }
 
 impl Card {
@@ -332,6 +333,7 @@ impl Card {
         Card {
             child,
             device: device.to_string(),
+            config,
         }
     }
 
@@ -359,6 +361,8 @@ impl Card {
 impl Drop for Card {
     fn drop(&mut self) {
         self.kill();
+        // The card's config, written for this run only.
+        let _ = std::fs::remove_file(&self.config);
     }
 }
 

@@ -97,14 +97,18 @@ enum Cmd {
         #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
         count: Option<u64>,
     },
-    /// Record full-rate telemetry to a CSV file (fails if a batch was lost).
+    /// Record full-rate telemetry to an MCAP or a CSV file (fails if a batch was lost).
     Record {
         /// How long to record (s).
         #[arg(long, value_parser = positive, allow_negative_numbers = true)]
         seconds: f64,
-        /// The CSV file to write (one row per tick, every telemetry field).
-        #[arg(long, value_name = "FILE.csv")]
+        /// The file to write: every telemetry field of every tick.
+        #[arg(long, value_name = "FILE")]
         out: std::path::PathBuf,
+        /// `mcap` (Foxglove, PlotJuggler, ros2 bag: ros2msg schemas, CDR, zstd chunks) or
+        /// `csv` (one row per tick). Default: `csv` for an `--out` ending in `.csv`, else `mcap`.
+        #[arg(long, value_enum)]
+        format: Option<RecordFormat>,
         /// Wait for the next command to take effect (from any client) and keep this much
         /// before it (ms), like a scope's pre-trigger; `--seconds` then counts from it.
         #[arg(long, value_parser = positive, value_name = "PRE_MS", allow_negative_numbers = true)]
@@ -115,6 +119,12 @@ enum Cmd {
         #[arg(value_enum)]
         shell: clap_complete::Shell,
     },
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, clap::ValueEnum)]
+enum RecordFormat {
+    Mcap,
+    Csv,
 }
 
 fn gripper_name(s: &str) -> Result<String, String> {
@@ -305,23 +315,87 @@ fn commanded(
         || prev.shaping != s.shaping
 }
 
-/// `gripctl record`: every field of every tick into CSV (`microgrip_client::csv`). With
-/// `pre_trigger_ms`, it waits for the next command to take effect and keeps that much before
-/// it, as a scope's pre-trigger. A daemon that goes away mid-recording leaves a file that says
-/// so in its last line, and a non-zero exit.
+/// Where `gripctl record` writes: MCAP (`microgrip_client::mcap`) or CSV
+/// (`microgrip_client::csv`), the same samples and the same gaps either way.
+enum Sink {
+    Mcap(microgrip_client::mcap::McapRecorder<std::io::BufWriter<std::fs::File>>),
+    Csv(microgrip_client::csv::CsvWriter<std::io::BufWriter<std::fs::File>>),
+}
+
+impl Sink {
+    fn write(&mut self, s: &microgrip_client::TelemetrySample) -> Result<(), String> {
+        match self {
+            Sink::Mcap(w) => w.write(s).map_err(|e| e.to_string()),
+            Sink::Csv(w) => w.write(s).map_err(|e| e.to_string()),
+        }
+    }
+
+    /// (samples, missed periods, lost ticks) so far.
+    fn counts(&self) -> (u64, u64, u64) {
+        match self {
+            Sink::Mcap(w) => (
+                w.gaps().samples,
+                w.gaps().missed_periods,
+                w.gaps().lost_ticks,
+            ),
+            Sink::Csv(w) => (w.rows, w.missed_periods, w.lost_ticks),
+        }
+    }
+
+    fn finish(self, incomplete: Option<&str>) -> Result<(), String> {
+        match self {
+            Sink::Mcap(mut w) => {
+                if let Some(why) = incomplete {
+                    w.mark_incomplete(why);
+                }
+                let mut f = w.finish().map_err(|e| e.to_string())?;
+                std::io::Write::flush(&mut f).map_err(|e| e.to_string())
+            }
+            Sink::Csv(mut w) => {
+                if let Some(why) = incomplete {
+                    w.mark_incomplete(why).map_err(|e| e.to_string())?;
+                }
+                w.flush().map_err(|e| e.to_string())
+            }
+        }
+    }
+}
+
+/// `gripctl record`: every field of every tick into MCAP or CSV. With `pre_trigger_ms`, it
+/// waits for the next command to take effect and keeps that much before it, as a scope's
+/// pre-trigger. A daemon that goes away mid-recording leaves a file that says so (CSV: its last
+/// line; MCAP: its `recording` metadata), and a non-zero exit.
 fn record(
     g: &mut Gripper,
     seconds: f64,
     out: &std::path::Path,
+    format: RecordFormat,
     pre_trigger_ms: Option<f64>,
 ) -> Result<(), Failure> {
-    use microgrip_client::csv::CsvWriter;
     let sub = g.telemetry()?;
     let rate_hz = g.state()?.rate_hz;
     let shown = out.display().to_string();
-    let io = |e: std::io::Error| Failure::Other(format!("{shown}: {e}"));
-    let file = std::io::BufWriter::new(std::fs::File::create(out).map_err(io)?);
-    let mut w = CsvWriter::new(file, rate_hz).map_err(io)?;
+    let failed = |e: String| Failure::Other(format!("{shown}: {e}"));
+    let io = |e: std::io::Error| failed(e.to_string());
+    // 1 MiB: the MCAP writer hands over a chunk at a time, and CSV's 15 MB a minute in 8 KiB
+    // writes was a system call per 4 ms.
+    let file = std::io::BufWriter::with_capacity(1 << 20, std::fs::File::create(out).map_err(io)?);
+    let mut w = match format {
+        RecordFormat::Csv => {
+            Sink::Csv(microgrip_client::csv::CsvWriter::new(file, rate_hz).map_err(io)?)
+        }
+        RecordFormat::Mcap => Sink::Mcap(
+            microgrip_client::mcap::McapRecorder::new(
+                file,
+                &microgrip_client::mcap::RecordingInfo {
+                    gripper: g.name().to_string(),
+                    rate_hz,
+                    recorder: format!("gripctl {}", env!("CARGO_PKG_VERSION")),
+                },
+            )
+            .map_err(|e| failed(e.to_string()))?,
+        ),
+    };
     let mut batches = 0u64;
     // Pre-trigger: the last `pre` samples, until a command shows.
     let pre = pre_trigger_ms.map(|ms| ((ms * 1e-3 * rate_hz as f64).ceil() as usize).max(1));
@@ -356,7 +430,7 @@ fn record(
                                 ring.len()
                             );
                             for r in ring.drain(..) {
-                                w.write(&r).map_err(io)?;
+                                w.write(&r).map_err(failed)?;
                             }
                             triggered_at = Some(Instant::now());
                         } else {
@@ -367,15 +441,18 @@ fn record(
                         }
                     }
                     if triggered_at.is_some() {
-                        w.write(s).map_err(io)?;
+                        w.write(s).map_err(failed)?;
                     }
                     prev = Some(*s);
                 }
             }
         }
         if !got {
-            // Batches arrive every 3.2 ms; a 1 ms nap keeps up without spinning.
-            std::thread::sleep(Duration::from_millis(1));
+            // Batches arrive every 3.2 ms and the subscriber's buffer holds 0.82 s of them
+            // (`TELEMETRY_BUFFER`): a 10 ms nap drains it with margin, and waking a tenth as
+            // often as at 1 ms took the recorder's system time from 2.3 s to a few tenths a
+            // minute.
+            std::thread::sleep(Duration::from_millis(10));
             // Detects a daemon that went away.
             if let Err(e) = g.state() {
                 break Some(e);
@@ -383,20 +460,26 @@ fn record(
         }
     };
     let lost_batches = sub.lost_batches();
-    if let Some(e) = &ended {
-        w.mark_incomplete(&format!(
-            "the recording ended early after {} rows: {e}",
-            w.rows
-        ))
-        .map_err(io)?;
-    }
-    w.flush().map_err(io)?;
+    let (samples, missed, lost) = w.counts();
+    let why = ended
+        .as_ref()
+        .map(|e| format!("the recording ended early after {samples} samples: {e}"));
+    w.finish(why.as_deref()).map_err(failed)?;
     eprintln!(
-        "gripctl: recorded {} samples in {batches} batches to {shown}: {} missed periods and {} lost ticks marked in the rows (missed_before, lost_before), {lost_batches} batches lost",
-        w.rows, w.missed_periods, w.lost_ticks
+        "gripctl: recorded {samples} samples in {batches} batches to {shown} ({}): {missed} missed periods and {lost} lost ticks marked (missed_before, lost_before), {lost_batches} batches lost",
+        match format {
+            RecordFormat::Mcap => "MCAP",
+            RecordFormat::Csv => "CSV",
+        }
     );
     if let Some(e) = ended {
-        eprintln!("gripctl: {shown} is INCOMPLETE (its last line says so)");
+        eprintln!(
+            "gripctl: {shown} is INCOMPLETE ({})",
+            match format {
+                RecordFormat::Mcap => "its `recording` metadata says so",
+                RecordFormat::Csv => "its last line says so",
+            }
+        );
         return Err(e.into());
     }
     if lost_batches > 0 {
@@ -525,8 +608,21 @@ fn run(cli: Cli) -> Result<(), Failure> {
         Cmd::Record {
             seconds,
             out,
+            format,
             around_next_command,
-        } => record(&mut g, seconds, &out, around_next_command)?,
+        } => {
+            let format = format.unwrap_or(
+                if out
+                    .extension()
+                    .is_some_and(|e| e.eq_ignore_ascii_case("csv"))
+                {
+                    RecordFormat::Csv
+                } else {
+                    RecordFormat::Mcap
+                },
+            );
+            record(&mut g, seconds, &out, format, around_next_command)?
+        }
         Cmd::Completions { .. } => unreachable!("handled above"),
     }
     Ok(())
