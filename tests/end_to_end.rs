@@ -430,17 +430,7 @@ fn gripctl_record_writes_full_rate_csv() {
 fn a_recording_cut_by_the_daemons_death_says_so_and_fails() {
     let mut d = Daemon::start("recdeath");
     let path = std::env::temp_dir().join(format!("{}.csv", d.name));
-    let rec = std::process::Command::new(common::bin("gripctl"))
-        .args(["--gripper", &d.name, "record", "--seconds", "30", "--out"])
-        .arg(&path)
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    std::thread::sleep(Duration::from_millis(500));
-    d.child.kill().unwrap();
-    let _ = d.child.wait();
-    let out = rec.wait_with_output().unwrap();
+    let out = common::record_until_the_daemon_dies(&mut d, &path);
     let said = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(4), "{said}");
     assert!(said.contains("is INCOMPLETE"), "{said}");

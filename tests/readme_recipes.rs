@@ -175,12 +175,7 @@ fn client_recipe(scratch: &std::path::Path) {
     assert!(all.contains("settled: opening 95."), "open --wait: {all}");
     // tests/recording.rs reads recordings back field by field; here, that this one is MCAP
     // and holds two seconds' ticks.
-    let samples: u64 = all
-        .split("recorded ")
-        .nth(1)
-        .and_then(|t| t.split(' ').next())
-        .and_then(|n| n.parse().ok())
-        .unwrap_or_else(|| panic!("record: {all}"));
+    let samples = common::recorded_samples(&all);
     assert!(
         samples > 2 * 15_000,
         "record --seconds 2: {samples} samples"

@@ -250,12 +250,7 @@ fn gripctl_records_mcap_by_default() {
     let said = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{said}");
     assert!(said.contains("(MCAP)"), "{said}");
-    let samples: u64 = said
-        .split("recorded ")
-        .nth(1)
-        .and_then(|t| t.split(' ').next())
-        .and_then(|n| n.parse().ok())
-        .unwrap_or_else(|| panic!("{said}"));
+    let samples = common::recorded_samples(&said);
     assert!(samples > 5000, "{samples} samples in 0.5 s");
     let v = read_back(&path);
     for topic in ["/left", "/right", "/gripper"] {
@@ -287,17 +282,7 @@ fn gripctl_records_mcap_by_default() {
 fn an_mcap_recording_cut_by_the_daemons_death_says_so() {
     let mut d = Daemon::start("mcapdeath");
     let path = std::env::temp_dir().join(format!("{}.mcap", d.name));
-    let rec = std::process::Command::new(common::bin("gripctl"))
-        .args(["--gripper", &d.name, "record", "--seconds", "30", "--out"])
-        .arg(&path)
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    std::thread::sleep(Duration::from_millis(500));
-    d.child.kill().unwrap();
-    let _ = d.child.wait();
-    let out = rec.wait_with_output().unwrap();
+    let out = common::record_until_the_daemon_dies(&mut d, &path);
     let said = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(4), "{said}");
     assert!(said.contains("is INCOMPLETE"), "{said}");

@@ -64,7 +64,7 @@ fn flag(f: u32, bit: u32) -> u8 {
 fn arm(w: &mut impl Write, a: &ArmSample) -> std::io::Result<()> {
     write!(
         w,
-        ",{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{},{},{},{},{}",
+        ",{:.6},{:.6},{:.6},{:.6},{:.6},{:.6},{:.6}",
         a.setpoint_um,
         a.reference_um,
         a.measured_um,
@@ -72,12 +72,12 @@ fn arm(w: &mut impl Write, a: &ArmSample) -> std::io::Result<()> {
         a.feedforward_v,
         a.adc_v,
         a.dac_v,
-        flag(a.flags, arm_flags::LIMITED_HIGH),
-        flag(a.flags, arm_flags::LIMITED_LOW),
-        flag(a.flags, arm_flags::SAMPLE_HELD),
-        flag(a.flags, arm_flags::SHAPED),
-        flag(a.flags, arm_flags::AT_ENVELOPE),
-    )
+    )?;
+    // The flag columns are `arm_flags::NAMES` in order (ARM_COLUMNS' last five).
+    for (bit, _) in arm_flags::NAMES {
+        write!(w, ",{}", flag(a.flags, bit))?;
+    }
+    Ok(())
 }
 
 impl<W: Write> CsvWriter<W> {
@@ -169,5 +169,10 @@ mod tests {
         for c in ["left_adc_v", "right_dac_v", "shaping", "right_at_envelope"] {
             col(c);
         }
+        let flag_columns: Vec<String> = arm_flags::NAMES
+            .iter()
+            .map(|(_, n)| n.replace('-', "_"))
+            .collect();
+        assert_eq!(ARM_COLUMNS[7..], flag_columns);
     }
 }

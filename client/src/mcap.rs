@@ -138,13 +138,8 @@ fn encode_arm(buf: &mut Vec<u8>, tick: u64, a: &ArmSample) {
         c.f64(x);
     }
     c.u32(a.flags);
-    for bit in [
-        arm_flags::LIMITED_HIGH,
-        arm_flags::LIMITED_LOW,
-        arm_flags::SAMPLE_HELD,
-        arm_flags::SHAPED,
-        arm_flags::AT_ENVELOPE,
-    ] {
+    // The schema's bools are `arm_flags::NAMES` in order (checked by a test below).
+    for (bit, _) in arm_flags::NAMES {
         c.bool(a.flags & bit != 0);
     }
 }
@@ -325,6 +320,19 @@ impl<W: Write + Seek> McapRecorder<W> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_arm_schemas_bools_are_the_wire_flags_in_order() {
+        let bools: Vec<&str> = ARM_SAMPLE_SCHEMA
+            .lines()
+            .filter_map(|l| l.strip_prefix("bool "))
+            .collect();
+        let names: Vec<String> = arm_flags::NAMES
+            .iter()
+            .map(|(_, n)| n.replace('-', "_"))
+            .collect();
+        assert_eq!(bools, names);
+    }
 
     /// The CDR layout by hand for one gripper message: every field at its aligned offset.
     #[test]

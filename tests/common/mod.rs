@@ -194,6 +194,31 @@ pub fn gripctl(name: &str, args: &[&str]) -> Output {
         .expect("run gripctl")
 }
 
+/// The sample count in gripctl record's closing line ("recorded N samples in ...").
+pub fn recorded_samples(said: &str) -> u64 {
+    said.split("recorded ")
+        .nth(1)
+        .and_then(|t| t.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no sample count in gripctl's output: {said}"))
+}
+
+/// `gripctl record` into `path` for 30 s, with the daemon SIGKILLed half a second in: what
+/// gripctl said and how it ended.
+pub fn record_until_the_daemon_dies(d: &mut Daemon, path: &Path) -> Output {
+    let rec = Command::new(bin("gripctl"))
+        .args(["--gripper", &d.name, "record", "--seconds", "30", "--out"])
+        .arg(path)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(500));
+    d.child.kill().unwrap();
+    let _ = d.child.wait();
+    rec.wait_with_output().unwrap()
+}
+
 /// Collects telemetry until `until(samples)` is true or `timeout`; checks sequence contiguity.
 pub fn collect(
     sub: &TelemetrySubscriber,
