@@ -506,8 +506,8 @@ pub const MAX_MODE_ZETA: f64 = 0.2;
 pub const STRUCTURAL_MODES: usize = 2;
 /// How far (peak over the higher of its two surrounding minima) a peak beyond the two most
 /// prominent must stand to count as a structural mode: 8 dB (the paper's first mode stands
-/// 3.5 over the antiresonance beside it). No plant of the randomized set of 100 shows such a
-/// third peak (tests/commission_set.rs, BENCHMARKS.md).
+/// 3.5 over the antiresonance beside it). The randomized set's truths have two modes, and
+/// tests/commission_set.rs fails on any third one found there.
 const MIN_EXTRA_MODE_PROMINENCE: f64 = 2.5;
 
 /// How far a peak stands out: its height over the higher of the two lowest points between it

@@ -352,8 +352,8 @@ pub fn design_ppf(m: &ArmModel, t: &TuneTargets, tick_s: f64) -> Result<PpfChoic
 /// keeps at least. The most damping and the fastest tracking pull the PPF apart: the PPF that
 /// damps most raises the damped plant's gain below the mode, so that at high margins the HAC's
 /// crossover falls (on the paper's model at 16.6 dB / 78.6 deg: 126 rad/s, against 166 rad/s
-/// for a PPF that keeps 53 % of the damping; feedback-only t5 13.7 against 9.8 ms on the
-/// simulated arm). Half the damping raises the first mode's closed-loop resonance by at most
+/// for a PPF that keeps 53 % of the damping; BENCHMARKS.md has the steps on the simulated
+/// arm). Half the damping raises the first mode's closed-loop resonance by at most
 /// 6 dB over the best PPF's, which the HAC's gain margin, checked over alpha0 +- alphaE,
 /// already accounts for.
 pub const MIN_DAMPING_SHARE: f64 = 0.5;
