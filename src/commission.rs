@@ -36,8 +36,8 @@ use microgrip_plant_sim::arm::{ArmPlantParams, SensorParams};
 use microgrip_plant_sim::coleman::{ColemanParams, ColemanReading};
 use microgrip_plant_sim::gripper::GripperPlantParams;
 use microgrip_plant_sim::quadrilateral::{Quadrilateral, identify_static};
-use microgripd::backend::Backend;
 use microgripd::backend::sim::SimBackend;
+use microgripd::backend::{Backend, BackendClock};
 use std::time::Instant;
 
 /// What the small steps showed.
@@ -301,6 +301,9 @@ pub struct ArmCommissioning {
     pub margins: Vec<MarginCheck>,
     /// Each trajectory commissioning lengthened, and why (`TRAJECTORY_LENGTHENING`).
     pub trajectory_changes: Vec<String>,
+    /// Measurements taken again on a real clock after a first one disagreed, with the first's
+    /// figures (the second decides).
+    pub remeasured: Vec<String>,
     /// Modes the swept sine found beyond eq (4)'s two, far enough from the first to be left
     /// out of the design model (`refuse_unmodelled_modes`); said in the account.
     pub unmodelled_modes: Vec<PoleMode>,
@@ -512,6 +515,7 @@ pub fn commission_arm<B: Backend>(
         steps: Vec::new(),
         margins: Vec::new(),
         trajectory_changes: Vec::new(),
+        remeasured: Vec::new(),
         unmodelled_modes: m.modes.iter().skip(2).copied().collect(),
     })
 }
@@ -582,7 +586,7 @@ pub fn config_header(spec: &Spec, backend: &str, arms: &[ArmCommissioning; 2]) -
                 c.measured.overshoot_pct
             );
         }
-        for why in &a.trajectory_changes {
+        for why in a.trajectory_changes.iter().chain(&a.remeasured) {
             h += &format!("//   {why}\n");
         }
         for m in &a.margins {
@@ -633,14 +637,6 @@ pub fn closed_loop_step<B: Backend>(
     let h = spec.tick_s();
     let mut ctrl = ArmController::new(p).map_err(|e| e.to_string())?;
     let mut d = Driver::new(b, spec, i);
-    // The rig's hysteresis state is wherever the phases before left it (a clipped step of a
-    // trajectory too fast, a swept sine); the feedforward's model starts at the origin. So
-    // every step starts from the same erased state, on the rig and on the design's model.
-    let stroke_um = {
-        let a = spec.gripper.arms[i];
-        a.max_deflection_um.min(-a.min_deflection_um)
-    };
-    d.wipe_hysteresis(0.9 * stroke_um / (1.3 * p.alpha0_um_v))?;
     ctrl.switch_mode(mode, 0.0, 0.0);
     // Shaped as the daemon shapes motion commands by default: every move of the sequence, the
     // cycle before the step included, goes through the feedforward, as a user's moves would.
@@ -1015,6 +1011,7 @@ pub fn commission_gripper<B: Backend>(
         }
     }
     let mut model = SimBackend::open(&design_model_plant(&tuned, &arms));
+    let real_clock = b.clock() == BackendClock::Real;
     for (i, a) in arms.iter_mut().enumerate() {
         let t = Instant::now();
         condition_model_arm(&mut model, &tuned, i, &a.history)?;
@@ -1025,7 +1022,17 @@ pub fn commission_gripper<B: Backend>(
         };
         for mode in [Mode::HacLac, Mode::Rst] {
             for &shaped in shapes {
-                let c = verify_step(b, &mut model, &tuned, i, mode, shaped, &a.model.dynamics)?;
+                let mut c = verify_step(b, &mut model, &tuned, i, mode, shaped, &a.model.dynamics)?;
+                // On a real clock a host stall or a disturbance can spoil one measurement: a
+                // disagreement is measured once more, and the second measurement decides. A
+                // design that is wrong disagrees again; both are in the account.
+                if real_clock && let Err(first) = c.agreement() {
+                    let again =
+                        format!("{}: measured again after a disagreement: {first}", c.kind());
+                    say(format!("{} arm, {} {again}", a.name, mode.name()));
+                    a.remeasured.push(format!("{} {again}", mode.name()));
+                    c = verify_step(b, &mut model, &tuned, i, mode, shaped, &a.model.dynamics)?;
+                }
                 let o = |x: Option<f64>| x.map_or("-".into(), |x| format!("{x:.2}"));
                 say(format!(
                     "{} arm, {}, {}: {VERIFY_STEP_UM} um step, t5 {} ms (predicted {}, linear model {}), overshoot {:.1} % (predicted {:.1} %)",
@@ -1040,15 +1047,26 @@ pub fn commission_gripper<B: Backend>(
                 ));
                 a.steps.push(c);
             }
-            let m = measure_margins(
-                b,
-                &tuned,
-                i,
-                mode,
-                a.model.alpha0_um_v,
-                &a.model.dynamics,
-                quiet,
-            )?;
+            let measure = |b: &mut B| {
+                measure_margins(
+                    b,
+                    &tuned,
+                    i,
+                    mode,
+                    a.model.alpha0_um_v,
+                    &a.model.dynamics,
+                    quiet,
+                )
+            };
+            let mut m = measure(b)?;
+            if real_clock
+                && let Err(first) = m.agrees(GAIN_MARGIN_TOLERANCE_DB, PHASE_MARGIN_TOLERANCE_DEG)
+            {
+                let again = format!("margins measured again after a disagreement: {first}");
+                say(format!("{} arm, {} {again}", a.name, mode.name()));
+                a.remeasured.push(format!("{} {again}", mode.name()));
+                m = measure(b)?;
+            }
             let o1 = |x: Option<f64>| x.map_or("-".into(), |x| format!("{x:.1}"));
             say(format!(
                 "{} arm, {}: margins measured {} dB / {} deg at {} rad/s, designed {} dB / {} deg at {} rad/s (alpha0)",

@@ -43,6 +43,8 @@ struct ArmJson<'a> {
     choices: Vec<ChoiceJson>,
     /// Where the automatic design differs from the paper's hand design on this arm, and why.
     against_paper: &'a [String],
+    /// Measurements taken again after a first one disagreed (real clock only), with it.
+    remeasured: &'a [String],
     steps: Vec<StepJson>,
     margins: &'a [MarginCheck],
     phases_s: &'a [(&'static str, f64)],
@@ -113,6 +115,7 @@ fn arm_json(a: &ArmCommissioning) -> ArmJson<'_> {
             },
         ],
         against_paper: &a.against_paper.differences,
+        remeasured: &a.remeasured,
         steps: a
             .steps
             .iter()

@@ -72,11 +72,6 @@ pub struct Driver<'a, B: Backend> {
     history: Option<Vec<f32>>,
 }
 
-/// The hysteresis wipe's frequency (Hz), well under the first mode (the paper's: 254 Hz), and
-/// its decay per cycle.
-const WIPE_HZ: f64 = 40.0;
-const WIPE_DECAY: f64 = 0.8;
-
 impl<'a, B: Backend> Driver<'a, B> {
     pub fn new(backend: &'a mut B, spec: &Spec, arm: usize) -> Self {
         let paced = backend.clock() == BackendClock::Real;
@@ -198,26 +193,6 @@ impl<'a, B: Backend> Driver<'a, B> {
             self.step(0.0)?;
         }
         Ok(())
-    }
-
-    /// Erases the piezo's hysteresis memory, as a decaying alternating field erases a
-    /// magnet's: a sine at `WIPE_HZ` from `amplitude_v` (kept inside the voltage and slew
-    /// limits) down by `WIPE_DECAY` per cycle to a thousandth, then rest. A Duhem model such
-    /// as eq. (6) ends it near the origin of its anhysteretic state, whatever branch it was
-    /// on, which is where a freshly started controller's hysteresis model begins.
-    pub fn wipe_hysteresis(&mut self, amplitude_v: f64) -> Result<(), String> {
-        let h = self.tick_s;
-        let slew_amplitude_v = self.spec.limits.max_step_v / h / (2.0 * PI * WIPE_HZ);
-        let a0 = amplitude_v
-            .min(self.max_amplitude_v())
-            .min(0.9 * slew_amplitude_v);
-        let cycles = (1e-3f64.ln() / WIPE_DECAY.ln()).ceil() as usize;
-        let per_cycle = (1.0 / (WIPE_HZ * h)).round() as usize;
-        for k in 0..cycles * per_cycle {
-            let t = k as f64 / per_cycle as f64;
-            self.step(a0 * WIPE_DECAY.powf(t) * (2.0 * PI * t).sin())?;
-        }
-        self.rest()
     }
 }
 

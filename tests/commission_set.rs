@@ -307,8 +307,8 @@ fn every_plant_of_the_seeded_set_is_commissioned_and_verified() {
 /// hand design. With the paper's margins as its targets (16.6 dB, 78.6 deg) it holds them,
 /// settles within the 11.5 ms, and damps the first mode more than the hand design.
 /// The PPF that damps most is not the one chosen: it raises the damped plant's gain, and at
-/// the paper's margins its HAC settled in 13.7 ms (before the verification wiped the
-/// hysteresis between steps); the joint design keeps half its damping for a faster HAC
+/// the paper's margins its HAC settled in 13.7 ms; the joint design keeps half its damping for
+/// a faster HAC
 /// (`autotune::design_ppf_and_hac`, BENCHMARKS.md).
 #[test]
 fn on_the_paper_plant_the_automatic_design_is_at_least_as_good_as_the_hand_design() {
