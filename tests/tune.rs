@@ -36,7 +36,8 @@ fn a_tuned_arm_section_validates_and_the_daemon_runs_on_it() {
     eprintln!("{text}");
     // Every choice with the criterion that made it.
     for criterion in [
-        "maximises the first mode's least closed-loop damping",
+        "of the PPFs keeping at least 50 % of the best achievable first-mode least damping",
+        "the one whose HAC reaches the largest crossover",
         "negative-imaginary DC condition",
         "the largest lowest crossover",
         "gain margin >= 10 dB",
