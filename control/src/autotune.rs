@@ -317,7 +317,11 @@ impl<'a> PpfSearch<'a> {
 /// damping for tracking speed (`design_ppf_and_hac`).
 pub fn design_ppf(m: &ArmModel, t: &TuneTargets, tick_s: f64) -> Result<PpfChoice, TuneError> {
     let s = PpfSearch::new(m, t, tick_s)?;
-    let ranked = s.ranked_grid();
+    most_damping_ppf(&s, &s.ranked_grid())
+}
+
+/// `design_ppf` on a search's ranked grid (the joint design reuses the grid).
+fn most_damping_ppf(s: &PpfSearch, ranked: &[(f64, Vec<f64>)]) -> Result<PpfChoice, TuneError> {
     // The best grid point whose loop holds, then Nelder-Mead from it among points whose loop
     // holds too (checked only for a point that would be an improvement).
     let Some((c0, x0)) = ranked.iter().find(|(_, x)| s.holds(&s.params(x))).cloned() else {
@@ -378,12 +382,12 @@ pub fn design_ppf_and_hac(
     t: &TuneTargets,
     tick_s: f64,
 ) -> Result<(PpfChoice, HacChoice), TuneError> {
-    let best = design_ppf(m, t, tick_s)?;
     let s = PpfSearch::new(m, t, tick_s)?;
+    let ranked = s.ranked_grid();
+    let best = most_damping_ppf(&s, &ranked)?;
     let floor = MIN_DAMPING_SHARE * best.worst_damping;
     // Every grid point over the floor (a few dozen: the grid's 768 points mostly damp less).
-    let picked: Vec<(f64, PpfParams)> = s
-        .ranked_grid()
+    let picked: Vec<(f64, PpfParams)> = ranked
         .into_iter()
         .filter(|(c, _)| -c >= floor)
         .map(|(c, x)| (-c, s.params(&x)))
