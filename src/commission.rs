@@ -144,6 +144,10 @@ pub struct StepRun {
     /// The reference the loop tracked at each tick (from 0 to the step): the step itself
     /// fed back alone, the feedforward's trajectory when shaped.
     pub reference_um: Vec<f64>,
+    /// Periods of the step inside stalls of the card or of the loop (`Driver::disturbed`),
+    /// of `periods` (0 of the ticks on a simulated clock).
+    pub disturbed: u64,
+    pub periods: u64,
 }
 
 impl StepRun {
@@ -160,8 +164,22 @@ impl StepRun {
             overshoot_pct: m.overshoot_pct,
             tick_s,
             y0_um,
+            periods: r.y.len() as u64,
             y_um: r.y,
             reference_um,
+            disturbed: 0,
+        }
+    }
+
+    /// What the host disturbed of this step, for the account: "" when nothing.
+    pub fn disturbance(&self) -> String {
+        if self.disturbed == 0 {
+            String::new()
+        } else {
+            format!(
+                " ({} of its {} periods disturbed by the host)",
+                self.disturbed, self.periods
+            )
         }
     }
 
@@ -208,6 +226,10 @@ pub fn largest_gap_pct(a: &StepRun, b: &StepRun) -> f64 {
     };
     (0..=MAX_LAG_TICKS).map(gap).fold(f64::INFINITY, f64::min) / VERIFY_STEP_UM * 100.0
 }
+
+/// Measurements of one step on a real clock at most, when they disagree with the prediction
+/// (a host stall can spoil one; a wrong design disagrees every time).
+pub const STEP_ATTEMPTS: usize = 3;
 
 /// How far the measured step may be from the predicted one at any instant (% of the step).
 pub const MAX_STEP_GAP_PCT: f64 = 5.0;
@@ -492,11 +514,14 @@ pub fn commission_arm<B: Backend>(
         dynamics,
     };
     let t = Instant::now();
-    let mut tuning =
-        tune_arm(&model, targets, spec.tick_s()).map_err(|e| format!("the {name} arm: {e}"))?;
-    limit_hac_overshoot(spec, i, &model, hysteresis, &mut tuning)?;
+    let (tuning, against_paper) = off_the_control_cpu(|| {
+        let mut tuning =
+            tune_arm(&model, targets, spec.tick_s()).map_err(|e| format!("the {name} arm: {e}"))?;
+        limit_hac_overshoot(spec, i, &model, hysteresis, &mut tuning)?;
+        let against_paper = against_paper(&model, targets, spec.tick_s(), &tuning);
+        Ok::<_, String>((tuning, against_paper))
+    })?;
     phases.push(("design", t.elapsed().as_secs_f64()));
-    let against_paper = against_paper(&model, targets, spec.tick_s(), &tuning);
     let feedforward = scaled_feedforward(configured.feedforward, hysteresis);
     let design = crate::tune_fragment::arm_design(&model, "identified", &tuning, feedforward)?;
     Ok(ArmCommissioning {
@@ -660,6 +685,7 @@ pub fn closed_loop_step<B: Backend>(
         }
     }
     let y0 = y;
+    let (disturbed0, periods0) = (d.disturbed(), d.periods());
     let n = ticks(0.06);
     let mut ys = Vec::with_capacity(n);
     let mut refs = Vec::with_capacity(n);
@@ -670,9 +696,12 @@ pub fn closed_loop_step<B: Backend>(
         refs.push(c.reference_um);
         u = c.command_v;
     }
+    let (disturbed, periods) = (d.disturbed() - disturbed0, d.periods() - periods0);
     ctrl.switch_mode(Mode::Off, 0.0, y);
     d.rest()?;
-    Ok(StepRun::new(h, y0, ys, refs))
+    let mut run = StepRun::new(h, y0, ys, refs);
+    (run.disturbed, run.periods) = (disturbed, periods);
+    Ok(run)
 }
 
 /// The design's model of arm `i` as a simulated arm: its identified dynamics and its design's
@@ -787,7 +816,8 @@ fn limit_hac_overshoot(
 /// rig's arm at another point of its branches than a fresh model, and a shaped step, whose
 /// feedforward inverts one branch, sees the difference. So the model is driven through every
 /// voltage the rig's arm was (`ArmCommissioning::history`); from then on it goes through what
-/// the rig goes through, step by step.
+/// the rig goes through: each step in its own loop, and each margin sweep's voltages
+/// (`MarginCheck::applied_v`).
 pub fn condition_model_arm(
     model: &mut SimBackend,
     tuned: &Spec,
@@ -858,6 +888,24 @@ fn lengthen_trajectory(
         mode.name(),
         m.t5_ms
     )))
+}
+
+/// `f` on a thread of its own at SCHED_OTHER on every CPU. The drive runs SCHED_FIFO pinned
+/// to the control CPU (`drive_like_the_daemon`), and the design's workers would inherit that:
+/// both on one CPU at real-time priority, the design took 26 s instead of 6 s and held that
+/// CPU from everything else. When the thread cannot leave real time, that is said and the
+/// design runs anyway (slower, but the same design).
+fn off_the_control_cpu<R: Send>(f: impl FnOnce() -> R + Send) -> R {
+    std::thread::scope(|s| {
+        s.spawn(|| {
+            if let Err(e) = microgripd::rt::setup_compute_thread() {
+                eprintln!("commission: WARNING: the design stays on the drive's scheduling: {e}");
+            }
+            f()
+        })
+        .join()
+        .unwrap_or_else(|panic| std::panic::resume_unwind(panic))
+    })
 }
 
 /// Arm `i`'s step in `mode` on the backend and on the design's model, with the linear
@@ -1024,18 +1072,23 @@ pub fn commission_gripper<B: Backend>(
             for &shaped in shapes {
                 let mut c = verify_step(b, &mut model, &tuned, i, mode, shaped, &a.model.dynamics)?;
                 // On a real clock a host stall or a disturbance can spoil one measurement: a
-                // disagreement is measured once more, and the second measurement decides. A
-                // design that is wrong disagrees again; both are in the account.
-                if real_clock && let Err(first) = c.agreement() {
-                    let again =
-                        format!("{}: measured again after a disagreement: {first}", c.kind());
+                // disagreement is measured again, at most `STEP_ATTEMPTS` times in all, and
+                // the last measurement decides. A design that is wrong disagrees every time;
+                // every attempt is in the account, with what the host disturbed of it.
+                for _ in 1..if real_clock { STEP_ATTEMPTS } else { 1 } {
+                    let Err(why) = c.agreement() else { break };
+                    let again = format!(
+                        "{}: measured again after a disagreement: {why}{}",
+                        c.kind(),
+                        c.measured.disturbance()
+                    );
                     say(format!("{} arm, {} {again}", a.name, mode.name()));
                     a.remeasured.push(format!("{} {again}", mode.name()));
                     c = verify_step(b, &mut model, &tuned, i, mode, shaped, &a.model.dynamics)?;
                 }
                 let o = |x: Option<f64>| x.map_or("-".into(), |x| format!("{x:.2}"));
                 say(format!(
-                    "{} arm, {}, {}: {VERIFY_STEP_UM} um step, t5 {} ms (predicted {}, linear model {}), overshoot {:.1} % (predicted {:.1} %)",
+                    "{} arm, {}, {}: {VERIFY_STEP_UM} um step, t5 {} ms (predicted {}, linear model {}), overshoot {:.1} % (predicted {:.1} %){}",
                     a.name,
                     mode.name(),
                     c.kind(),
@@ -1044,6 +1097,7 @@ pub fn commission_gripper<B: Backend>(
                     o(c.linear_t5_ms),
                     c.measured.overshoot_pct,
                     c.predicted.overshoot_pct,
+                    c.measured.disturbance(),
                 ));
                 a.steps.push(c);
             }
@@ -1058,7 +1112,12 @@ pub fn commission_gripper<B: Backend>(
                     quiet,
                 )
             };
+            // The sweep's thousands of small cycles move the rig's hysteresis; the model goes
+            // through the same voltages, or the steps after the sweep are predicted from
+            // another point of its branches (an RST step then measured 9.1 ms against 7.4 ms
+            // predicted, every time, in some runs and not in others).
             let mut m = measure(b)?;
+            condition_model_arm(&mut model, &tuned, i, &m.applied_v)?;
             if real_clock
                 && let Err(first) = m.agrees(GAIN_MARGIN_TOLERANCE_DB, PHASE_MARGIN_TOLERANCE_DEG)
             {
@@ -1066,6 +1125,7 @@ pub fn commission_gripper<B: Backend>(
                 say(format!("{} arm, {} {again}", a.name, mode.name()));
                 a.remeasured.push(format!("{} {again}", mode.name()));
                 m = measure(b)?;
+                condition_model_arm(&mut model, &tuned, i, &m.applied_v)?;
             }
             let o1 = |x: Option<f64>| x.map_or("-".into(), |x| format!("{x:.1}"));
             say(format!(

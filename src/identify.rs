@@ -10,7 +10,7 @@
 //! -3 dB method's bias next to an antiresonance, and writes the result as a RON fragment to
 //! paste into `controller: (..)`.
 
-use crate::hysteresis::{Quadrilateral, fit_quadrilateral};
+use crate::hysteresis::{Quadrilateral, fit_quadrilateral_averaged};
 use microgrip_config::{ArmSpec, Spec};
 use microgrip_control::Complex;
 use microgrip_control::analysis::Mode as PoleMode;
@@ -48,6 +48,10 @@ pub fn stop_on_signals() {
 pub const STOPPED: &str =
     "stopped by a signal: the outputs are parked at 0 V and nothing was written";
 
+/// A stall, in periods (200 us at 20 kHz): a measurement this old, or this many periods
+/// without the loop. Shorter ones are the host's usual jitter and cost a fit nothing.
+pub const STALL_PERIODS: u64 = 4;
+
 /// One arm driven through a backend, one tick per call, paced when the backend is real.
 pub struct Driver<'a, B: Backend> {
     backend: &'a mut B,
@@ -64,10 +68,25 @@ pub struct Driver<'a, B: Backend> {
     pending_dac: [f64; 2],
     /// Ticks driven so far (the progress bar's unit).
     pub ticks: u64,
-    /// Ticks whose input had no new conversion (a converter or host stall): the last
-    /// measurement was held, as the daemon does.
+    /// Ticks whose input had no new conversion (the free-running conversion clock's phase
+    /// near the loop's, or a converter or host stall): the last measurement was held, as the
+    /// daemon does.
     pub held: u64,
     held_in_a_row: u64,
+    /// Whether the last tick's measurement was a new conversion (not a held one).
+    fresh: bool,
+    /// Ticks whose measurement was [`STALL_PERIODS`] periods old or more: a card (or a
+    /// converter) stalled. A held tick or a few in a row are no stall: the card's conversion
+    /// clock runs free against the loop's, so while their phases meet about half the reads
+    /// find the conversion of the period before, and on this kind of VM 1-2 % of the card's
+    /// wake-ups are a period late.
+    pub stale: u64,
+    /// Periods skipped in stalls of the loop of [`STALL_PERIODS`] or more (a wake-up that
+    /// came that late): the card's clock ran on, the loop did not see them, and the DAC held
+    /// its voltage meanwhile.
+    pub stalled: u64,
+    /// Every period skipped because a wake-up came a whole period or more late.
+    pub skipped: u64,
     /// Every voltage applied, when recording (`record`): what the arm went through.
     history: Option<Vec<f32>>,
 }
@@ -90,6 +109,10 @@ impl<'a, B: Backend> Driver<'a, B> {
             ticks: 0,
             held: 0,
             held_in_a_row: 0,
+            fresh: false,
+            stale: 0,
+            stalled: 0,
+            skipped: 0,
             history: None,
         }
     }
@@ -108,6 +131,17 @@ impl<'a, B: Backend> Driver<'a, B> {
         self.tick_s
     }
 
+    /// Periods so far: the ticks driven and the ones skipped.
+    pub fn periods(&self) -> u64 {
+        self.ticks + self.skipped
+    }
+
+    /// Periods so far inside stalls of [`STALL_PERIODS`] or more: a measurement that old
+    /// (`stale`), or a period the loop did not run in (`stalled`).
+    pub fn disturbed(&self) -> u64 {
+        self.stale + self.stalled
+    }
+
     /// The largest amplitude the arm's voltage limits allow (V).
     pub fn max_amplitude_v(&self) -> f64 {
         self.spec.limits.max_v.min(-self.spec.limits.min_v)
@@ -124,13 +158,19 @@ impl<'a, B: Backend> Driver<'a, B> {
             // A missed period is skipped (the card's clock does not wait), never made up.
             let mut next = d + self.period_ns;
             if woke >= next {
-                next += ((woke - next) / self.period_ns + 1) * self.period_ns;
+                let missed = (woke - next) / self.period_ns + 1;
+                self.skipped += missed as u64;
+                if missed >= STALL_PERIODS as i64 {
+                    self.stalled += missed as u64;
+                }
+                next += missed * self.period_ns;
             }
             self.deadline = Some(next);
         }
         let y = match self.backend.exchange(self.pending_dac) {
             Ok(volts) => {
                 self.held_in_a_row = 0;
+                self.fresh = true;
                 self.spec.deflection_um(volts[self.arm])
             }
             // No new conversion: hold the last one, for at most a second in a row.
@@ -141,6 +181,13 @@ impl<'a, B: Backend> Driver<'a, B> {
             {
                 self.held += 1;
                 self.held_in_a_row += 1;
+                // The run counts whole once it is a stall.
+                if self.held_in_a_row == STALL_PERIODS {
+                    self.stale += STALL_PERIODS;
+                } else if self.held_in_a_row > STALL_PERIODS {
+                    self.stale += 1;
+                }
+                self.fresh = false;
                 self.last_y
             }
             Err(e) => return Err(e.to_string()),
@@ -167,8 +214,11 @@ impl<'a, B: Backend> Driver<'a, B> {
         }
     }
 
-    /// Drives `u(t)` for about `duration_s` (whole ticks); `sink(t, u, y)` sees each tick, `t`
-    /// counted from the start of this drive.
+    /// Drives `u(t)` for about `duration_s` (whole ticks); `sink(t, u, y)` sees each tick
+    /// whose measurement is a new conversion, `t` counted from the start of this drive. A
+    /// held measurement (the converter or the host stalled) is left out: it would pair this
+    /// tick's voltage with an older deflection, and the fits of identification take each
+    /// pair as simultaneous.
     pub fn drive(
         &mut self,
         duration_s: f64,
@@ -183,7 +233,9 @@ impl<'a, B: Backend> Driver<'a, B> {
             }
             let uk = u(t);
             let y = self.step(uk)?;
-            sink(t, uk, y);
+            if self.fresh {
+                sink(t, uk, y);
+            }
         }
     }
 
@@ -347,7 +399,16 @@ pub fn identify_hysteresis<B: Backend>(
                 ys.push(y);
             },
         )?;
-        let q = fit_quadrilateral(&us, &ys, amplitude_v, frequency_hz, period);
+        // Each vertex averaged over a 400th of the period on either side (0.5 Hz at 20 kHz:
+        // 100 samples): the sensor's noise no longer decides when the loop has closed.
+        let q = fit_quadrilateral_averaged(
+            &us,
+            &ys,
+            amplitude_v,
+            frequency_hz,
+            period,
+            per_period / 400,
+        );
         let marker = q.alpha_e_um_v * amplitude_v;
         calm = if (marker - last).abs() < 3e-3 {
             calm + 1
@@ -389,6 +450,7 @@ fn response_at<B: Backend>(
     let tick_s = d.tick_s();
     let x = fit_with_retries(w, measure_s, tick_s, progress, |window_s| {
         let mut ys = Vec::with_capacity((window_s / tick_s) as usize + 2);
+        let (disturbed0, periods0) = (d.disturbed(), d.periods());
         d.drive(
             settle_s + window_s,
             |t| amp_v * (w * t).sin(),
@@ -398,7 +460,11 @@ fn response_at<B: Backend>(
                 }
             },
         )?;
-        Ok(ys)
+        Ok(PointSamples {
+            samples: ys,
+            disturbed: d.disturbed() - disturbed0,
+            ticks: d.periods() - periods0,
+        })
     })?;
     // Only the magnitude is used (peaks, bandwidths, the antiresonance), so the I/O delay is
     // not removed from the phase.
@@ -406,32 +472,71 @@ fn response_at<B: Backend>(
 }
 
 /// Measurements of one point a stall starved of samples (seen once on the emulated card: "too
-/// few samples at 2402 rad/s", and the whole run was lost) are made again over a window twice
-/// as long, at most this many times in all, each retry said.
-const MEASURE_ATTEMPTS: usize = 3;
+/// few samples at 2402 rad/s", and the whole run was lost) or disturbed are made again, at
+/// most this many times in all, each retry said.
+pub const MEASURE_ATTEMPTS: usize = 3;
 
-/// The fundamental at `w` of the samples `measure(window_s)` returns, fitted once at least a
-/// quarter of the window's ticks came; else measured again (`MEASURE_ATTEMPTS`).
+/// The share of a point's periods that may be disturbed (inside stalls of the card or of the
+/// loop, `Driver::disturbed`) before it is measured again. While the loop did
+/// not run, the DAC held its voltage: the arm saw a step, not the sine, and the fit took its
+/// transient for the response (under 20 % of each CPU taken in 2 ms slices, one such point
+/// made a lightly damped "mode" at 482 rad/s). An undisturbed point has none, or a few.
+pub const MAX_DISTURBED_SHARE: f64 = 0.01;
+
+/// One measurement of a point: its samples, and how many of the drive's periods were disturbed
+/// (inside stalls, `Driver::disturbed`) of how many it had.
+pub struct PointSamples {
+    pub samples: Vec<(f64, f64)>,
+    pub disturbed: u64,
+    pub ticks: u64,
+}
+
+/// The fundamental at `w` of the samples `measure(window_s)` returns. A measurement with
+/// fewer than a quarter of the window's ticks is made again over a window twice as long; one
+/// with more than [`MAX_DISTURBED_SHARE`] of its ticks disturbed is made again as it was
+/// (`MEASURE_ATTEMPTS` in all). When every attempt was disturbed, the least disturbed one is
+/// kept, and that is said.
 fn fit_with_retries(
     w: f64,
     mut window_s: f64,
     tick_s: f64,
     progress: &mut Progress,
-    mut measure: impl FnMut(f64) -> Result<Vec<(f64, f64)>, String>,
+    mut measure: impl FnMut(f64) -> Result<PointSamples, String>,
 ) -> Result<Complex, String> {
     let mut last_count = 0;
+    // The least disturbed fit so far: (share disturbed, fit).
+    let mut best: Option<(f64, Complex)> = None;
     for attempt in 1..=MEASURE_ATTEMPTS {
-        let ys = measure(window_s)?;
+        let m = measure(window_s)?;
+        let ys = &m.samples;
         let expected = window_s / tick_s;
         let mut fit = SineFit::default();
-        for (t, y) in &ys {
+        for (t, y) in ys {
             fit.add(w * t, *y);
         }
+        let share = m.disturbed as f64 / m.ticks.max(1) as f64;
+        let again = attempt < MEASURE_ATTEMPTS;
         match fit.solve() {
-            Some(x) if ys.len() as f64 >= 0.25 * expected => return Ok(x),
+            Some(x) if ys.len() as f64 >= 0.25 * expected => {
+                if share <= MAX_DISTURBED_SHARE {
+                    return Ok(x);
+                }
+                if best.is_none_or(|(s, _)| share < s) {
+                    best = Some((share, x));
+                }
+                if again {
+                    progress.say(&format!(
+                        "{w:.0} rad/s: {} of {} ticks disturbed (in stalls of the card or of the loop of 200 us or more; at most {:.0} %): measuring it again (attempt {} of {MEASURE_ATTEMPTS})",
+                        m.disturbed,
+                        m.ticks,
+                        MAX_DISTURBED_SHARE * 100.0,
+                        attempt + 1
+                    ));
+                }
+            }
             _ => {
                 last_count = ys.len();
-                if attempt < MEASURE_ATTEMPTS {
+                if again {
                     progress.say(&format!(
                         "{w:.0} rad/s got {} samples of about {expected:.0}: measuring it again over {:.0} ms (attempt {} of {MEASURE_ATTEMPTS})",
                         ys.len(),
@@ -442,6 +547,13 @@ fn fit_with_retries(
                 }
             }
         }
+    }
+    if let Some((share, x)) = best {
+        progress.say(&format!(
+            "{w:.0} rad/s: every attempt was disturbed; kept the least disturbed ({:.1} % of its ticks)",
+            share * 100.0
+        ));
+        return Ok(x);
     }
     Err(format!(
         "too few samples at {w:.0} rad/s: {last_count} in the last of {MEASURE_ATTEMPTS} attempts (the backend delivered too few readings: a stalled card or an overloaded host?)"
@@ -805,6 +917,61 @@ pub fn ron_fragment(
 mod retry_tests {
     use super::*;
 
+    fn undisturbed(samples: Vec<(f64, f64)>) -> PointSamples {
+        let ticks = samples.len() as u64;
+        PointSamples {
+            samples,
+            disturbed: 0,
+            ticks,
+        }
+    }
+
+    /// A point whose drive the host disturbed (here 5 % of its ticks, with a response that a
+    /// held voltage spoiled) is measured again, and the undisturbed attempt's fit is kept;
+    /// when every attempt is disturbed the least disturbed one is, and it is said.
+    #[test]
+    fn a_point_the_host_disturbed_is_measured_again() {
+        let (w, tick_s) = (1000.0, 50e-6);
+        let sine = |window_s: f64, a: f64| -> Vec<(f64, f64)> {
+            (0..(window_s / tick_s) as usize)
+                .map(|k| {
+                    let t = k as f64 * tick_s;
+                    (t, a * (w * t).sin())
+                })
+                .collect()
+        };
+        let mut attempts = 0;
+        let mut p = Progress::counter("test", true);
+        let x = fit_with_retries(w, 0.05, tick_s, &mut p, |win| {
+            attempts += 1;
+            let samples = sine(win, if attempts == 1 { 0.5 } else { 1.0 });
+            let ticks = samples.len() as u64;
+            Ok(PointSamples {
+                samples,
+                disturbed: if attempts == 1 { ticks / 20 } else { 0 },
+                ticks,
+            })
+        })
+        .unwrap();
+        assert_eq!(attempts, 2);
+        assert!((x.re - 1.0).abs() < 1e-6, "the undisturbed fit: {x}");
+        // Disturbed each time: 3 %, 2 %, 4 %: the second is kept.
+        let mut attempts = 0;
+        let x = fit_with_retries(w, 0.05, tick_s, &mut p, |win| {
+            attempts += 1;
+            let samples = sine(win, attempts as f64);
+            let ticks = samples.len() as u64;
+            Ok(PointSamples {
+                samples,
+                disturbed: ticks * [3, 2, 4][attempts - 1] / 100,
+                ticks,
+            })
+        })
+        .unwrap();
+        assert_eq!(attempts, MEASURE_ATTEMPTS);
+        assert!((x.re - 2.0).abs() < 1e-6, "the least disturbed: {x}");
+    }
+
     /// A window starved by a stall (a handful of samples, as "too few samples at 2402 rad/s"
     /// once on the emulated card) is measured again over a longer one, and the fit is the
     /// full window's; a point that stays starved fails after the last attempt, saying why.
@@ -825,11 +992,11 @@ mod retry_tests {
         // First a stall: 3 samples of 1000. Then the full longer window.
         let x = fit_with_retries(w, 0.05, tick_s, &mut p, |win| {
             windows.push(win);
-            Ok(if windows.len() == 1 {
+            Ok(undisturbed(if windows.len() == 1 {
                 sine(win, 400)
             } else {
                 sine(win, 1)
-            })
+            }))
         })
         .unwrap();
         assert_eq!(windows, vec![0.05, 0.1]);
@@ -838,7 +1005,10 @@ mod retry_tests {
             "{x}"
         );
         // Starved every time: an error that says what happened.
-        let e = fit_with_retries(w, 0.05, tick_s, &mut p, |win| Ok(sine(win, 500))).unwrap_err();
+        let e = fit_with_retries(w, 0.05, tick_s, &mut p, |win| {
+            Ok(undisturbed(sine(win, 500)))
+        })
+        .unwrap_err();
         assert!(
             e.contains("too few samples at 2402 rad/s") && e.contains("3 attempts"),
             "{e}"

@@ -6,7 +6,7 @@
 //! exchange delay and hysteresis included). The loop is then that measured G under the
 //! controller's own transfer functions, and its crossings give the measured margins.
 
-use crate::identify::{Driver, Progress, SineFit};
+use crate::identify::{Driver, MAX_DISTURBED_SHARE, MEASURE_ATTEMPTS, Progress, SineFit};
 use microgrip_config::Spec;
 use microgrip_control::Complex;
 use microgrip_control::analysis::{phase_deg, wrap_deg};
@@ -45,6 +45,11 @@ pub struct MarginCheck {
     pub measured_phase_margin_deg: Option<f64>,
     pub measured_crossover_rad_s: Option<f64>,
     pub points: Vec<LoopPoint>,
+    /// Every voltage the sweep applied to the arm, one per tick (piezo volts): the design's
+    /// model goes through them too, so that its hysteresis is where the rig's is for the
+    /// steps after the sweep (`commission::condition_model_arm`).
+    #[serde(skip)]
+    pub applied_v: Vec<f32>,
 }
 
 impl MarginCheck {
@@ -97,6 +102,41 @@ pub fn designed_loop(
         Mode::Rst => check_rst(alpha_um_v, dynamics, &p.rst, h, tau).map_err(|e| e.to_string()),
         _ => Ok(check_hac_lac(alpha_um_v, dynamics, &p.ppf, &p.hac, h, tau)),
     }
+}
+
+/// [`plant_at`], measured again when the host disturbed more than
+/// [`MAX_DISTURBED_SHARE`] of its ticks (as the open-loop swept sine's points are), at most
+/// [`MEASURE_ATTEMPTS`] times; the least disturbed is kept, and each retry is said.
+fn undisturbed_plant_at<B: Backend>(
+    d: &mut Driver<B>,
+    ctrl: &mut ArmController,
+    w: f64,
+    settle_s: f64,
+    progress: &mut Progress,
+) -> Result<Complex, String> {
+    let mut best: Option<(f64, Complex)> = None;
+    for attempt in 1..=MEASURE_ATTEMPTS {
+        let (disturbed0, periods0) = (d.disturbed(), d.periods());
+        let g = plant_at(d, ctrl, w, settle_s)?;
+        let share = (d.disturbed() - disturbed0) as f64 / (d.periods() - periods0).max(1) as f64;
+        if share <= MAX_DISTURBED_SHARE {
+            return Ok(g);
+        }
+        if best.is_none_or(|(s, _)| share < s) {
+            best = Some((share, g));
+        }
+        progress.say(&format!(
+            "{w:.0} rad/s: {:.1} % of its ticks disturbed (in stalls of the card or of the loop of 200 us or more; at most {:.0} %){}",
+            share * 100.0,
+            MAX_DISTURBED_SHARE * 100.0,
+            if attempt < MEASURE_ATTEMPTS {
+                format!(": measuring it again (attempt {} of {MEASURE_ATTEMPTS})", attempt + 1)
+            } else {
+                "; every attempt was disturbed, the least disturbed is kept".to_string()
+            }
+        ));
+    }
+    Ok(best.expect("at least one attempt").1)
 }
 
 /// The plant's response at `w` with the loop closed in `mode` at setpoint 0 and the
@@ -192,6 +232,7 @@ pub fn measure_margins<B: Backend>(
     let settle_s = settle_time_s(dynamics);
     let mut ctrl = ArmController::new(&tuned.controller.arms[i]).map_err(|e| e.to_string())?;
     let mut d = Driver::new(b, tuned, i);
+    d.record();
     ctrl.switch_mode(mode, 0.0, 0.0);
     let mut measured: Vec<(f64, Complex)> = Vec::with_capacity(ws.len() + MAX_REFINEMENTS);
     // The bar's total is the grid and every refinement the sweep may add; it ends at 100 %.
@@ -201,7 +242,7 @@ pub fn measure_margins<B: Backend>(
     };
     let mut progress = Progress::new(what, ws.len() + MAX_REFINEMENTS, quiet);
     for &w in &ws {
-        let g = plant_at(&mut d, &mut ctrl, w, settle_s)?;
+        let g = undisturbed_plant_at(&mut d, &mut ctrl, w, settle_s, &mut progress)?;
         measured.push((w, loop_from_plant(tuned, i, mode, w, g)));
         progress.update(measured.len(), &format!("{w:.0} rad/s"));
     }
@@ -219,7 +260,7 @@ pub fn measure_margins<B: Backend>(
         });
         let Some(k) = gap else { break };
         let w = (measured[k].0 * measured[k + 1].0).sqrt();
-        let g = plant_at(&mut d, &mut ctrl, w, settle_s)?;
+        let g = undisturbed_plant_at(&mut d, &mut ctrl, w, settle_s, &mut progress)?;
         measured.insert(k + 1, (w, loop_from_plant(tuned, i, mode, w, g)));
         progress.update(measured.len(), &format!("{w:.0} rad/s (refined)"));
     }
@@ -237,6 +278,7 @@ pub fn measure_margins<B: Backend>(
     let y = d.step(ctrl.last_command_v())?;
     ctrl.switch_mode(Mode::Off, 0.0, y);
     d.rest()?;
+    let applied_v = d.take_history();
     let (gm, pm, wc) = crossings(&ws, &values);
     Ok(MarginCheck {
         mode: mode.name(),
@@ -247,6 +289,7 @@ pub fn measure_margins<B: Backend>(
         measured_phase_margin_deg: pm,
         measured_crossover_rad_s: wc,
         points,
+        applied_v,
     })
 }
 

@@ -259,6 +259,41 @@ pub fn set_current_thread_fifo(priority: u8) -> Result<(), RtError> {
         })
 }
 
+/// The calling thread back to SCHED_OTHER on every CPU: for computation spawned from a
+/// real-time thread (a spawned thread inherits its policy and its CPU), which would otherwise
+/// run at SCHED_FIFO pinned to the control CPU, its workers all on that one CPU, and starve
+/// that CPU's other work until the kernel's real-time throttling stops it for 50 ms. A part
+/// that fails is returned, said.
+pub fn setup_compute_thread() -> Result<(), String> {
+    let mut failures = Vec::new();
+    // SAFETY: sched_param is plain data; sched_setscheduler reads it through a valid pointer.
+    let r = unsafe {
+        let p = libc::sched_param { sched_priority: 0 };
+        libc::sched_setscheduler(0, libc::SCHED_OTHER, &p)
+    };
+    if r != 0 {
+        failures.push(format!("SCHED_OTHER: {}", std::io::Error::last_os_error()));
+    }
+    let cpus = available_cpus().min(libc::CPU_SETSIZE as usize);
+    // SAFETY: a zeroed cpu_set_t is a valid empty set; CPU_SET writes inside it (c is below
+    // CPU_SETSIZE); sched_setaffinity reads it through a valid pointer.
+    let r = unsafe {
+        let mut set: libc::cpu_set_t = core::mem::zeroed();
+        for c in 0..cpus {
+            libc::CPU_SET(c, &mut set);
+        }
+        libc::sched_setaffinity(0, core::mem::size_of::<libc::cpu_set_t>(), &set)
+    };
+    if r != 0 {
+        failures.push(format!("every CPU: {}", std::io::Error::last_os_error()));
+    }
+    if failures.is_empty() {
+        Ok(())
+    } else {
+        Err(failures.join("; "))
+    }
+}
+
 /// PR_SET_TIMERSLACK for the calling thread; returns prctl's result (0 on success).
 pub fn set_timer_slack_ns(ns: u64) -> libc::c_int {
     // SAFETY: PR_SET_TIMERSLACK takes an integer argument and touches no memory of ours.

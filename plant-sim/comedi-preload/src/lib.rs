@@ -131,6 +131,11 @@ fn open_emulated(path: &CStr) -> Option<c_int> {
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
             return Some(set_errno(libc::ENODEV));
         }
+        // A card of another build: its registers cannot be read with this layout.
+        Err(e) if e.kind() == std::io::ErrorKind::InvalidData => {
+            eprintln!("microgrip-comedi-preload: {e}");
+            return Some(set_errno(libc::ENODEV));
+        }
         Err(e) => return Some(set_errno(e.raw_os_error().unwrap_or(libc::EIO))),
     };
     let fd = m.fd();

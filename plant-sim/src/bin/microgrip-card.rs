@@ -16,6 +16,7 @@
 //! SIGTERM / SIGINT: exit 0 (the registers file stays, so a restarted card serves hosts that
 //! still have the device open).
 
+use microgrip_plant_sim::card::dac::DacSchedule;
 use microgrip_plant_sim::card::shm::{CardMapping, LAYOUT_VERSION, MAGIC, now_ns};
 use microgrip_plant_sim::card::{AI_CHANNELS, AO_CHANNELS, SUBSTEPS};
 use microgrip_plant_sim::config::{CardConfig, CardSpec};
@@ -69,39 +70,6 @@ fn load(path: &str, device: Option<String>) -> Result<CardSpec, String> {
         cfg.device = d;
     }
     cfg.validate().map_err(|e| format!("{path}: {e}"))
-}
-
-/// Output writes not yet applied, per channel (time, volts), oldest first.
-struct Pending {
-    t: [u64; 32],
-    v: [f64; 32],
-    len: usize,
-}
-
-impl Pending {
-    fn push(&mut self, t: u64, v: f64) {
-        if self.len == self.t.len() {
-            // Full: the oldest is superseded anyway.
-            self.t.copy_within(1.., 0);
-            self.v.copy_within(1.., 0);
-            self.len -= 1;
-        }
-        self.t[self.len] = t;
-        self.v[self.len] = v;
-        self.len += 1;
-    }
-
-    /// Applies every write made up to `t` to `value`.
-    fn apply_until(&mut self, t: u64, value: &mut f64) {
-        let mut k = 0;
-        while k < self.len && self.t[k] <= t {
-            *value = self.v[k];
-            k += 1;
-        }
-        self.t.copy_within(k..self.len, 0);
-        self.v.copy_within(k..self.len, 0);
-        self.len -= k;
-    }
 }
 
 /// SCHED_FIFO at `priority`, pinned and locked; each part that fails is said.
@@ -253,19 +221,12 @@ fn main() -> ExitCode {
     let step_ns = period_ns / SUBSTEPS as u64;
     let mut plant = GripperPlant::new(spec.plant);
     let mut ai = [0.0f64; AI_CHANNELS as usize];
-    let mut ao = [0.0f64; AO_CHANNELS as usize];
-    let mut consumed = [0u64; AO_CHANNELS as usize];
-    let mut pending: Vec<Pending> = (0..AO_CHANNELS)
-        .map(|_| Pending {
-            t: [0; 32],
-            v: [0.0; 32],
-            len: 0,
-        })
-        .collect();
     // Writes from before this start are history: the outputs start at 0 V.
-    for ch in 0..AO_CHANNELS {
-        consumed[ch as usize] = shm.ao[ch as usize].head.load(Ordering::Acquire);
-    }
+    let mut dacs: Vec<DacSchedule> = (0..AO_CHANNELS)
+        .map(|ch| DacSchedule::new(shm.ao[ch as usize].head.load(Ordering::Acquire)))
+        .collect();
+    // Stalls longer than the catch-up, and the plant time they cost (ns).
+    let (mut long_stalls, mut skipped_ns) = (0u64, 0u64);
     let mut t_plant = now_ns();
     let r = plant.read();
     ai[spec.ai_channels[0] as usize] = r[0].adc_v;
@@ -309,15 +270,12 @@ fn main() -> ExitCode {
         };
         let now = now_ns();
         for &ch in &spec.ao_channels {
-            let c = ch as usize;
-            let p = &mut pending[c];
-            shm.ao_writes_since(ch, consumed[c], |n, t, v| {
-                consumed[c] = n;
-                p.push(t, v);
-            });
+            dacs[ch as usize].take_writes(shm, ch);
         }
         let mut steps = now.saturating_sub(t_plant) / step_ns;
         if steps > max_catchup_steps {
+            long_stalls += 1;
+            skipped_ns += (steps - max_catchup_steps) * step_ns;
             t_plant += (steps - max_catchup_steps) * step_ns;
             // The card's clock ran on through them: its counter counts them.
             substeps_since += steps - max_catchup_steps;
@@ -325,13 +283,10 @@ fn main() -> ExitCode {
         }
         for _ in 0..steps {
             // A write made before the middle of this step drives it.
-            for &ch in &spec.ao_channels {
-                let c = ch as usize;
-                pending[c].apply_until(t_plant + step_ns / 2, &mut ao[c]);
-            }
+            let mid = t_plant + step_ns / 2;
             plant.write([
-                ao[spec.ao_channels[0] as usize],
-                ao[spec.ao_channels[1] as usize],
+                dacs[spec.ao_channels[0] as usize].value_at(mid),
+                dacs[spec.ao_channels[1] as usize].value_at(mid),
             ]);
             t_plant += step_ns;
         }
@@ -349,9 +304,16 @@ fn main() -> ExitCode {
             deadline = now + period_ns - (now - deadline) % period_ns;
         }
     }
+    let lost: u64 = dacs.iter().map(|d| d.lost).sum();
     eprintln!(
-        "microgrip-card: stopping after {} conversions",
-        shm.conversions.load(Ordering::Relaxed)
+        "microgrip-card: stopping after {} conversions; {long_stalls} stalls longer than the 20 ms catch-up skipped {:.1} ms of plant time; {lost} analog-output writes lost{}",
+        shm.conversions.load(Ordering::Relaxed),
+        skipped_ns as f64 * 1e-6,
+        if lost > 0 {
+            " (the card process stalled longer than its register log of writes)"
+        } else {
+            ""
+        }
     );
     ExitCode::SUCCESS
 }

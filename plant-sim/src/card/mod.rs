@@ -1,12 +1,14 @@
 //! The emulated DAQ card: what it is (an NI PXI M-series board as Comedi describes it, [`board`])
 //! and how the card process and the host's driver stand-in share its registers
-//! ([`shm`]: the latest analog-input conversion, a log of analog-output writes).
+//! ([`shm`]: the latest analog-input conversion, a log of analog-output writes), and how the
+//! card applies those writes at their times ([`dac`]).
 //!
 //! The card process (`microgrip-card`) runs both simulated arms on its own free-running clock;
 //! the interposer library (`plant-sim/comedi-preload`) answers libcomedi's `open`/`ioctl`/`close`
 //! for the configured device path and reads and writes these registers.
 
 pub mod board;
+pub mod dac;
 pub mod shm;
 
 /// Analog-input channels of the emulated board (subdevice 0).

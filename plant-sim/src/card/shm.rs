@@ -25,7 +25,7 @@ use std::ffi::CString;
 use std::io;
 
 pub const MAGIC: u64 = u64::from_le_bytes(*b"MGCARD01");
-pub const LAYOUT_VERSION: u32 = 2;
+pub const LAYOUT_VERSION: u32 = 3;
 /// Subdevice locks kept (at least the board's subdevices).
 pub const LOCKS: usize = 8;
 /// Reads of an odd (being written) sequence before a read gives up (a few microseconds): a
@@ -37,8 +37,13 @@ pub const TORN_TRIES: u32 = 200;
 /// An analog-input block that stayed mid-write for [`TORN_TRIES`] reads.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Torn;
-/// Analog-output writes remembered per channel (the card reads them at least every period).
-pub const AO_LOG: usize = 16;
+/// Analog-output writes remembered per channel: 51 ms at 20 kHz, longer than the card
+/// process catches up after a stall (20 ms), so that a card process the host kept from
+/// running still applies every write made meanwhile at its time, as a real DAC would have.
+/// With 16 (0.8 ms), a stall of a millisecond, common on a VM, replaced the loop's commands
+/// of that time with the voltage from before it: the emulated arm moved less than commanded,
+/// and closed-loop steps measured on the card came out up to 1.5x slower than predicted.
+pub const AO_LOG: usize = 1024;
 
 #[repr(C)]
 pub struct AoWrite {
@@ -246,11 +251,13 @@ impl CardShm {
     }
 
     /// Card side: the writes of `chan` after write number `from` (oldest first), as
-    /// `(number, time_ns, volts)`; writes older than the log are skipped.
-    pub fn ao_writes_since(&self, chan: u32, from: u64, mut f: impl FnMut(u64, u64, f64)) {
+    /// `(number, time_ns, volts)`. Returns how many of them the log no longer held (older
+    /// than [`AO_LOG`] writes, or overwritten while being read): writes lost.
+    pub fn ao_writes_since(&self, chan: u32, from: u64, mut f: impl FnMut(u64, u64, f64)) -> u64 {
         let r = &self.ao[chan as usize];
         let head = r.head.load(Ordering::Acquire);
         let start = from.max(head.saturating_sub(AO_LOG as u64));
+        let mut lost = start.saturating_sub(from);
         for n in start..head {
             let e = &r.log[(n as usize) % AO_LOG];
             let t = e.time_ns.load(Ordering::Relaxed);
@@ -258,8 +265,11 @@ impl CardShm {
             fence(Ordering::Acquire);
             if e.index.load(Ordering::Relaxed) == n + 1 {
                 f(n + 1, t, f64::from_bits(v));
+            } else {
+                lost += 1;
             }
         }
+        lost
     }
 }
 
@@ -341,7 +351,18 @@ impl CardMapping {
                 return Err(e);
             }
         };
-        CardMapping::map(fd, alive_fd)
+        let m = CardMapping::map(fd, alive_fd)?;
+        let shm = m.shm();
+        let layout = shm.layout.load(Ordering::Relaxed);
+        if shm.magic.load(Ordering::Acquire) == MAGIC && layout != LAYOUT_VERSION {
+            return Err(io::Error::new(
+                io::ErrorKind::InvalidData,
+                format!(
+                    "{registers}: the card's registers are of layout {layout}, this library's of layout {LAYOUT_VERSION}: run a microgrip-card and an interposer library of the same build"
+                ),
+            ));
+        }
+        Ok(m)
     }
 
     fn map(fd: libc::c_int, alive_fd: libc::c_int) -> io::Result<CardMapping> {
@@ -351,9 +372,19 @@ impl CardMapping {
             close_fd(alive_fd);
             Err(e)
         };
-        // SAFETY: fd is a valid descriptor; ftruncate only sets the file size (growing it with
-        // zeros, which is a valid `CardShm`: all atomics zero).
-        if unsafe { libc::ftruncate(fd, size as libc::off_t) } != 0 {
+        // Grown to this layout's size when smaller (with zeros, which is a valid `CardShm`: all
+        // atomics zero), never shrunk: shrinking the registers of a card process that maps a
+        // larger layout would end it with SIGBUS (an old interposer library did that).
+        // SAFETY: a zeroed stat is a valid buffer for fstat to fill.
+        let mut st: libc::stat = unsafe { core::mem::zeroed() };
+        // SAFETY: fd is a valid descriptor and `st` a writable stat buffer.
+        if unsafe { libc::fstat(fd, &mut st) } != 0 {
+            return fail(io::Error::last_os_error());
+        }
+        if (st.st_size as u64) < size as u64
+            // SAFETY: fd is a valid descriptor; ftruncate only sets the file size.
+            && unsafe { libc::ftruncate(fd, size as libc::off_t) } != 0
+        {
             return fail(io::Error::last_os_error());
         }
         // SAFETY: a fresh shared mapping of `size` bytes of our file; the kernel picks the
