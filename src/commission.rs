@@ -1101,6 +1101,13 @@ pub fn commission_gripper<B: Backend>(
                 ));
                 a.steps.push(c);
             }
+        }
+        // The margin sweeps come after every step. Their thousands of small cycles leave the
+        // rig's hysteresis where neither the model nor a fresh feedforward is: with the RST
+        // steps after the HAC/LAC sweep, an arm's RST steps measured 23 to 41 % slow (and a
+        // shaped one 8.2 ms against its 2.55 ms trajectory) three times in a row in some
+        // runs, with no stall inside them, while every step before a sweep agreed.
+        for mode in [Mode::HacLac, Mode::Rst] {
             let measure = |b: &mut B| {
                 measure_margins(
                     b,

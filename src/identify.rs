@@ -473,15 +473,20 @@ fn response_at<B: Backend>(
 
 /// Measurements of one point a stall starved of samples (seen once on the emulated card: "too
 /// few samples at 2402 rad/s", and the whole run was lost) or disturbed are made again, at
-/// most this many times in all, each retry said.
-pub const MEASURE_ATTEMPTS: usize = 3;
+/// most this many times in all, each retry said. On this kind of VM about one stall of 200 us
+/// or more comes a second, so a 0.2 s point is clean four times in five.
+pub const MEASURE_ATTEMPTS: usize = 5;
 
-/// The share of a point's periods that may be disturbed (inside stalls of the card or of the
-/// loop, `Driver::disturbed`) before it is measured again. While the loop did
-/// not run, the DAC held its voltage: the arm saw a step, not the sine, and the fit took its
-/// transient for the response (under 20 % of each CPU taken in 2 ms slices, one such point
-/// made a lightly damped "mode" at 482 rad/s). An undisturbed point has none, or a few.
-pub const MAX_DISTURBED_SHARE: f64 = 0.01;
+/// The share of a point's periods that may be inside stalls of the card or of the loop
+/// (`Driver::disturbed`) before it is measured again: none. While the loop did not run, the
+/// DAC held its voltage: the arm saw a step, not the sine, and a lightly damped mode rang
+/// through the fit. Under 20 % of each CPU taken in 2 ms slices, one such point made a
+/// "mode" at 482 rad/s; on a CI run, a point with a stall under 1 % of its periods made a
+/// third "mode" at 2368 rad/s beside the first at 2062, and the arm was refused for it.
+pub const MAX_DISTURBED_SHARE: f64 = 0.0;
+
+/// A starved point's window doubles at most this many times.
+const MAX_WINDOW_DOUBLINGS: usize = 2;
 
 /// One measurement of a point: its samples, and how many of the drive's periods were disturbed
 /// (inside stalls, `Driver::disturbed`) of how many it had.
@@ -493,8 +498,8 @@ pub struct PointSamples {
 
 /// The fundamental at `w` of the samples `measure(window_s)` returns. A measurement with
 /// fewer than a quarter of the window's ticks is made again over a window twice as long; one
-/// with more than [`MAX_DISTURBED_SHARE`] of its ticks disturbed is made again as it was
-/// (`MEASURE_ATTEMPTS` in all). When every attempt was disturbed, the least disturbed one is
+/// (at most [`MAX_WINDOW_DOUBLINGS`] times); one with more than [`MAX_DISTURBED_SHARE`] of its
+/// periods in stalls is made again as it was (`MEASURE_ATTEMPTS` in all). When every attempt was disturbed, the least disturbed one is
 /// kept, and that is said.
 fn fit_with_retries(
     w: f64,
@@ -504,6 +509,7 @@ fn fit_with_retries(
     mut measure: impl FnMut(f64) -> Result<PointSamples, String>,
 ) -> Result<Complex, String> {
     let mut last_count = 0;
+    let mut doublings = 0;
     // The least disturbed fit so far: (share disturbed, fit).
     let mut best: Option<(f64, Complex)> = None;
     for attempt in 1..=MEASURE_ATTEMPTS {
@@ -526,10 +532,9 @@ fn fit_with_retries(
                 }
                 if again {
                     progress.say(&format!(
-                        "{w:.0} rad/s: {} of {} ticks disturbed (in stalls of the card or of the loop of 200 us or more; at most {:.0} %): measuring it again (attempt {} of {MEASURE_ATTEMPTS})",
+                        "{w:.0} rad/s: {} of its {} periods in stalls of the card or of the loop of 200 us or more: measuring it again (attempt {} of {MEASURE_ATTEMPTS})",
                         m.disturbed,
                         m.ticks,
-                        MAX_DISTURBED_SHARE * 100.0,
                         attempt + 1
                     ));
                 }
@@ -537,20 +542,23 @@ fn fit_with_retries(
             _ => {
                 last_count = ys.len();
                 if again {
+                    if doublings < MAX_WINDOW_DOUBLINGS {
+                        doublings += 1;
+                        window_s *= 2.0;
+                    }
                     progress.say(&format!(
                         "{w:.0} rad/s got {} samples of about {expected:.0}: measuring it again over {:.0} ms (attempt {} of {MEASURE_ATTEMPTS})",
                         ys.len(),
-                        2.0 * window_s * 1e3,
+                        window_s * 1e3,
                         attempt + 1
                     ));
-                    window_s *= 2.0;
                 }
             }
         }
     }
     if let Some((share, x)) = best {
         progress.say(&format!(
-            "{w:.0} rad/s: every attempt was disturbed; kept the least disturbed ({:.1} % of its ticks)",
+            "{w:.0} rad/s: every attempt had a stall; kept the least disturbed ({:.1} % of its periods)",
             share * 100.0
         ));
         return Ok(x);
@@ -583,6 +591,10 @@ impl SineFit {
         Some(Complex::new(x[0], x[1]))
     }
 }
+
+/// How near a peak (relative frequency) the swept sine measures its points again when it
+/// finds more modes than eq (4)'s two.
+pub const PEAK_CONFIRMATION_SPAN: f64 = 0.05;
 
 /// Points of the swept sine's scan under its coarse grid (200 to 600 rad/s).
 pub const LOW_SCAN_POINTS: usize = 10;
@@ -861,8 +873,41 @@ pub fn identify_modes<B: Backend>(
     all.sort_by(|a, b| a.0.total_cmp(&b.0));
     all.dedup_by(|a, b| a.0 == b.0);
     ws = all.iter().map(|p| p.0).collect();
-    let mag: Vec<f64> = all.iter().map(|p| p.1).collect();
-    let modes = modes_from_response(&ws, &mag);
+    let mut mag: Vec<f64> = all.iter().map(|p| p.1).collect();
+    let mut modes = modes_from_response(&ws, &mag);
+    // More modes than eq (4)'s two make commissioning refuse the arm (a third near the
+    // first) or widen its model: before that, the points around each peak are measured twice
+    // more and the median of the three kept, so that one point a stall or a transient spoiled
+    // cannot make a mode. (On a CI run a third "mode" at 2368 rad/s beside the first at 2062
+    // came from such a point.)
+    if modes.len() > STRUCTURAL_MODES {
+        let near: Vec<usize> = (0..ws.len())
+            .filter(|&k| {
+                modes
+                    .iter()
+                    .any(|m| (ws[k] / m.wn_rad_s - 1.0).abs() <= PEAK_CONFIRMATION_SPAN)
+            })
+            .collect();
+        let mut again = Progress::new("identify: swept sine, the peaks again", near.len(), quiet);
+        again.say(&format!(
+            "{} modes found, more than eq (4)'s {STRUCTURAL_MODES}: the {} points within {:.0} % of a peak are measured twice more, and each keeps the median of its three",
+            modes.len(),
+            near.len(),
+            PEAK_CONFIRMATION_SPAN * 100.0
+        ));
+        for (n, &k) in near.iter().enumerate() {
+            let w = ws[k];
+            let mut three = [mag[k], 0.0, 0.0];
+            for x in &mut three[1..] {
+                *x = (response_at(d, w, amp_v, &mut again)? / f.freq(w)).norm() / dc;
+            }
+            three.sort_by(f64::total_cmp);
+            mag[k] = three[1];
+            again.update(n + 1, &format!("{w:.0} rad/s"));
+        }
+        again.finish(&format!("{} points", near.len()));
+        modes = modes_from_response(&ws, &mag);
+    }
     let antiresonance_rad_s = if modes.len() >= 2 {
         ws.iter()
             .zip(&mag)
@@ -955,7 +1000,7 @@ mod retry_tests {
         .unwrap();
         assert_eq!(attempts, 2);
         assert!((x.re - 1.0).abs() < 1e-6, "the undisturbed fit: {x}");
-        // Disturbed each time: 3 %, 2 %, 4 %: the second is kept.
+        // Disturbed each time: 3 %, 2 %, 4 %, 5 %, 6 %: the second is kept.
         let mut attempts = 0;
         let x = fit_with_retries(w, 0.05, tick_s, &mut p, |win| {
             attempts += 1;
@@ -963,7 +1008,7 @@ mod retry_tests {
             let ticks = samples.len() as u64;
             Ok(PointSamples {
                 samples,
-                disturbed: ticks * [3, 2, 4][attempts - 1] / 100,
+                disturbed: ticks * [3, 2, 4, 5, 6][attempts - 1] / 100,
                 ticks,
             })
         })
@@ -1010,7 +1055,8 @@ mod retry_tests {
         })
         .unwrap_err();
         assert!(
-            e.contains("too few samples at 2402 rad/s") && e.contains("3 attempts"),
+            e.contains("too few samples at 2402 rad/s")
+                && e.contains(&format!("{MEASURE_ATTEMPTS} attempts")),
             "{e}"
         );
     }

@@ -126,13 +126,12 @@ fn undisturbed_plant_at<B: Backend>(
             best = Some((share, g));
         }
         progress.say(&format!(
-            "{w:.0} rad/s: {:.1} % of its ticks disturbed (in stalls of the card or of the loop of 200 us or more; at most {:.0} %){}",
+            "{w:.0} rad/s: {:.1} % of its periods in stalls of the card or of the loop of 200 us or more{}",
             share * 100.0,
-            MAX_DISTURBED_SHARE * 100.0,
             if attempt < MEASURE_ATTEMPTS {
                 format!(": measuring it again (attempt {} of {MEASURE_ATTEMPTS})", attempt + 1)
             } else {
-                "; every attempt was disturbed, the least disturbed is kept".to_string()
+                "; every attempt had a stall, the least disturbed is kept".to_string()
             }
         ));
     }

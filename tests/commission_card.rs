@@ -129,13 +129,25 @@ fn two_off_nominal_grippers_commissioned_on_the_card_run_as_predicted() {
                 predicted[0].max(predicted[1]),
             );
             eprintln!(
-                "gripper {k}, {mode}: 5 um opening step t5 {:.2} ms (arms predicted {:.2} and {:.2} ms), longest stall {} periods",
-                step.t5_ms, predicted[0], predicted[1], step.longest_stall_periods
+                "gripper {k}, {mode}: 5 um opening step t5 {:.2} ms ({:.2} to {:.2} ms for bands of 6 to 4 %; arms predicted {:.2} and {:.2} ms), longest stall {} periods",
+                step.t5_ms,
+                step.t6_ms,
+                step.t4_ms,
+                predicted[0],
+                predicted[1],
+                step.longest_stall_periods
             );
+            // The commissioning's own rule (src/commission.rs, `StepCheck::agreement`): t5
+            // within 20 % of the arms' predictions, or, where t5 jumps at the band's edge (a
+            // HAC/LAC step designed to overshoot up to 3 %; the opening adds both arms'), its
+            // range for bands of 6 to 4 % meeting that interval.
+            let within = |t: f64| t >= 0.8 * lo && t <= 1.2 * hi;
             assert!(
-                step.t5_ms >= 0.8 * lo && step.t5_ms <= 1.2 * hi,
-                "gripper {k}, {mode}: t5 {:.2} ms, the arms' predictions {predicted:?}",
-                step.t5_ms
+                within(step.t5_ms) || (step.t4_ms >= 0.8 * lo && step.t6_ms <= 1.2 * hi),
+                "gripper {k}, {mode}: t5 {:.2} ms ({:.2} to {:.2} ms for bands of 6 to 4 %), the arms' predictions {predicted:?}",
+                step.t5_ms,
+                step.t6_ms,
+                step.t4_ms
             );
         }
         assert_eq!(g.state().unwrap().sample.fault(), None);

@@ -415,6 +415,17 @@ pub fn hil_config(device: &str, edits: &[(&str, &str)]) -> PathBuf {
 /// t5 (ms) of the measured opening after `from_tick`, from telemetry: the last exit from the
 /// +-5 % band around the final value (mean of the last 10 ms).
 pub fn t5_ms(samples: &[TelemetrySample], from_tick: u64, initial: f64, rate_hz: f64) -> f64 {
+    settling_ms(samples, from_tick, initial, rate_hz, 0.05)
+}
+
+/// The same for a band of `band` x the step.
+pub fn settling_ms(
+    samples: &[TelemetrySample],
+    from_tick: u64,
+    initial: f64,
+    rate_hz: f64,
+    band: f64,
+) -> f64 {
     let after: Vec<&TelemetrySample> = samples.iter().filter(|s| s.tick >= from_tick).collect();
     let tail = (0.010 * rate_hz) as usize;
     let final_v = after[after.len() - tail..]
@@ -422,7 +433,7 @@ pub fn t5_ms(samples: &[TelemetrySample], from_tick: u64, initial: f64, rate_hz:
         .map(|s| s.opening_um)
         .sum::<f64>()
         / tail as f64;
-    let band = 0.05 * (final_v - initial).abs();
+    let band = band * (final_v - initial).abs();
     let last_out = after
         .iter()
         .rposition(|s| (s.opening_um - final_v).abs() > band)
@@ -450,6 +461,10 @@ pub fn opening_step_t5_ms_shaped(
 /// inside it (from the ticks' wake-up times; 0 when every period ran).
 pub struct OpeningStep {
     pub t5_ms: f64,
+    /// The settling times for bands of 6 and 4 % (ms): where t5 sits on a band's edge (a
+    /// peak at 5 %), the range it could have been.
+    pub t6_ms: f64,
+    pub t4_ms: f64,
     pub longest_stall_periods: u64,
 }
 
@@ -493,8 +508,11 @@ pub fn opening_step(
         })
         .max()
         .unwrap_or(0);
+    let band = |b: f64| settling_ms(&samples, ack.effective_tick, 100.0, 20_000.0, b);
     OpeningStep {
-        t5_ms: t5_ms(&samples, ack.effective_tick, 100.0, 20_000.0),
+        t5_ms: band(0.05),
+        t6_ms: band(0.06),
+        t4_ms: band(0.04),
         longest_stall_periods,
     }
 }
