@@ -892,9 +892,9 @@ fn lengthen_trajectory(
 
 /// `f` on a thread of its own at SCHED_OTHER on every CPU. The drive runs SCHED_FIFO pinned
 /// to the control CPU (`drive_like_the_daemon`), and the design's workers would inherit that:
-/// both on one CPU at real-time priority, the design took 26 s instead of 6 s and held that
-/// CPU from everything else. When the thread cannot leave real time, that is said and the
-/// design runs anyway (slower, but the same design).
+/// both on one CPU at real-time priority for seconds, holding that CPU from everything else
+/// (the kernel's throttling of real-time work stops such a CPU for 50 ms). When the thread
+/// cannot leave real time, that is said and the design runs anyway (the same design).
 fn off_the_control_cpu<R: Send>(f: impl FnOnce() -> R + Send) -> R {
     std::thread::scope(|s| {
         s.spawn(|| {
