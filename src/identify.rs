@@ -489,7 +489,8 @@ pub const MAX_DISTURBED_SHARE: f64 = 0.0;
 const MAX_WINDOW_DOUBLINGS: usize = 2;
 
 /// One measurement of a point: its samples, and how many of the drive's periods were disturbed
-/// (inside stalls, `Driver::disturbed`) of how many it had.
+/// (inside stalls, `Driver::disturbed`) of how many it had (`ticks`: the periods, skipped
+/// ones included).
 pub struct PointSamples {
     pub samples: Vec<(f64, f64)>,
     pub disturbed: u64,
@@ -497,9 +498,10 @@ pub struct PointSamples {
 }
 
 /// The fundamental at `w` of the samples `measure(window_s)` returns. A measurement with
-/// fewer than a quarter of the window's ticks is made again over a window twice as long; one
-/// (at most [`MAX_WINDOW_DOUBLINGS`] times); one with more than [`MAX_DISTURBED_SHARE`] of its
-/// periods in stalls is made again as it was (`MEASURE_ATTEMPTS` in all). When every attempt was disturbed, the least disturbed one is
+/// fewer than a quarter of the window's ticks is made again over a window twice as long (the
+/// window doubles at most [`MAX_WINDOW_DOUBLINGS`] times); one with more than
+/// [`MAX_DISTURBED_SHARE`] of its periods in stalls is made again as it was
+/// (`MEASURE_ATTEMPTS` in all). When every attempt was disturbed, the least disturbed one is
 /// kept, and that is said.
 fn fit_with_retries(
     w: f64,
