@@ -323,8 +323,8 @@ pub struct ArmCommissioning {
     pub margins: Vec<MarginCheck>,
     /// Each trajectory commissioning lengthened, and why (`TRAJECTORY_LENGTHENING`).
     pub trajectory_changes: Vec<String>,
-    /// Measurements taken again on a real clock after a first one disagreed, with the first's
-    /// figures (the second decides).
+    /// Measurements taken again on a real clock after one disagreed, with the disagreeing
+    /// one's figures (the last measurement decides).
     pub remeasured: Vec<String>,
     /// Modes the swept sine found beyond eq (4)'s two, far enough from the first to be left
     /// out of the design model (`refuse_unmodelled_modes`); said in the account.
@@ -816,8 +816,8 @@ fn limit_hac_overshoot(
 /// rig's arm at another point of its branches than a fresh model, and a shaped step, whose
 /// feedforward inverts one branch, sees the difference. So the model is driven through every
 /// voltage the rig's arm was (`ArmCommissioning::history`); from then on it goes through what
-/// the rig goes through: each step in its own loop, and each margin sweep's voltages
-/// (`MarginCheck::applied_v`).
+/// the rig goes through, step by step (the margin sweeps, which would move it elsewhere,
+/// come after every step).
 pub fn condition_model_arm(
     model: &mut SimBackend,
     tuned: &Spec,
@@ -1119,12 +1119,7 @@ pub fn commission_gripper<B: Backend>(
                     quiet,
                 )
             };
-            // The sweep's thousands of small cycles move the rig's hysteresis; the model goes
-            // through the same voltages, or the steps after the sweep are predicted from
-            // another point of its branches (an RST step then measured 9.1 ms against 7.4 ms
-            // predicted, every time, in some runs and not in others).
             let mut m = measure(b)?;
-            condition_model_arm(&mut model, &tuned, i, &m.applied_v)?;
             if real_clock
                 && let Err(first) = m.agrees(GAIN_MARGIN_TOLERANCE_DB, PHASE_MARGIN_TOLERANCE_DEG)
             {
@@ -1132,7 +1127,6 @@ pub fn commission_gripper<B: Backend>(
                 say(format!("{} arm, {} {again}", a.name, mode.name()));
                 a.remeasured.push(format!("{} {again}", mode.name()));
                 m = measure(b)?;
-                condition_model_arm(&mut model, &tuned, i, &m.applied_v)?;
             }
             let o1 = |x: Option<f64>| x.map_or("-".into(), |x| format!("{x:.1}"));
             say(format!(

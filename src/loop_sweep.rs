@@ -45,11 +45,6 @@ pub struct MarginCheck {
     pub measured_phase_margin_deg: Option<f64>,
     pub measured_crossover_rad_s: Option<f64>,
     pub points: Vec<LoopPoint>,
-    /// Every voltage the sweep applied to the arm, one per tick (piezo volts): the design's
-    /// model goes through them too, so that its hysteresis is where the rig's is for the
-    /// steps after the sweep (`commission::condition_model_arm`).
-    #[serde(skip)]
-    pub applied_v: Vec<f32>,
 }
 
 impl MarginCheck {
@@ -231,7 +226,6 @@ pub fn measure_margins<B: Backend>(
     let settle_s = settle_time_s(dynamics);
     let mut ctrl = ArmController::new(&tuned.controller.arms[i]).map_err(|e| e.to_string())?;
     let mut d = Driver::new(b, tuned, i);
-    d.record();
     ctrl.switch_mode(mode, 0.0, 0.0);
     let mut measured: Vec<(f64, Complex)> = Vec::with_capacity(ws.len() + MAX_REFINEMENTS);
     // The bar's total is the grid and every refinement the sweep may add; it ends at 100 %.
@@ -277,7 +271,6 @@ pub fn measure_margins<B: Backend>(
     let y = d.step(ctrl.last_command_v())?;
     ctrl.switch_mode(Mode::Off, 0.0, y);
     d.rest()?;
-    let applied_v = d.take_history();
     let (gm, pm, wc) = crossings(&ws, &values);
     Ok(MarginCheck {
         mode: mode.name(),
@@ -288,7 +281,6 @@ pub fn measure_margins<B: Backend>(
         measured_phase_margin_deg: pm,
         measured_crossover_rad_s: wc,
         points,
-        applied_v,
     })
 }
 
