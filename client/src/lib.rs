@@ -20,10 +20,13 @@
 pub mod error;
 pub mod ports;
 
+pub mod cdr;
 pub mod csv;
 pub mod gaps;
 #[cfg(feature = "mcap")]
 pub mod mcap;
+#[cfg(feature = "view")]
+pub mod view;
 pub use error::{ClientError, ConnectError, IpcError};
 pub use microgrip_wire as wire;
 pub use microgrip_wire::{

@@ -6,6 +6,7 @@ pub mod nspawn;
 pub mod ptrace;
 pub mod quiet;
 pub mod users;
+pub mod view;
 
 use microgrip_client::{Gripper, TelemetrySample, TelemetrySubscriber};
 use std::path::{Path, PathBuf};

@@ -114,6 +114,27 @@ enum Cmd {
         #[arg(long, value_parser = positive, value_name = "PRE_MS", allow_negative_numbers = true)]
         around_next_command: Option<f64>,
     },
+    /// Serve a live page of the gripper (plots, state, controls) and the same channels over
+    /// the Foxglove WebSocket protocol, on one port (docs/view.md). Runs until the daemon is
+    /// gone or it is interrupted.
+    View {
+        /// Where to listen. Loopback admits this user, root and the members of the gripper's
+        /// group (each connection's user is checked); beyond loopback needs --token-file.
+        #[arg(long, default_value = "127.0.0.1:8787")]
+        bind: std::net::SocketAddr,
+        /// A file whose first line is the token every request must carry beyond loopback.
+        #[arg(long, value_name = "FILE")]
+        token_file: Option<std::path::PathBuf>,
+        /// Serve the plots and the state without the controls.
+        #[arg(long)]
+        read_only: bool,
+        /// Keep every n-th tick for the plots and Foxglove (20: 1 kHz of a 20 kHz loop).
+        #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u32).range(1..=20000))]
+        decimation: u32,
+        /// Frames a second sent to each page.
+        #[arg(long, default_value_t = 30.0, value_parser = positive, allow_negative_numbers = true)]
+        fps: f64,
+    },
     /// Print shell completions.
     Completions {
         #[arg(value_enum)]
@@ -551,6 +572,16 @@ fn run(cli: Cli) -> Result<(), Failure> {
     if let Cmd::List = cli.command {
         return list();
     }
+    if let Cmd::View {
+        bind,
+        token_file,
+        read_only,
+        decimation,
+        fps,
+    } = cli.command
+    {
+        return view(&cli.gripper, bind, token_file, read_only, decimation, fps);
+    }
     let mut g = Gripper::connect(&cli.gripper)?;
     match cli.command {
         Cmd::Status { json: as_json } => {
@@ -591,7 +622,7 @@ fn run(cli: Cli) -> Result<(), Failure> {
             speed,
         } => accepted(g.set_deflections_um(left_um, right_um, speed.unwrap_or(0.0))?),
         Cmd::Mode { mode } => accepted(g.set_mode(mode)?),
-        Cmd::Stop | Cmd::List => unreachable!("handled before connecting"),
+        Cmd::Stop | Cmd::List | Cmd::View { .. } => unreachable!("handled before connecting"),
         Cmd::ClearFault => accepted(g.clear_fault()?),
         Cmd::Watch { interval_ms, count } => {
             let interval = Duration::from_secs_f64(interval_ms / 1e3);
@@ -626,6 +657,61 @@ fn run(cli: Cli) -> Result<(), Failure> {
         Cmd::Completions { .. } => unreachable!("handled above"),
     }
     Ok(())
+}
+
+fn view(
+    gripper: &str,
+    bind: std::net::SocketAddr,
+    token_file: Option<std::path::PathBuf>,
+    read_only: bool,
+    decimation: u32,
+    fps: f64,
+) -> Result<(), Failure> {
+    use microgrip_client::view::{ViewError, ViewOptions, hub::HubRates, serve};
+    let token = match token_file {
+        None => None,
+        Some(f) => {
+            let text = std::fs::read_to_string(&f)
+                .map_err(|e| Failure::Other(format!("--token-file {}: {e}", f.display())))?;
+            let t = text.lines().next().unwrap_or("").trim().to_string();
+            if t.len() < 16
+                || !t
+                    .bytes()
+                    .all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_')
+            {
+                return Err(Failure::Other(format!(
+                    "--token-file {}: the token must be at least 16 characters of [A-Za-z0-9_-] (openssl rand -hex 16 makes one)",
+                    f.display()
+                )));
+            }
+            Some(t)
+        }
+    };
+    let opts = ViewOptions {
+        gripper: gripper.to_string(),
+        bind,
+        token,
+        read_only,
+        rates: HubRates {
+            decimation,
+            frame_hz: fps,
+        },
+    };
+    let r = serve(&opts, |u| {
+        // The first line of output, for scripts and tests: the URL to open.
+        println!("view: {}", u.url);
+        println!(
+            "view: Foxglove: open a connection to {} (Foxglove WebSocket)",
+            u.foxglove_url
+        );
+        use std::io::Write;
+        let _ = std::io::stdout().flush();
+    });
+    match r {
+        Ok(()) => Ok(()),
+        Err(ViewError::Client(e)) => Err(Failure::Client(e)),
+        Err(e) => Err(Failure::Other(e.to_string())),
+    }
 }
 
 fn main() -> ExitCode {

@@ -1,0 +1,175 @@
+//! The Foxglove WebSocket protocol (`foxglove.websocket.v1`, the spec of foxglove/ws-protocol),
+//! server side, for Foxglove and Lichtblick: the same three channels as a recording (`/left`,
+//! `/right`, `/gripper`; ros2msg schemas, CDR: `crate::cdr`), at the hub's decimated rate, each
+//! message at its tick's time. Read-only: no client publishing, services or parameters.
+//!
+//! Frames a slow client could not take are skipped, never queued without bound, and the client
+//! is told each time by a `status` warning with the count.
+
+use super::Ctx;
+use crate::cdr::{
+    ARM_SAMPLE_SCHEMA, ARM_SAMPLE_TYPE, GRIPPER_SAMPLE_SCHEMA, GRIPPER_SAMPLE_TYPE, encode_arm,
+    encode_gripper,
+};
+use serde::Deserialize;
+use std::collections::BTreeMap;
+use std::net::TcpStream;
+use std::time::Duration;
+use tungstenite::protocol::{Role, WebSocket};
+use tungstenite::{Error as WsError, Message};
+
+/// The binary opcode of a message on a subscription.
+const MESSAGE_DATA: u8 = 0x01;
+
+/// The advertised channels: (id, topic).
+const CHANNELS: [(u32, &str); 3] = [(1, "/left"), (2, "/right"), (3, "/gripper")];
+
+#[derive(Deserialize)]
+struct Subscription {
+    id: u32,
+    #[serde(rename = "channelId")]
+    channel_id: u32,
+}
+
+#[derive(Deserialize)]
+#[serde(tag = "op")]
+enum ClientOp {
+    #[serde(rename = "subscribe")]
+    Subscribe { subscriptions: Vec<Subscription> },
+    #[serde(rename = "unsubscribe")]
+    Unsubscribe {
+        #[serde(rename = "subscriptionIds")]
+        subscription_ids: Vec<u32>,
+    },
+}
+
+fn status(level: u8, message: &str) -> Message {
+    Message::text(
+        serde_json::json!({"op": "status", "level": level, "message": message}).to_string(),
+    )
+}
+
+fn advertise() -> Message {
+    let channels: Vec<_> = CHANNELS
+        .iter()
+        .map(|(id, topic)| {
+            let (name, schema) = if *topic == "/gripper" {
+                (GRIPPER_SAMPLE_TYPE, GRIPPER_SAMPLE_SCHEMA)
+            } else {
+                (ARM_SAMPLE_TYPE, ARM_SAMPLE_SCHEMA)
+            };
+            serde_json::json!({"id": id, "topic": topic, "encoding": "cdr",
+                "schemaName": name, "schema": schema, "schemaEncoding": "ros2msg"})
+        })
+        .collect();
+    Message::text(serde_json::json!({"op": "advertise", "channels": channels}).to_string())
+}
+
+pub(super) fn serve(stream: TcpStream, ctx: &Ctx) {
+    let _ = stream.set_read_timeout(Some(Duration::from_millis(5)));
+    let _ = stream.set_write_timeout(Some(Duration::from_secs(2)));
+    let mut ws = WebSocket::from_raw_socket(stream, Role::Server, None);
+    let info = serde_json::json!({
+        "op": "serverInfo",
+        "name": format!("microgrip gripctl view: {}", ctx.gripper),
+        "capabilities": [],
+        "supportedEncodings": [],
+        "metadata": {
+            "gripper": ctx.gripper,
+            "rate_hz": ctx.rate_hz.to_string(),
+            "decimation": ctx.rates.decimation.to_string(),
+            "log_time": "CLOCK_MONOTONIC of each tick's wake-up (ns)",
+        },
+        "sessionId": format!("{}-{}", std::process::id(), crate::monotonic_ns()),
+    });
+    if ws.send(Message::text(info.to_string())).is_err() || ws.send(advertise()).is_err() {
+        return;
+    }
+    // Subscription id -> channel id.
+    let mut subs: BTreeMap<u32, u32> = BTreeMap::new();
+    let mut seen = 0u64;
+    let mut payload = Vec::with_capacity(256);
+    let mut out = Vec::with_capacity(512);
+    loop {
+        if let Some(f) = ctx.shared.next_after(seen, Duration::from_millis(10)) {
+            if seen != 0 && f.seq > seen + 1 {
+                let skipped = f.seq - seen - 1;
+                if ws
+                    .send(status(
+                        1,
+                        &format!("{skipped} frames skipped: this connection was too slow for them"),
+                    ))
+                    .is_err()
+                {
+                    return;
+                }
+            }
+            seen = f.seq;
+            for k in &f.samples {
+                for (&sub, &channel) in &subs {
+                    match channel {
+                        1 => encode_arm(&mut payload, k.sample.tick, &k.sample.left),
+                        2 => encode_arm(&mut payload, k.sample.tick, &k.sample.right),
+                        _ => encode_gripper(&mut payload, &k.sample, k.missed, k.lost),
+                    }
+                    out.clear();
+                    out.push(MESSAGE_DATA);
+                    out.extend_from_slice(&sub.to_le_bytes());
+                    out.extend_from_slice(&k.sample.time_ns.to_le_bytes());
+                    out.extend_from_slice(&payload);
+                    if ws.write(Message::binary(out.clone())).is_err() {
+                        return;
+                    }
+                }
+            }
+            if ws.flush().is_err() {
+                return;
+            }
+        }
+        if ctx.shared.ending.load(std::sync::atomic::Ordering::Relaxed) {
+            let _ = ws.send(status(2, "the gripper's telemetry ended"));
+            let _ = ws.close(None);
+            return;
+        }
+        match ws.read() {
+            Ok(Message::Text(t)) => match serde_json::from_str::<ClientOp>(t.as_str()) {
+                Ok(ClientOp::Subscribe { subscriptions }) => {
+                    for s in subscriptions {
+                        if CHANNELS.iter().any(|(id, _)| *id == s.channel_id) {
+                            subs.insert(s.id, s.channel_id);
+                        } else if ws
+                            .send(status(2, &format!("no channel {}", s.channel_id)))
+                            .is_err()
+                        {
+                            return;
+                        }
+                    }
+                }
+                Ok(ClientOp::Unsubscribe { subscription_ids }) => {
+                    for id in subscription_ids {
+                        subs.remove(&id);
+                    }
+                }
+                Err(e) => {
+                    if ws
+                        .send(status(
+                            2,
+                            &format!("not understood ({e}): this server is read-only"),
+                        ))
+                        .is_err()
+                    {
+                        return;
+                    }
+                }
+            },
+            Ok(Message::Close(_)) => return,
+            Ok(_) => {}
+            Err(WsError::Io(e))
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                ) => {}
+            Err(_) => return,
+        }
+    }
+}
