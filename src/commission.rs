@@ -481,6 +481,7 @@ pub fn commission_arm<B: Backend>(
     let mut phases = Vec::new();
     let mut d = Driver::new(b, spec, i);
     d.record();
+    d.phase("sanity")?;
     let t = Instant::now();
     let step_v = 10.0_f64.min(d.max_amplitude_v());
     let s = sanity(&mut d, &arm, &spec.safety, name, step_v)?;
@@ -662,6 +663,12 @@ pub fn closed_loop_step<B: Backend>(
     let h = spec.tick_s();
     let mut ctrl = ArmController::new(p).map_err(|e| e.to_string())?;
     let mut d = Driver::new(b, spec, i);
+    d.phase(match (mode, shaped) {
+        (Mode::Rst, false) => "step_rst",
+        (Mode::Rst, true) => "step_rst_shaped",
+        (_, false) => "step_hac_lac",
+        (_, true) => "step_hac_lac_shaped",
+    })?;
     ctrl.switch_mode(mode, 0.0, 0.0);
     // Shaped as the daemon shapes motion commands by default: every move of the sequence, the
     // cycle before the step included, goes through the feedforward, as a user's moves would.

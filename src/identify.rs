@@ -89,6 +89,17 @@ pub struct Driver<'a, B: Backend> {
     pub skipped: u64,
     /// Every voltage applied, when recording (`record`): what the arm went through.
     history: Option<Vec<f32>>,
+    /// This phase's ticks for the raw log (`--save-raw`, `crate::raw_log`), with its name;
+    /// None when the log is off or no phase was named.
+    raw: Option<(&'static str, Vec<crate::raw_log::RawTick>)>,
+}
+
+impl<B: Backend> Drop for Driver<'_, B> {
+    fn drop(&mut self) {
+        if let Err(e) = self.end_phase() {
+            eprintln!("microgrip-design: {e}");
+        }
+    }
 }
 
 impl<'a, B: Backend> Driver<'a, B> {
@@ -114,6 +125,28 @@ impl<'a, B: Backend> Driver<'a, B> {
             stalled: 0,
             skipped: 0,
             history: None,
+            raw: None,
+        }
+    }
+
+    /// Names the phase the next ticks belong to (`hysteresis`, `swept_sine`, `steps`, ...):
+    /// with `--save-raw` they go to `/design/<arm>/<phase>` of the raw log, the ticks before
+    /// being written first. Outside the paced loop: call it between drives.
+    pub fn phase(&mut self, name: &'static str) -> Result<(), String> {
+        self.end_phase()?;
+        if crate::raw_log::active() {
+            self.raw = Some((name, Vec::new()));
+        }
+        Ok(())
+    }
+
+    /// Writes the current phase's ticks to the raw log.
+    fn end_phase(&mut self) -> Result<(), String> {
+        match self.raw.take() {
+            Some((name, ticks)) => {
+                crate::raw_log::write_phase(["left", "right"][self.arm], name, &ticks)
+            }
+            None => Ok(()),
         }
     }
 
@@ -167,6 +200,11 @@ impl<'a, B: Backend> Driver<'a, B> {
             }
             self.deadline = Some(next);
         }
+        let tick_time_ns = match self.deadline {
+            // The deadline this tick woke for (the one before `deadline` was advanced).
+            Some(next) => next - self.period_ns,
+            None => self.origin_ns + self.ticks as i64 * self.period_ns,
+        };
         let y = match self.backend.exchange(self.pending_dac) {
             Ok(volts) => {
                 self.held_in_a_row = 0;
@@ -197,6 +235,16 @@ impl<'a, B: Backend> Driver<'a, B> {
         self.last_v = u;
         if let Some(h) = &mut self.history {
             h.push(u as f32);
+        }
+        if let Some((_, raw)) = &mut self.raw {
+            raw.push(crate::raw_log::RawTick {
+                tick: self.ticks,
+                log_time_ns: tick_time_ns.max(0) as u64,
+                time_s: (tick_time_ns - self.origin_ns) as f64 * 1e-9,
+                command_v: u,
+                measured_um: y,
+                fresh: self.fresh,
+            });
         }
         self.pending_dac = [0.0; 2];
         self.pending_dac[self.arm] = self.spec.dac_v(u);
@@ -378,6 +426,7 @@ pub fn identify_hysteresis<B: Backend>(
     quiet: bool,
 ) -> Result<Quadrilateral, String> {
     const MAX_PERIODS: usize = 400;
+    d.phase("hysteresis")?;
     let per_period = (1.0 / (frequency_hz * d.tick_s())).round() as usize;
     let period_s = 1.0 / frequency_hz;
     let w = 2.0 * PI * frequency_hz;
@@ -814,6 +863,7 @@ pub fn identify_modes<B: Backend>(
     coarse_points: usize,
     quiet: bool,
 ) -> Result<ModalIdentification, String> {
+    d.phase("swept_sine")?;
     let f = filter_tf();
     let w_dc = 2.0 * PI * 5.0;
     let mut progress = Progress::counter("identify: static gain at 5 Hz", quiet);

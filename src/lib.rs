@@ -12,5 +12,6 @@ pub use microgrip_plant_sim::quadrilateral as hysteresis;
 pub mod identify;
 pub mod loop_sweep;
 pub mod plots;
+pub mod raw_log;
 pub mod svg;
 pub mod tune_fragment;

@@ -226,6 +226,10 @@ pub fn measure_margins<B: Backend>(
     let settle_s = settle_time_s(dynamics);
     let mut ctrl = ArmController::new(&tuned.controller.arms[i]).map_err(|e| e.to_string())?;
     let mut d = Driver::new(b, tuned, i);
+    d.phase(match mode {
+        Mode::Rst => "loop_sweep_rst",
+        _ => "loop_sweep_hac_lac",
+    })?;
     ctrl.switch_mode(mode, 0.0, 0.0);
     let mut measured: Vec<(f64, Complex)> = Vec::with_capacity(ws.len() + MAX_REFINEMENTS);
     // The bar's total is the grid and every refinement the sweep may add; it ends at 100 %.

@@ -107,6 +107,35 @@ struct MeasureArgs {
     /// it is refused anyway by the driver's subdevice locks).
     #[arg(long)]
     force: bool,
+    /// Save every tick the arms were driven through (the voltage applied, the deflection
+    /// measured) as MCAP, one channel per arm and phase (`/design/left/hysteresis`, ...):
+    /// the raw excitation and response behind every fit (docs/recording.md).
+    #[arg(long, value_name = "FILE.mcap")]
+    save_raw: Option<std::path::PathBuf>,
+}
+
+impl MeasureArgs {
+    /// Starts the raw log, if asked for.
+    fn start_raw(&self, what: &str) -> Result<(), String> {
+        match &self.save_raw {
+            Some(p) => microgrip::raw_log::start(p, what),
+            None => Ok(()),
+        }
+    }
+}
+
+/// Ends the raw log (after the run, whatever its outcome: what was measured is kept).
+fn finish_raw(result: Result<(), String>) -> Result<(), String> {
+    let finished = microgrip::raw_log::finish();
+    match finished {
+        Ok(Some((path, n))) => eprintln!(
+            "microgrip-design: the raw excitation and response: {n} ticks in {}",
+            path.display()
+        ),
+        Ok(None) => {}
+        Err(e) => return result.and(Err(e)),
+    }
+    result
 }
 
 #[derive(Args)]
@@ -410,6 +439,8 @@ fn identify(
         }
         None => print!("\n{fragment}"),
     }
+    // The driver hands its last phase to the raw log before the backend closes.
+    drop(d);
     b.close().map_err(|e| e.to_string())?;
     Ok(())
 }
@@ -584,24 +615,34 @@ fn main() -> ExitCode {
             min_gain_margin_db,
             min_phase_margin_deg,
             run,
-        } => commission(
-            config,
-            out,
-            report.as_deref(),
-            *json,
-            &microgrip_control::autotune::TuneTargets {
-                min_gain_margin_db: *min_gain_margin_db,
-                min_phase_margin_deg: *min_phase_margin_deg,
-                ..Default::default()
-            },
-            run,
-        ),
+        } => run
+            .start_raw(&format!("commission {config}"))
+            .and_then(|()| {
+                finish_raw(commission(
+                    config,
+                    out,
+                    report.as_deref(),
+                    *json,
+                    &microgrip_control::autotune::TuneTargets {
+                        min_gain_margin_db: *min_gain_margin_db,
+                        min_phase_margin_deg: *min_phase_margin_deg,
+                        ..Default::default()
+                    },
+                    run,
+                ))
+            }),
         Cmd::Identify {
             config,
             arm,
             out,
             run,
-        } => identify(config, arm, out, run.points, run.quiet, run.force),
+        } => {
+            run.start_raw(&format!(
+                "identify {} {arm}",
+                config.as_deref().unwrap_or("<embedded config/sim.ron>")
+            ))
+            .and_then(|()| finish_raw(identify(config, arm, out, run.points, run.quiet, run.force)))
+        }
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

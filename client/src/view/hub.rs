@@ -102,7 +102,6 @@ pub fn run(mut g: Gripper, rates: HubRates, shared: &Shared) -> Result<(), Clien
     let frame_period = Duration::from_secs_f64(1.0 / rates.frame_hz);
     let mut next_frame = Instant::now() + frame_period;
     let mut seq = 0u64;
-    let mut state = first;
     while !shared.ending.load(Ordering::Relaxed) {
         let mut got = false;
         while let Some(b) = sub.receive()? {
@@ -138,7 +137,7 @@ pub fn run(mut g: Gripper, rates: HubRates, shared: &Shared) -> Result<(), Clien
             }
             // The state: its counters and percentiles (a daemon that stopped publishing ends
             // this with `DaemonGone` within the client's liveness bound).
-            state = g.state()?;
+            let state = g.state()?;
             seq += 1;
             let samples = std::mem::take(&mut kept);
             let page_json = page_frame_json(seq, &samples, &state, &intervals, &sub, &gaps);
