@@ -300,6 +300,36 @@ fn a_read_only_server_and_foreign_origins_command_nothing() {
         }
     }
     assert_eq!(http_get(v.addr, "/nothing").0, 404);
+
+    // The daemon gone: the page is told, and the server ends with the client's exit code 4
+    // (within the liveness bound and a frame).
+    let mut d = d;
+    let mut v = v;
+    d.signal(libc::SIGKILL);
+    let _ = d.child.wait();
+    let start = Instant::now();
+    let mut ended = None;
+    while start.elapsed() < Duration::from_secs(10) {
+        match ws.read() {
+            Ok(tungstenite::Message::Text(t)) if t.as_str().contains("\"op\":\"ended\"") => {
+                ended = Some(t.to_string());
+                break;
+            }
+            Ok(_) => {}
+            Err(_) => break,
+        }
+    }
+    let ended = ended.expect("the page was not told that the daemon is gone");
+    assert!(
+        ended.contains("gone") || ended.contains("no new state"),
+        "{ended}"
+    );
+    let (status, _) = common::wait_child_exit(&mut v.child, Duration::from_secs(10));
+    assert_eq!(
+        status.code(),
+        Some(4),
+        "gripctl view's exit once the daemon is gone"
+    );
 }
 
 /// Bound beyond loopback, the peer's user is unknowable: the server will not start without a

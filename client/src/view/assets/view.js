@@ -22,12 +22,22 @@ function trim(now) {
   }
 }
 
+// Canvas sizes, measured once and again on resize (reading a layout box every frame forces
+// a layout each time).
+const sizes = new Map();
+window.addEventListener("resize", () => sizes.clear());
 function fit(canvas) {
-  const r = canvas.getBoundingClientRect();
+  let r = sizes.get(canvas);
+  if (!r) {
+    const b = canvas.getBoundingClientRect();
+    r = { width: b.width, height: b.height };
+    sizes.set(canvas, r);
+  }
   const dpr = window.devicePixelRatio || 1;
   const w = Math.max(1, Math.round(r.width * dpr)), h = Math.max(1, Math.round(r.height * dpr));
   if (canvas.width !== w || canvas.height !== h) { canvas.width = w; canvas.height = h; }
-  const ctx = canvas.getContext("2d");
+  // Opaque: the browser composites it without blending.
+  const ctx = canvas.getContext("2d", { alpha: false });
   ctx.setTransform(dpr, 0, 0, dpr, 0, 0);
   return { ctx, w: r.width, h: r.height };
 }
@@ -41,36 +51,84 @@ function niceTicks(lo, hi, n) {
   return out;
 }
 
-// A time plot of `names` over the window ending at `now`.
-function timePlot(id, names, labels, now) {
-  const { ctx, w, h } = fit(document.getElementById(id));
-  const L = 52, R = 8, T = 6, B = 20;
-  ctx.clearRect(0, 0, w, h);
-  let lo = Infinity, hi = -Infinity;
-  for (const n of names) for (const v of (series[n] || { v: [] }).v) { if (v < lo) lo = v; if (v > hi) hi = v; }
-  if (!isFinite(lo)) { lo = 0; hi = 1; }
-  const pad = (hi - lo) * 0.08 || 0.5; lo -= pad; hi += pad;
-  const x = t => L + (t - (now - WINDOW_S)) / WINDOW_S * (w - L - R);
+// Each plot's axes (grid, labels, legend) drawn once into an offscreen canvas and copied at
+// every frame; drawn again only when the range or the size changes. Text and grid lines
+// drawn anew at 30 frames a second were most of the page's cost in a browser without a GPU.
+const axesCache = new Map();
+function axes(id, w, h, lo, hi, labels, L, R, T, B) {
+  const key = [w, h, lo, hi].join(",");
+  const c = axesCache.get(id);
+  if (c && c.key === key) return c.canvas;
+  const dpr = window.devicePixelRatio || 1;
+  const canvas = document.createElement("canvas");
+  canvas.width = Math.round(w * dpr); canvas.height = Math.round(h * dpr);
+  const ctx = canvas.getContext("2d", { alpha: false });
+  ctx.fillStyle = "#fff"; ctx.fillRect(0, 0, canvas.width, canvas.height);
+  ctx.setTransform(dpr, 0, 0, dpr, 0, 0);
   const y = v => T + (hi - v) / (hi - lo) * (h - T - B);
+  const x = s => L + s / WINDOW_S * (w - L - R);
   ctx.strokeStyle = "#e3e6ea"; ctx.fillStyle = "#556"; ctx.font = "11px sans-serif"; ctx.lineWidth = 1;
   for (const v of niceTicks(lo, hi, 5)) {
     ctx.beginPath(); ctx.moveTo(L, y(v)); ctx.lineTo(w - R, y(v)); ctx.stroke();
     ctx.fillText(v.toFixed(Math.abs(hi - lo) < 5 ? 2 : 1), 2, y(v) + 4);
   }
-  for (let s = 0; s <= WINDOW_S; s++) ctx.fillText(s === WINDOW_S ? "now" : `-${WINDOW_S - s} s`, x(now - WINDOW_S + s) - (s === WINDOW_S ? 22 : 10), h - 4);
+  for (let s = 0; s <= WINDOW_S; s++) ctx.fillText(s === WINDOW_S ? "now" : `-${WINDOW_S - s} s`, x(s) - (s === WINDOW_S ? 22 : 10), h - 4);
+  labels.forEach((l, i) => { ctx.fillStyle = COLORS[i % COLORS.length]; ctx.fillText(l, L + 8 + i * 120, T + 12); });
+  axesCache.set(id, { key, canvas });
+  return canvas;
+}
+
+// A range that moves in whole steps of its own grid, so that the axes stay put while the
+// values wander inside it.
+function steadyRange(lo, hi) {
+  if (!isFinite(lo)) return [0, 1];
+  const span = Math.max(hi - lo, 0.5);
+  const step0 = span / 5, mag = Math.pow(10, Math.floor(Math.log10(step0)));
+  const step = [1, 2, 5, 10].map(m => m * mag).find(s => s >= step0);
+  return [Math.floor(lo / step - 0.25) * step, Math.ceil(hi / step + 0.25) * step];
+}
+
+// A time plot of `names` over the window ending at `now`.
+function timePlot(id, names, labels, now) {
+  const { ctx, w, h } = fit(document.getElementById(id));
+  const L = 52, R = 8, T = 6, B = 20;
+  let lo = Infinity, hi = -Infinity;
+  for (const n of names) for (const v of (series[n] || { v: [] }).v) { if (v < lo) lo = v; if (v > hi) hi = v; }
+  [lo, hi] = steadyRange(lo, hi);
+  const x = t => L + (t - (now - WINDOW_S)) / WINDOW_S * (w - L - R);
+  const y = v => T + (hi - v) / (hi - lo) * (h - T - B);
+  ctx.setTransform(1, 0, 0, 1, 0, 0);
+  ctx.drawImage(axes(id, w, h, lo, hi, labels, L, R, T, B), 0, 0);
+  const dpr = window.devicePixelRatio || 1;
+  ctx.setTransform(dpr, 0, 0, dpr, 0, 0);
   names.forEach((n, i) => {
     const s = series[n]; if (!s || s.t.length === 0) return;
-    ctx.strokeStyle = COLORS[i % COLORS.length]; ctx.lineWidth = 1.4; ctx.beginPath();
-    for (let k = 0; k < s.t.length; k++) { const X = x(s.t[k]), Y = y(s.v[k]); k ? ctx.lineTo(X, Y) : ctx.moveTo(X, Y); }
+    ctx.strokeStyle = COLORS[i % COLORS.length]; ctx.lineWidth = 1; ctx.beginPath();
+    // One vertical stroke per pixel column (its first, lowest, highest and last values), not
+    // a segment per sample: the same picture for far fewer path points, which is what a
+    // browser without a GPU pays for.
+    let col = -1, first = 0, vlo = 0, vhi = 0, last = 0, started = false;
+    const flush = () => {
+      if (col < 0) return;
+      if (!started) { ctx.moveTo(col, y(first)); started = true; } else ctx.lineTo(col, y(first));
+      // The column's extremes only where they span a pixel.
+      if (y(vlo) - y(vhi) > 1) { ctx.lineTo(col, y(vlo)); ctx.lineTo(col, y(vhi)); }
+      if (last !== first) ctx.lineTo(col, y(last));
+    };
+    for (let k = 0; k < s.t.length; k++) {
+      const X = Math.round(x(s.t[k])), v = s.v[k];
+      if (X !== col) { flush(); col = X; first = vlo = vhi = last = v; }
+      else { if (v < vlo) vlo = v; if (v > vhi) vhi = v; last = v; }
+    }
+    flush();
     ctx.stroke();
-    ctx.fillStyle = COLORS[i % COLORS.length]; ctx.fillText(labels[i], L + 8 + i * 120, T + 12);
   });
 }
 
 function histogram(counts, bucketUs, period_us) {
   const { ctx, w, h } = fit(document.getElementById("p-hist"));
   const L = 40, R = 8, T = 6, B = 20;
-  ctx.clearRect(0, 0, w, h);
+  ctx.fillStyle = "#fff"; ctx.fillRect(0, 0, w, h);
   const n = counts.length, maxLog = Math.log10(Math.max(10, ...counts));
   const bw = (w - L - R) / n;
   ctx.fillStyle = "#1f77b4";
@@ -87,8 +145,22 @@ function histogram(counts, bucketUs, period_us) {
   const xp = L + period_us / bucketUs * bw; ctx.moveTo(xp, T); ctx.lineTo(xp, h - B); ctx.stroke();
 }
 
-function badge(id, text, cls) { const e = document.getElementById(id); e.textContent = text; e.className = "badge " + (cls || ""); }
-function set(id, text) { document.getElementById(id).textContent = text; }
+// The text of the page is written only when it changes: each write costs a layout and a
+// paint, which a browser without a GPU pays for in software (BENCHMARKS.md).
+const shown = new Map();
+function set(id, text, cls) {
+  const key = text + "|" + (cls === undefined ? "" : cls);
+  if (shown.get(id) === key) return;
+  shown.set(id, key);
+  const e = document.getElementById(id);
+  e.textContent = text;
+  if (cls !== undefined) e.className = cls;
+}
+function badge(id, text, cls) { set(id, text, "badge " + (cls || "")); }
+// The numbers change every tick; read by people, they are written 4 times a second, and the
+// histogram redrawn once a second. The plots are redrawn at every frame.
+const NUMBERS_EVERY_MS = 250, HISTOGRAM_EVERY_MS = 1000;
+let numbersAt = 0, histogramAt = 0;
 
 function onFrame(f) {
   if (view.lastSeq && f.seq > view.lastSeq + 1) view.skipped += f.seq - view.lastSeq - 1;
@@ -105,10 +177,22 @@ function onFrame(f) {
   const now = t.length ? t[t.length - 1] : (series.opening && series.opening.t.length ? series.opening.t[series.opening.t.length - 1] : 0);
   trim(now);
   const s = f.state; view.state = s;
+  const ms = performance.now();
+  timePlot("p-opening", ["opening", "opening_set"], ["measured", "setpoint"], now);
+  timePlot("p-left", ["left.measured", "left.reference", "left.setpoint"], ["measured", "reference", "setpoint"], now);
+  timePlot("p-right", ["right.measured", "right.reference", "right.setpoint"], ["measured", "reference", "setpoint"], now);
+  timePlot("p-volts", ["left.command_v", "left.feedforward_v", "right.command_v", "right.feedforward_v"], ["left cmd", "left ff", "right cmd", "right ff"], now);
+  view.draws++;
+  if (ms - histogramAt >= HISTOGRAM_EVERY_MS) {
+    histogramAt = ms;
+    histogram(f.interval_counts, f.interval_bucket_us, 1e6 / s.rate_hz);
+  }
   badge("mode", "mode " + s.mode + (s.shaping ? " (shaped)" : ""), s.mode === "off" ? "warn" : "ok");
   badge("fault", s.fault ? "fault: " + s.fault : "no fault", s.fault ? "bad" : "ok");
   badge("rt", s.realtime ? "real time" : "NOT real time", s.realtime ? "ok" : "bad");
   badge("lifecycle", s.lifecycle, s.lifecycle === "running" ? "ok" : "warn");
+  if (ms - numbersAt < NUMBERS_EVERY_MS) return;
+  numbersAt = ms;
   set("n-tick", String(s.tick));
   set("n-late", [s.lateness_p50_us, s.lateness_p99_us, s.lateness_p999_us, s.lateness_max_us].map(v => v.toFixed(1)).join(" / "));
   set("n-missed", String(s.missed_periods));
@@ -116,12 +200,6 @@ function onFrame(f) {
   set("n-lost", `${f.lost_batches} / ${f.lost_ticks}`);
   set("n-frames", `${view.frames} / ${view.skipped}`);
   set("n-rt", s.rt_missing.length ? s.rt_missing.join(", ") : "none");
-  timePlot("p-opening", ["opening", "opening_set"], ["measured", "setpoint"], now);
-  timePlot("p-left", ["left.measured", "left.reference", "left.setpoint"], ["measured", "reference", "setpoint"], now);
-  timePlot("p-right", ["right.measured", "right.reference", "right.setpoint"], ["measured", "reference", "setpoint"], now);
-  timePlot("p-volts", ["left.command_v", "left.feedforward_v", "right.command_v", "right.feedforward_v"], ["left cmd", "left ff", "right cmd", "right ff"], now);
-  histogram(f.interval_counts, f.interval_bucket_us, 1e6 / s.rate_hz);
-  view.draws++;
 }
 
 let socket = null, nextId = 1;
