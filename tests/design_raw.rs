@@ -7,6 +7,15 @@ mod common;
 
 use std::process::Command;
 
+/// The number that follows `marker` in `line`.
+fn number_after(line: &str, marker: &str) -> f64 {
+    let rest = line
+        .split(marker)
+        .nth(1)
+        .unwrap_or_else(|| panic!("no {marker:?} in {line}"));
+    rest.split(' ').next().unwrap().parse().unwrap()
+}
+
 #[test]
 fn an_identifications_raw_ticks_are_saved_and_give_back_its_fit() {
     let out_path = std::env::temp_dir().join(format!("design-raw-{}.mcap", std::process::id()));
@@ -21,24 +30,8 @@ fn an_identifications_raw_ticks_are_saved_and_give_back_its_fit() {
     assert!(err.contains("the raw excitation and response"), "{err}");
     // "hysteresis, 0.5 Hz +-100 V, stationary after N periods: ... alpha0 0.0637 [paper ...".
     let line = said.lines().find(|l| l.starts_with("hysteresis,")).unwrap();
-    let amp_v: f64 = line
-        .split("+-")
-        .nth(1)
-        .unwrap()
-        .split(' ')
-        .next()
-        .unwrap()
-        .parse()
-        .unwrap();
-    let alpha0: f64 = line
-        .split("alpha0 ")
-        .nth(1)
-        .unwrap()
-        .split(' ')
-        .next()
-        .unwrap()
-        .parse()
-        .unwrap();
+    let amp_v = number_after(line, "+-");
+    let alpha0 = number_after(line, "alpha0 ");
     let script = r#"
 import json, math, sys
 from mcap.reader import make_reader

@@ -185,6 +185,40 @@ fn client_recipe(scratch: &std::path::Path) {
     assert!(magic.starts_with(b"\x89MCAP0\r\n"), "not an MCAP file");
 }
 
+/// The "See it move" block: the page server as written, its page fetched from where the README
+/// says to open it, then Ctrl-C.
+fn view_recipe() {
+    let lines = block_after("## See it move");
+    assert_eq!(lines.len(), 1, "{lines:?}");
+    let mut view = spawn(&lines[0]);
+    let addr: std::net::SocketAddr = "127.0.0.1:8787".parse().unwrap();
+    let start = Instant::now();
+    let page = loop {
+        if let Ok(mut s) = std::net::TcpStream::connect(addr) {
+            use std::io::{Read, Write};
+            s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+            write!(
+                s,
+                "GET / HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n\r\n"
+            )
+            .unwrap();
+            let mut text = String::new();
+            let _ = s.read_to_string(&mut text);
+            break text;
+        }
+        assert!(view.try_wait().unwrap().is_none(), "gripctl view exited");
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "no page on {addr}"
+        );
+        std::thread::sleep(Duration::from_millis(100));
+    };
+    assert!(page.starts_with("HTTP/1.1 200"), "{page}");
+    assert!(page.contains("<title>microgrip view</title>"), "{page}");
+    // Ctrl-C ends it (waited for, within 15 s).
+    let _ = ctrl_c(&mut view);
+}
+
 #[test]
 fn the_readmes_sim_and_hil_recipes_work_as_written() {
     if microgrip_client::Gripper::connect("default").is_ok() {
@@ -209,6 +243,7 @@ fn the_readmes_sim_and_hil_recipes_work_as_written() {
     let mut daemon = spawn(&main_job);
     wait_for_default(&mut daemon);
     client_recipe(&scratch);
+    view_recipe();
     let (status, log) = ctrl_c(&mut daemon);
     assert!(status.success(), "Ctrl-C: {status}\n{log}");
     assert!(log.contains("microgripd: stopped after"), "{log}");

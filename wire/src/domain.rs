@@ -114,8 +114,8 @@ pub fn group_name(gid: u32) -> Option<String> {
     )
 }
 
-/// The name of user `uid` (None when it has none).
-pub fn user_name(uid: u32) -> Option<String> {
+/// Calls `f` with the password database's entry of `uid` (None when there is none).
+fn with_passwd<T>(uid: u32, f: impl FnOnce(&libc::passwd) -> T) -> Option<T> {
     let mut buf = vec![0u8; 4096];
     // SAFETY: a zeroed passwd is a valid out-buffer; getpwuid_r writes into it and into `buf`
     // (of the length given) and sets `out` to it, or to NULL when there is no such user.
@@ -126,40 +126,42 @@ pub fn user_name(uid: u32) -> Option<String> {
     if r != 0 || out.is_null() || pw.pw_name.is_null() {
         return None;
     }
-    // SAFETY: pw_name points into `buf`, NUL-terminated by getpwuid_r.
-    Some(
+    // The entry's strings point into `buf`, alive for the call.
+    Some(f(&pw))
+}
+
+/// The name of user `uid` (None when it has none).
+pub fn user_name(uid: u32) -> Option<String> {
+    with_passwd(uid, |pw| {
+        // SAFETY: pw_name is non-null (checked) and NUL-terminated in the buffer of
+        // getpwuid_r, alive during this call.
         unsafe { std::ffi::CStr::from_ptr(pw.pw_name) }
             .to_string_lossy()
-            .into_owned(),
-    )
+            .into_owned()
+    })
 }
 
 /// The groups of user `uid` (its primary group and every supplementary one, from the group
 /// database as `getgrouplist` reads it), None when there is no such user. What a process of
 /// that user may get after its next login: the live view admits a local peer by this.
 pub fn user_groups(uid: u32) -> Option<Vec<u32>> {
-    let mut buf = vec![0u8; 4096];
-    // SAFETY: as in `user_name`: a zeroed passwd is a valid out-buffer of getpwuid_r.
-    let mut pw: libc::passwd = unsafe { core::mem::zeroed() };
-    let mut out: *mut libc::passwd = core::ptr::null_mut();
-    // SAFETY: every pointer is to a live local of the right type and length.
-    let r = unsafe { libc::getpwuid_r(uid, &mut pw, buf.as_mut_ptr().cast(), buf.len(), &mut out) };
-    if r != 0 || out.is_null() || pw.pw_name.is_null() {
-        return None;
-    }
-    let mut groups = vec![0 as libc::gid_t; 64];
-    loop {
-        let mut n = groups.len() as libc::c_int;
-        // SAFETY: pw_name is NUL-terminated in `buf` (alive); `groups` holds `n` entries, and
-        // getgrouplist writes at most that many and sets `n` to the count it needs.
-        let r = unsafe { libc::getgrouplist(pw.pw_name, pw.pw_gid, groups.as_mut_ptr(), &mut n) };
-        if r >= 0 {
-            groups.truncate(n.max(0) as usize);
-            return Some(groups);
+    with_passwd(uid, |pw| {
+        let mut groups = vec![0 as libc::gid_t; 64];
+        loop {
+            let mut n = groups.len() as libc::c_int;
+            // SAFETY: pw_name is NUL-terminated in the buffer of getpwuid_r (alive during this call);
+            // `groups` holds `n` entries, and
+            // getgrouplist writes at most that many and sets `n` to the count it needs.
+            let r =
+                unsafe { libc::getgrouplist(pw.pw_name, pw.pw_gid, groups.as_mut_ptr(), &mut n) };
+            if r >= 0 {
+                groups.truncate(n.max(0) as usize);
+                return groups;
+            }
+            // Too small: `n` is the size needed.
+            groups.resize((n as usize).max(groups.len() * 2), 0);
         }
-        // Too small: `n` is the size needed.
-        groups.resize((n as usize).max(groups.len() * 2), 0);
-    }
+    })
 }
 
 /// Why iceoryx2 may have failed to create a node under `config`: the first of its

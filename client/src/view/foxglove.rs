@@ -15,8 +15,8 @@ use serde::Deserialize;
 use std::collections::BTreeMap;
 use std::net::TcpStream;
 use std::time::Duration;
+use tungstenite::Message;
 use tungstenite::protocol::{Role, WebSocket};
-use tungstenite::{Error as WsError, Message};
 
 /// The binary opcode of a message on a subscription.
 const MESSAGE_DATA: u8 = 0x01;
@@ -131,8 +131,8 @@ pub(super) fn serve(stream: TcpStream, ctx: &Ctx) {
             let _ = ws.close(None);
             return;
         }
-        match ws.read() {
-            Ok(Message::Text(t)) => match serde_json::from_str::<ClientOp>(t.as_str()) {
+        match super::incoming(ws.read()) {
+            super::Incoming::Text(t) => match serde_json::from_str::<ClientOp>(t.as_str()) {
                 Ok(ClientOp::Subscribe { subscriptions }) => {
                     for s in subscriptions {
                         if CHANNELS.iter().any(|(id, _)| *id == s.channel_id) {
@@ -162,14 +162,8 @@ pub(super) fn serve(stream: TcpStream, ctx: &Ctx) {
                     }
                 }
             },
-            Ok(Message::Close(_)) => return,
-            Ok(_) => {}
-            Err(WsError::Io(e))
-                if matches!(
-                    e.kind(),
-                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
-                ) => {}
-            Err(_) => return,
+            super::Incoming::Nothing => {}
+            super::Incoming::Closed => return,
         }
     }
 }

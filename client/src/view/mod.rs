@@ -272,6 +272,32 @@ fn run_commander(mut g: Gripper, jobs: mpsc::Receiver<Job>) {
     }
 }
 
+/// What a connection's read brought: a text message, nothing yet (the read timed out, so
+/// that the frames go out between reads), or the end of the connection.
+enum Incoming {
+    Text(tungstenite::Utf8Bytes),
+    Nothing,
+    Closed,
+}
+
+fn incoming(r: tungstenite::Result<tungstenite::Message>) -> Incoming {
+    use tungstenite::{Error, Message};
+    match r {
+        Ok(Message::Text(t)) => Incoming::Text(t),
+        Ok(Message::Close(_)) => Incoming::Closed,
+        Ok(_) => Incoming::Nothing,
+        Err(Error::Io(e))
+            if matches!(
+                e.kind(),
+                std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+            ) =>
+        {
+            Incoming::Nothing
+        }
+        Err(_) => Incoming::Closed,
+    }
+}
+
 /// The addresses this server answers to on loopback (against DNS rebinding).
 fn host_is_ours(host: Option<&str>, port: u16) -> bool {
     let Some(h) = host else { return false };

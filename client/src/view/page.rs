@@ -8,8 +8,8 @@ use crate::{ClientError, Mode};
 use serde::Deserialize;
 use std::net::TcpStream;
 use std::time::Duration;
+use tungstenite::Message;
 use tungstenite::protocol::{Role, WebSocket};
-use tungstenite::{Error as WsError, Message};
 
 /// A page's command.
 #[derive(Clone, Debug, PartialEq)]
@@ -107,8 +107,8 @@ pub(super) fn serve(stream: TcpStream, ctx: &Ctx, peer: &Peer) {
             let _ = ws.close(None);
             return;
         }
-        match ws.read() {
-            Ok(Message::Text(t)) => {
+        match super::incoming(ws.read()) {
+            super::Incoming::Text(t) => {
                 let answer = match parse(t.as_str()) {
                     Err((id, why)) => reply_json(id, Err(why)),
                     Ok((id, cmd)) => match &ctx.commands {
@@ -140,14 +140,8 @@ pub(super) fn serve(stream: TcpStream, ctx: &Ctx, peer: &Peer) {
                     return;
                 }
             }
-            Ok(Message::Close(_)) => return,
-            Ok(_) => {}
-            Err(WsError::Io(e))
-                if matches!(
-                    e.kind(),
-                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
-                ) => {}
-            Err(_) => return,
+            super::Incoming::Nothing => {}
+            super::Incoming::Closed => return,
         }
     }
 }
