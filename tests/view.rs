@@ -348,6 +348,22 @@ fn beyond_loopback_every_request_needs_the_token() {
     let token = "0123456789abcdef-view";
     let file = std::env::temp_dir().join(format!("{}.token", d.name));
     std::fs::write(&file, format!("{token}\n")).unwrap();
+    // A token on loopback would be ignored: refused, with why.
+    let out = Command::new(bin("gripctl"))
+        .args([
+            "--gripper",
+            &d.name,
+            "view",
+            "--bind",
+            "127.0.0.1:0",
+            "--token-file",
+        ])
+        .arg(&file)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("each connection's user is checked"), "{err}");
     let v = view(
         &d,
         &[

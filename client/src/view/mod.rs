@@ -63,6 +63,10 @@ pub enum ViewError {
         "binding to {0}, beyond loopback, needs a token (--token-file): anyone who can reach the port could otherwise watch and command the gripper"
     )]
     TokenRequired(SocketAddr),
+    #[error(
+        "a token is for a bind beyond loopback; on loopback ({0}) each connection's user is checked instead (an SSH tunnel keeps its user): leave out --token-file, or bind beyond loopback"
+    )]
+    TokenOnLoopback(SocketAddr),
     #[error("{0}")]
     Ended(String),
 }
@@ -102,6 +106,9 @@ pub struct ViewUrl {
 /// once the port listens.
 pub fn serve(opts: &ViewOptions, on_ready: impl FnOnce(&ViewUrl)) -> Result<(), ViewError> {
     let access = if opts.bind.ip().is_loopback() {
+        if opts.token.is_some() {
+            return Err(ViewError::TokenOnLoopback(opts.bind));
+        }
         Access::LocalUsers {
             // SAFETY: geteuid has no preconditions.
             own_uid: unsafe { libc::geteuid() },
