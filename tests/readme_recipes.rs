@@ -215,8 +215,10 @@ fn view_recipe() {
     };
     assert!(page.starts_with("HTTP/1.1 200"), "{page}");
     assert!(page.contains("<title>microgrip view</title>"), "{page}");
-    // Ctrl-C ends it (waited for, within 15 s).
-    let _ = ctrl_c(&mut view);
+    // Ctrl-C ends it, cleanly (whether or not SIGINT came ignored from the parent).
+    let (status, err) = ctrl_c(&mut view);
+    assert!(status.success(), "Ctrl-C: {status}\n{err}");
+    assert!(err.contains("view: stopped"), "{err}");
 }
 
 #[test]

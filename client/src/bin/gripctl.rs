@@ -697,6 +697,7 @@ fn view(
             frame_hz: fps,
         },
     };
+    microgrip_client::view::stop_on_signals();
     let r = serve(&opts, |u| {
         // The first line of output, for scripts and tests: the URL to open.
         println!("view: {}", u.url);
@@ -708,7 +709,10 @@ fn view(
         let _ = std::io::stdout().flush();
     });
     match r {
-        Ok(()) => Ok(()),
+        Ok(()) => {
+            eprintln!("view: stopped");
+            Ok(())
+        }
         Err(ViewError::Client(e)) => Err(Failure::Client(e)),
         Err(e) => Err(Failure::Other(e.to_string())),
     }
