@@ -204,9 +204,12 @@ pub fn recorded_samples(said: &str) -> u64 {
         .unwrap_or_else(|| panic!("no sample count in gripctl's output: {said}"))
 }
 
-/// `gripctl record` into `path` for 30 s, with the daemon SIGKILLed half a second in: what
-/// gripctl said and how it ended.
+/// `gripctl record` into `path` for 30 s, with the daemon SIGKILLed once the recording has
+/// begun (its file holds samples) and half a second has passed: what gripctl said and how it
+/// ended. A fixed half second alone let a loaded machine kill the daemon before the recorder
+/// had connected (it then said "no microgripd is running", one CI run).
 pub fn record_until_the_daemon_dies(d: &mut Daemon, path: &Path) -> Output {
+    let _ = std::fs::remove_file(path);
     let rec = Command::new(bin("gripctl"))
         .args(["--gripper", &d.name, "record", "--seconds", "30", "--out"])
         .arg(path)
@@ -214,6 +217,16 @@ pub fn record_until_the_daemon_dies(d: &mut Daemon, path: &Path) -> Output {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
+    let start = Instant::now();
+    // Begun: more than the header and the metadata were written (the writer's buffer is
+    // flushed as it fills, so a growing file is a recording under way).
+    while std::fs::metadata(path).map_or(0, |m| m.len()) < 64 * 1024 {
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "the recorder never began"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
     std::thread::sleep(Duration::from_millis(500));
     d.child.kill().unwrap();
     let _ = d.child.wait();
