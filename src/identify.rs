@@ -19,30 +19,12 @@ use microgripd::backend::{Backend, BackendClock, IoOp};
 use microgripd::clock::{now_ns, wait_until};
 use std::f64::consts::PI;
 use std::io::Write;
-use std::sync::atomic::{AtomicBool, Ordering};
-
-/// Set by SIGINT or SIGTERM once `stop_on_signals` has run: the next tick of any drive ends it
-/// with an error, so the caller's backend is parked (closed or dropped) and nothing half-done
-/// is written.
-static STOP_REQUESTED: AtomicBool = AtomicBool::new(false);
-
-extern "C" fn request_stop(_: libc::c_int) {
-    STOP_REQUESTED.store(true, Ordering::Relaxed);
-}
 
 /// Ctrl-C and `kill` (or systemd's stop) end a measurement between two ticks instead of
-/// killing the process with the piezo's last voltage on the card's outputs.
-pub fn stop_on_signals() {
-    for sig in [libc::SIGINT, libc::SIGTERM] {
-        // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
-        unsafe {
-            let mut sa: libc::sigaction = std::mem::zeroed();
-            sa.sa_sigaction = request_stop as *const () as usize;
-            libc::sigemptyset(&mut sa.sa_mask);
-            libc::sigaction(sig, &sa, std::ptr::null_mut());
-        }
-    }
-}
+/// killing the process with the piezo's last voltage on the card's outputs: once this has run,
+/// the next tick of any drive ends it with an error, so the caller's backend is parked (closed
+/// or dropped) and nothing half-done is written.
+pub use microgrip_client::signals::stop_on_signals;
 
 /// The error every drive returns once a stop was requested.
 pub const STOPPED: &str =
@@ -183,7 +165,7 @@ impl<'a, B: Backend> Driver<'a, B> {
     /// One tick: applies `u_v` piezo volts (through the arm's voltage and slew limits) and
     /// returns the measured deflection (um).
     pub fn step(&mut self, u_v: f64) -> Result<f64, String> {
-        if STOP_REQUESTED.load(Ordering::Relaxed) {
+        if microgrip_client::signals::stop_requested() {
             return Err(STOPPED.to_string());
         }
         if let Some(d) = self.deadline {

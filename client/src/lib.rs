@@ -19,6 +19,7 @@
 
 pub mod error;
 pub mod ports;
+pub mod signals;
 
 pub mod cdr;
 pub mod csv;

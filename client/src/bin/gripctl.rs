@@ -697,7 +697,7 @@ fn view(
             frame_hz: fps,
         },
     };
-    microgrip_client::view::stop_on_signals();
+    microgrip_client::signals::stop_on_signals();
     let r = serve(&opts, |u| {
         // The first line of output, for scripts and tests: the URL to open.
         println!("view: {}", u.url);

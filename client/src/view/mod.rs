@@ -102,33 +102,8 @@ pub struct ViewUrl {
     pub foxglove_url: String,
 }
 
-/// Set by SIGINT or SIGTERM once [`stop_on_signals`] installed the handlers: [`serve`] then
-/// returns `Ok`.
-static STOP_REQUESTED: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
-
-extern "C" fn request_stop(_: libc::c_int) {
-    // Async-signal-safe: one atomic store.
-    STOP_REQUESTED.store(true, Ordering::Relaxed);
-}
-
-/// Ends [`serve`] cleanly on SIGINT and SIGTERM. Installed explicitly: a process started in
-/// the background by a shell inherits SIGINT ignored, and Ctrl-C to its group would not
-/// end it otherwise.
-pub fn stop_on_signals() {
-    for sig in [libc::SIGINT, libc::SIGTERM] {
-        // SAFETY: a zeroed sigaction with an emptied mask is valid; the handler only stores
-        // to an atomic, which is async-signal-safe.
-        unsafe {
-            let mut sa: libc::sigaction = std::mem::zeroed();
-            sa.sa_sigaction = request_stop as *const () as usize;
-            libc::sigemptyset(&mut sa.sa_mask);
-            libc::sigaction(sig, &sa, std::ptr::null_mut());
-        }
-    }
-}
-
-/// Serves until the daemon is gone (an error) or a stop was requested ([`stop_on_signals`]:
-/// `Ok`). `on_ready` gets the URL once the port listens.
+/// Serves until the daemon is gone (an error) or a stop was requested
+/// ([`crate::signals::stop_on_signals`]: `Ok`). `on_ready` gets the URL once the port listens.
 pub fn serve(opts: &ViewOptions, on_ready: impl FnOnce(&ViewUrl)) -> Result<(), ViewError> {
     let access = if opts.bind.ip().is_loopback() {
         if opts.token.is_some() {
@@ -245,7 +220,7 @@ pub fn serve(opts: &ViewOptions, on_ready: impl FnOnce(&ViewUrl)) -> Result<(), 
             source,
         })?;
     while !shared.ending.load(Ordering::Relaxed) {
-        if STOP_REQUESTED.load(Ordering::Relaxed) {
+        if crate::signals::stop_requested() {
             shared.end(None);
             let _ = hub.join();
             return Ok(());
