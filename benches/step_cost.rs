@@ -8,6 +8,7 @@
 //! emulated card and preloads the interposer.)
 
 use microgrip_config::Config;
+use microgrip_control::arm::ArmControllerDesign;
 use microgrip_control::arm::{ArmCommand, ArmController, Mode};
 use microgrip_plant_sim::arm::{ArmPlant, ArmReading};
 use microgrip_plant_sim::gripper::GripperPlant;

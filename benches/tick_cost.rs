@@ -5,6 +5,7 @@
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use microgrip_config::Config;
+use microgrip_control::arm::ArmControllerDesign;
 use microgrip_control::arm::{ArmController, Mode};
 use microgrip_plant_sim::arm::ArmPlant;
 use microgrip_plant_sim::gripper::GripperPlant;

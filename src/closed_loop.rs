@@ -4,15 +4,18 @@
 use crate::design::{DesignSetup, FeedforwardDesign};
 use microgrip_control::analysis::{Response, StepMetrics, step_metrics_from};
 use microgrip_control::arm::{
-    ArmController, ArmControllerParams, ArmFeedforwardParams, Mode, NoIntegralGuard,
+    ArmController, ArmControllerDesign, ArmControllerParams, ArmFeedforwardParams, Mode,
+    NoIntegralGuard,
 };
 use microgrip_control::error::DesignError;
 use microgrip_control::feedforward::FeedforwardParams;
 use microgrip_control::hysteresis::HysteresisParams;
 use microgrip_control::loops::runtime_delay_s;
-use microgrip_control::runtime::{OutputLimits, RateLimiter};
+use microgrip_control::runtime::OutputLimits;
+use microgrip_core::{ArmLoop, ArmLoopCommand, ArmLoopParams};
 use microgrip_plant_sim::arm::{ArmPlant, ArmPlantParams};
 use microgrip_plant_sim::coleman::ColemanParams;
+use microgrip_wire::Shaping;
 
 /// A step of `step_um` at `t_step_s` in `mode`, simulated for `t_end_s`; returns the measured
 /// (filtered, sensor) deflection.
@@ -133,7 +136,7 @@ pub fn simulate_case(s: &DesignSetup, c: &StepCase) -> Result<CaseResult, Design
         }
     });
     let limits = OutputLimits::new(-100.0, 100.0, c.slew_v_per_s, h)?;
-    let mut ctrl = ArmController::new(&ArmControllerParams {
+    let ctrl = ArmController::new(&ArmControllerParams {
         tick_s: h,
         alpha0_um_v: s.alpha0_um_v,
         ppf: s.ppf,
@@ -145,36 +148,37 @@ pub fn simulate_case(s: &DesignSetup, c: &StepCase) -> Result<CaseResult, Design
         bumpless_fade_s: 0.02,
         feedforward,
     })?;
-    ctrl.switch_mode(c.mode, 0.0, 0.0);
+    // The daemon's loop; without a speed limit the setpoint steps.
+    let mut arm = ArmLoop::new(
+        ctrl,
+        ArmLoopParams {
+            max_speed_um_s: c.max_speed_um_s.unwrap_or(f64::INFINITY),
+            ..ArmLoopParams::unlimited(h, c.mode, false)
+        },
+    )?;
     // As in the daemon, the step's own command turns shaping on (bumplessly, at the step's
     // tick): the pre-move and the rest before the step are feedback alone.
     let shaped = c.feedforward.is_some();
-    let mut shaper = match c.max_speed_um_s {
-        Some(v) => Some(RateLimiter::new(0.0, v, h)?),
-        None => None,
-    };
     // The card's exchange, as the daemon's backends do it: each tick samples, then writes the
     // last tick's command (`ArmPlant::exchange`, the sim backend's).
     let mut pending_v = 0.0;
-    let mut last_y = 0.0;
     let mut run = |r: f64, record: bool, out: &mut CaseResult| {
-        if shaped && record && r != 0.0 && !ctrl.is_shaped() {
-            let at = shaper.as_ref().map_or(0.0, |s| s.value());
-            ctrl.set_shaping(true, at, last_y);
-            // The daemon's speed for a shaped move (`ArmController::move_speed_um_s`).
-            if let (Some(s), Some(v)) = (&mut shaper, c.max_speed_um_s) {
-                s.set_rate(ctrl.move_speed_um_s(r - at, v), h);
-            }
+        let shape_now = shaped && record && r != 0.0 && !arm.is_shaped();
+        if r != arm.setpoint_um() || shape_now {
+            arm.command(ArmLoopCommand::MoveTo {
+                um: r,
+                speed_um_s: 0.0,
+                shaping: if shape_now || arm.is_shaped() {
+                    Shaping::On
+                } else {
+                    Shaping::Off
+                },
+            });
         }
-        let r = match &mut shaper {
-            Some(s) => s.step(r),
-            None => r,
-        };
         let y = plant
             .exchange(pending_v / plant_p.amplifier_gain, 0.0)
             .measured_um;
-        let cmd = ctrl.step(r, y);
-        last_y = y;
+        let cmd = arm.step(y);
         if record {
             out.max_abs_v = out.max_abs_v.max(cmd.command_v.abs());
             out.max_slew_v_per_s = out

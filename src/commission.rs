@@ -27,15 +27,17 @@ use microgrip_config::{
 };
 use microgrip_control::analysis::Mode as PoleMode;
 use microgrip_control::analysis::{Response, step_metrics_from};
-use microgrip_control::arm::{ArmController, ArmControllerParams, Mode};
+use microgrip_control::arm::{ArmController, ArmControllerDesign, ArmControllerParams, Mode};
 use microgrip_control::autotune::{
     ArmModel, ArmTuning, PaperComparison, TuneTargets, against_paper, hac_margins, tune_arm,
 };
 use microgrip_control::models::Dynamics;
+use microgrip_core::{ArmLoop, ArmLoopCommand, ArmLoopParams};
 use microgrip_plant_sim::arm::{ArmPlantParams, SensorParams};
 use microgrip_plant_sim::coleman::{ColemanParams, ColemanReading};
 use microgrip_plant_sim::gripper::GripperPlantParams;
 use microgrip_plant_sim::quadrilateral::{Quadrilateral, identify_static};
+use microgrip_wire::Shaping;
 use microgripd::backend::sim::SimBackend;
 use microgripd::backend::{Backend, BackendClock};
 use std::time::Instant;
@@ -661,7 +663,10 @@ pub fn closed_loop_step<B: Backend>(
     settle_s: f64,
 ) -> Result<StepRun, String> {
     let h = spec.tick_s();
-    let mut ctrl = ArmController::new(p).map_err(|e| e.to_string())?;
+    // The daemon's loop, without its rate limit: each hold's setpoint steps.
+    let ctrl = ArmController::new(p).map_err(|e| e.to_string())?;
+    let mut arm =
+        ArmLoop::new(ctrl, ArmLoopParams::unlimited(h, mode, shaped)).map_err(|e| e.to_string())?;
     let mut d = Driver::new(b, spec, i);
     d.phase(match (mode, shaped) {
         (Mode::Rst, false) => "step_rst",
@@ -669,15 +674,19 @@ pub fn closed_loop_step<B: Backend>(
         (_, false) => "step_hac_lac",
         (_, true) => "step_hac_lac_shaped",
     })?;
-    ctrl.switch_mode(mode, 0.0, 0.0);
     // Shaped as the daemon shapes motion commands by default: every move of the sequence, the
     // cycle before the step included, goes through the feedforward, as a user's moves would.
-    if shaped && !ctrl.set_shaping(true, 0.0, 0.0) {
+    if shaped && !arm.is_shaped() {
         return Err(format!(
             "the {} arm has no feedforward to shape a step with",
             ["left", "right"][i]
         ));
     }
+    let move_to = |um: f64| ArmLoopCommand::MoveTo {
+        um,
+        speed_um_s: 0.0,
+        shaping: Shaping::Default,
+    };
     let (mut u, mut y) = (0.0, 0.0);
     let ticks = |s: f64| (s / h).round() as usize;
     for (r, hold_s) in [
@@ -686,9 +695,10 @@ pub fn closed_loop_step<B: Backend>(
         (-VERIFY_STEP_UM, 0.03),
         (0.0, 0.03),
     ] {
+        arm.command(move_to(r));
         for _ in 0..ticks(f64::max(hold_s, settle_s)) {
             y = d.step(u)?;
-            u = ctrl.step(r, y).command_v;
+            u = arm.step(y).command_v;
         }
     }
     let y0 = y;
@@ -696,15 +706,16 @@ pub fn closed_loop_step<B: Backend>(
     let n = ticks(0.06);
     let mut ys = Vec::with_capacity(n);
     let mut refs = Vec::with_capacity(n);
+    arm.command(move_to(VERIFY_STEP_UM));
     for _ in 0..n {
         y = d.step(u)?;
         ys.push(y);
-        let c = ctrl.step(VERIFY_STEP_UM, y);
+        let c = arm.step(y);
         refs.push(c.reference_um);
         u = c.command_v;
     }
     let (disturbed, periods) = (d.disturbed() - disturbed0, d.periods() - periods0);
-    ctrl.switch_mode(Mode::Off, 0.0, y);
+    arm.command(ArmLoopCommand::SetMode(Mode::Off));
     d.rest()?;
     let mut run = StepRun::new(h, y0, ys, refs);
     (run.disturbed, run.periods) = (disturbed, periods);

@@ -10,9 +10,10 @@ use crate::identify::{Driver, MAX_DISTURBED_SHARE, MEASURE_ATTEMPTS, Progress, S
 use microgrip_config::Spec;
 use microgrip_control::Complex;
 use microgrip_control::analysis::{phase_deg, wrap_deg};
-use microgrip_control::arm::{ArmController, Mode};
+use microgrip_control::arm::{ArmController, ArmControllerDesign, Mode};
 use microgrip_control::loops::{LoopCheck, check_hac_lac, check_rst, runtime_delay_s};
 use microgrip_control::models::Dynamics;
+use microgrip_core::{ArmLoop, ArmLoopCommand, ArmLoopParams};
 use microgripd::backend::Backend;
 use serde::Serialize;
 use std::f64::consts::PI;
@@ -104,7 +105,7 @@ pub fn designed_loop(
 /// [`MEASURE_ATTEMPTS`] times; the least disturbed is kept, and each retry is said.
 fn undisturbed_plant_at<B: Backend>(
     d: &mut Driver<B>,
-    ctrl: &mut ArmController,
+    arm: &mut ArmLoop,
     w: f64,
     settle_s: f64,
     progress: &mut Progress,
@@ -112,7 +113,7 @@ fn undisturbed_plant_at<B: Backend>(
     let mut best: Option<(f64, Complex)> = None;
     for attempt in 1..=MEASURE_ATTEMPTS {
         let (disturbed0, periods0) = (d.disturbed(), d.periods());
-        let g = plant_at(d, ctrl, w, settle_s)?;
+        let g = plant_at(d, arm, w, settle_s)?;
         let share = (d.disturbed() - disturbed0) as f64 / (d.periods() - periods0).max(1) as f64;
         if share <= MAX_DISTURBED_SHARE {
             return Ok(g);
@@ -137,7 +138,7 @@ fn undisturbed_plant_at<B: Backend>(
 /// excitation added to the command: Y/U from the applied command and the measurement.
 fn plant_at<B: Backend>(
     d: &mut Driver<B>,
-    ctrl: &mut ArmController,
+    arm: &mut ArmLoop,
     w: f64,
     settle_s: f64,
 ) -> Result<Complex, String> {
@@ -148,7 +149,7 @@ fn plant_at<B: Backend>(
     let (mut u, mut y);
     let mut fit_u = SineFit::default();
     let mut fit_y = SineFit::default();
-    u = ctrl.last_command_v();
+    u = arm.controller().last_command_v();
     for k in 0..settle + measure {
         y = d.step(u)?;
         if k >= settle {
@@ -159,7 +160,7 @@ fn plant_at<B: Backend>(
             fit_u.add(w * t, u);
         }
         let t_next = (k + 1) as f64 * h;
-        u = ctrl.step(0.0, y).command_v + EXCITATION_V * (w * t_next).sin();
+        u = arm.step(y).command_v + EXCITATION_V * (w * t_next).sin();
     }
     let too_few = || "too few samples for the fit".to_string();
     let (yc, uc) = (
@@ -224,13 +225,15 @@ pub fn measure_margins<B: Backend>(
     }
     ws.sort_by(f64::total_cmp);
     let settle_s = settle_time_s(dynamics);
-    let mut ctrl = ArmController::new(&tuned.controller.arms[i]).map_err(|e| e.to_string())?;
+    // The daemon's loop, held at setpoint 0 (the excitation is added to its command).
+    let ctrl = ArmController::new(&tuned.controller.arms[i]).map_err(|e| e.to_string())?;
+    let mut arm = ArmLoop::new(ctrl, ArmLoopParams::unlimited(tuned.tick_s(), mode, false))
+        .map_err(|e| e.to_string())?;
     let mut d = Driver::new(b, tuned, i);
     d.phase(match mode {
         Mode::Rst => "loop_sweep_rst",
         _ => "loop_sweep_hac_lac",
     })?;
-    ctrl.switch_mode(mode, 0.0, 0.0);
     let mut measured: Vec<(f64, Complex)> = Vec::with_capacity(ws.len() + MAX_REFINEMENTS);
     // The bar's total is the grid and every refinement the sweep may add; it ends at 100 %.
     let what = match mode {
@@ -239,7 +242,7 @@ pub fn measure_margins<B: Backend>(
     };
     let mut progress = Progress::new(what, ws.len() + MAX_REFINEMENTS, quiet);
     for &w in &ws {
-        let g = undisturbed_plant_at(&mut d, &mut ctrl, w, settle_s, &mut progress)?;
+        let g = undisturbed_plant_at(&mut d, &mut arm, w, settle_s, &mut progress)?;
         measured.push((w, loop_from_plant(tuned, i, mode, w, g)));
         progress.update(measured.len(), &format!("{w:.0} rad/s"));
     }
@@ -257,7 +260,7 @@ pub fn measure_margins<B: Backend>(
         });
         let Some(k) = gap else { break };
         let w = (measured[k].0 * measured[k + 1].0).sqrt();
-        let g = undisturbed_plant_at(&mut d, &mut ctrl, w, settle_s, &mut progress)?;
+        let g = undisturbed_plant_at(&mut d, &mut arm, w, settle_s, &mut progress)?;
         measured.insert(k + 1, (w, loop_from_plant(tuned, i, mode, w, g)));
         progress.update(measured.len(), &format!("{w:.0} rad/s (refined)"));
     }
@@ -272,8 +275,8 @@ pub fn measure_margins<B: Backend>(
             phase_deg: phase_deg(l),
         })
         .collect();
-    let y = d.step(ctrl.last_command_v())?;
-    ctrl.switch_mode(Mode::Off, 0.0, y);
+    d.step(arm.controller().last_command_v())?;
+    arm.command(ArmLoopCommand::SetMode(Mode::Off));
     d.rest()?;
     let (gm, pm, wc) = crossings(&ws, &values);
     Ok(MarginCheck {

@@ -2,6 +2,7 @@
 //! what the controllers themselves command in one tick, on the full nonlinear plant.
 
 use microgrip_config::Config;
+use microgrip_control::arm::ArmControllerDesign;
 use microgrip_control::arm::{ArmController, Mode};
 use microgrip_control::runtime::RateLimiter;
 use microgrip_plant_sim::arm::ArmPlant;

@@ -3,14 +3,20 @@
 
 use crate::schema::*;
 use core::fmt;
-use microgrip_control::arm::{ArmControllerParams, ArmFeedforwardParams, Mode, NoIntegralGuard};
+use microgrip_control::arm::{
+    ArmController, ArmControllerDesign, ArmControllerParams, ArmFeedforwardParams, Mode,
+    NoIntegralGuard,
+};
 use microgrip_control::bezout::{RstDesign, design_rst};
 use microgrip_control::check::{Checker, FieldError, quote, short};
+use microgrip_control::error::DesignError;
+use microgrip_control::feedforward::FeedforwardDesign;
 use microgrip_control::feedforward::{Feedforward, FeedforwardParams, InvertedPlant};
 use microgrip_control::hysteresis::HysteresisParams;
 use microgrip_control::loops;
 use microgrip_control::models::{Dynamics, HacParams, PpfParams, plant_tf};
 use microgrip_control::runtime::OutputLimits;
+use microgrip_core::{ArmLoop, ArmLoopCommand, ArmLoopParams};
 use microgrip_plant_sim::config::ArmPhysics;
 use microgrip_plant_sim::gripper::GripperPlantParams;
 use microgrip_wire::services::check_gripper_name;
@@ -203,6 +209,36 @@ impl ShapingDefault {
             Mode::Rst => self.rst,
             _ => false,
         }
+    }
+
+    /// The same, as the table `ArmLoopParams::shaped_by_default` (indexed by mode code).
+    pub fn table(&self) -> [bool; Mode::ALL.len()] {
+        Mode::ALL.map(|m| self.for_mode(m))
+    }
+}
+
+impl ControllerSpec {
+    /// Arm `i`'s loop (0 left, 1 right), started in `start_mode`: the one per-tick sequence
+    /// that the daemon, the validation and the tests run (`microgrip-core`'s `ArmLoop`).
+    pub fn arm_loop(
+        &self,
+        i: usize,
+        gripper: &GripperSpec,
+        start_mode: Mode,
+    ) -> Result<ArmLoop, DesignError> {
+        let p = &self.arms[i];
+        let stroke = &gripper.arms[i];
+        Ok(ArmLoop::new(
+            ArmController::new(p)?,
+            ArmLoopParams {
+                tick_s: p.tick_s,
+                max_speed_um_s: self.max_speed_um_s,
+                min_deflection_um: stroke.min_deflection_um,
+                max_deflection_um: stroke.max_deflection_um,
+                shaped_by_default: self.shaping_default.table(),
+                start_mode,
+            },
+        )?)
     }
 }
 
@@ -828,8 +864,6 @@ fn check_shaped_moves_on_the_simulated_plant(
     ctl: &ControllerSpec,
     safety: &SafetySpec,
 ) -> Result<(), FieldError> {
-    use microgrip_control::arm::ArmController;
-    use microgrip_control::runtime::RateLimiter;
     use microgrip_plant_sim::arm::ArmPlant;
     if ctl.arms[0].feedforward.is_none() {
         return Ok(());
@@ -842,29 +876,28 @@ fn check_shaped_moves_on_the_simulated_plant(
             stroke.max_deflection_um + safety.stroke_margin_um,
         );
         for (mode, field) in [(Mode::HacLac, "hac_lac"), (Mode::Rst, "rst")] {
-            let p = &ctl.arms[i];
-            let err = |e: microgrip_control::error::DesignError| c.err(field, e.to_string());
-            let mut ctrl = ArmController::new(p).map_err(err)?;
+            let mut arm_loop = ctl
+                .arm_loop(i, gripper, mode)
+                .map_err(|e| c.err(field, e.to_string()))?;
             let mut arm = plant.arms[i];
             arm.sensor.noise_rms_um = 0.0;
             let mut arm = ArmPlant::new(arm);
-            let mut shaper = RateLimiter::new(0.0, ctl.max_speed_um_s, p.tick_s).map_err(err)?;
-            ctrl.switch_mode(mode, 0.0, 0.0);
-            let (mut pending_v, mut y) = (0.0, 0.0);
+            let mut pending_v = 0.0;
             let (mut lowest, mut highest) = (0.0f64, 0.0f64);
-            let settle = (0.03 / p.tick_s).ceil() as usize;
+            let settle = (0.03 / ctl.arms[i].tick_s).ceil() as usize;
             for target in [
                 stroke.max_deflection_um,
                 stroke.min_deflection_um,
                 stroke.max_deflection_um,
             ] {
-                ctrl.set_shaping(true, shaper.value(), y);
-                let speed = ctrl.move_speed_um_s(target - shaper.value(), ctl.max_speed_um_s);
-                shaper.set_rate(speed, p.tick_s);
+                arm_loop.command(ArmLoopCommand::MoveTo {
+                    um: target,
+                    speed_um_s: 0.0,
+                    shaping: microgrip_wire::Shaping::On,
+                });
                 for _ in 0..settle {
-                    y = stroke.deflection_um(arm.exchange(stroke.dac_v(pending_v), 0.0).adc_v);
-                    let r = shaper.step(target);
-                    pending_v = ctrl.step(r, y).command_v;
+                    let y = stroke.deflection_um(arm.exchange(stroke.dac_v(pending_v), 0.0).adc_v);
+                    pending_v = arm_loop.step(y).command_v;
                     (lowest, highest) = (lowest.min(y), highest.max(y));
                 }
             }

@@ -52,6 +52,16 @@ impl fmt::Display for DesignError {
 
 impl std::error::Error for DesignError {}
 
+impl From<microgrip_core::ParamError> for DesignError {
+    fn from(e: microgrip_core::ParamError) -> Self {
+        DesignError::InvalidParameter {
+            name: e.name,
+            value: e.value,
+            reason: e.reason,
+        }
+    }
+}
+
 /// Checks that a parameter is finite and strictly positive.
 pub fn require_positive(name: &'static str, value: f64) -> Result<f64, DesignError> {
     if value.is_finite() && value > 0.0 {

@@ -39,43 +39,12 @@
 
 use crate::Complex;
 use crate::error::{DesignError, require_positive};
-use crate::hysteresis::Hysteresis;
 use crate::models::{Dynamics, plant_ss};
-use crate::sos::Biquad;
-
-/// Second-order sections of the feedforward filter, at most (`R / G` needs 4 for a plant of
-/// 8 poles and 2 zeros, the form every `Dynamics` has; one spare).
-pub const MAX_SECTIONS: usize = 5;
-/// Where the trajectory counts as arrived (um): ~40 tau after a 5 um step.
-const ARRIVED_UM: f64 = 1e-9;
-/// How close to its static value the linear inverse's voltage is once its ringing has died
-/// out (V): a tenth of a 16-bit DAC step behind a x50 amplifier.
-const QUIET_V: f64 = 1e-3;
-/// Windows of the voltage-rise table: every length from 1 to 64 ticks, then doubling to 2^15
-/// ticks (1.6 s at 20 kHz; longer ones take the last, the largest).
-const RISE_EXACT: usize = 64;
-const RISE_TABLE: usize = RISE_EXACT + 9;
-
-/// The window length (ticks) of entry `i` of the voltage-rise table.
-fn rise_window_ticks(i: usize) -> usize {
-    if i < RISE_EXACT {
-        i + 1
-    } else {
-        RISE_EXACT << (i + 1 - RISE_EXACT)
-    }
-}
-
-/// The first entry whose window is at least `ticks` long (the last one beyond).
-fn rise_window_index(ticks: f64) -> usize {
-    if ticks <= RISE_EXACT as f64 {
-        (ticks as usize).max(1) - 1
-    } else {
-        let doublings = (ticks / RISE_EXACT as f64).log2().ceil() as usize;
-        (RISE_EXACT - 1 + doublings).min(RISE_TABLE - 1)
-    }
-}
-/// Longest delay of the loop's reference (ticks).
-const DELAY_CAPACITY: usize = 4;
+use crate::sos::{Biquad, BiquadDesign};
+pub use microgrip_core::feedforward::{
+    DELAY_CAPACITY, Feedforward, FeedforwardOut, FeedforwardParts, MAX_SECTIONS, RISE_TABLE,
+    rise_window_ticks,
+};
 
 /// The 5 % settling time of `1 / (s + 1)^n` (in units of tau): the solution of
 /// `P(n, x) = 0.95` for the regularized lower incomplete gamma function.
@@ -158,41 +127,6 @@ impl Tracking {
     }
 }
 
-/// What one tick of the feedforward gives the loop.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct FeedforwardOut {
-    /// The reference the feedback tracks (um): the trajectory, delayed.
-    pub reference_um: f64,
-    /// The feedforward voltage (V).
-    pub command_v: f64,
-}
-
-/// One arm's reference filter and feedforward; allocation-free `step`.
-#[derive(Clone, Copy, Debug)]
-pub struct Feedforward {
-    reference: [Biquad; MAX_SECTIONS],
-    reference_sections: usize,
-    inverse: [Biquad; MAX_SECTIONS],
-    inverse_sections: usize,
-    inverse_gain: f64,
-    /// The linear inverse's largest rise of its unit step response (V/um) over each window of
-    /// `rise_window_ticks`, nondecreasing: what a move's speed is planned from.
-    window_rise_v_per_um: [f64; RISE_TABLE],
-    tick_s: f64,
-    /// Trajectory samples, newest at `head`.
-    history: [f64; DELAY_CAPACITY],
-    head: usize,
-    delay_whole: usize,
-    delay_frac: f64,
-    alpha0_um_v: f64,
-    linear_prev_v: f64,
-    command_v: f64,
-    /// The linear inverse's static gain (V/um): where it settles for a constant setpoint.
-    static_v_per_um: f64,
-    /// The trajectory has arrived and the inverse's ringing has died out (last step).
-    quiet: bool,
-}
-
 /// The 5 % settling time (s) of `sections`' unit step response, simulated for `horizon_s`,
 /// interpolated between ticks (from the last tick outside the band).
 fn step_t5_s(sections: &mut [Biquad], tick_s: f64, horizon_s: f64) -> f64 {
@@ -253,9 +187,14 @@ fn real_factors(
     Ok(out)
 }
 
-impl Feedforward {
+/// Design of a [`Feedforward`].
+pub trait FeedforwardDesign: Sized {
     /// Designs the feedforward of `tracking` for `plant` (the module's comment).
-    pub fn new(p: &FeedforwardParams, plant: &InvertedPlant) -> Result<Self, DesignError> {
+    fn new(p: &FeedforwardParams, plant: &InvertedPlant) -> Result<Self, DesignError>;
+}
+
+impl FeedforwardDesign for Feedforward {
+    fn new(p: &FeedforwardParams, plant: &InvertedPlant) -> Result<Self, DesignError> {
         require_positive("tick_s", p.tick_s)?;
         require_positive("feedforward.t5_ms", p.t5_s)?;
         require_positive("alpha0_um_v", p.alpha0_um_v)?;
@@ -417,8 +356,7 @@ impl Feedforward {
             }
             table
         };
-        let delay_ticks = p.delay_s / p.tick_s;
-        Ok(Feedforward {
+        Ok(Feedforward::from_parts(&FeedforwardParts {
             reference,
             reference_sections,
             inverse,
@@ -426,127 +364,9 @@ impl Feedforward {
             inverse_gain: 1.0 / plant.dc_gain,
             window_rise_v_per_um,
             tick_s: p.tick_s,
-            history: [0.0; DELAY_CAPACITY],
-            head: 0,
-            delay_whole: delay_ticks.floor() as usize,
-            delay_frac: delay_ticks - delay_ticks.floor(),
+            delay_ticks: p.delay_s / p.tick_s,
             alpha0_um_v: p.alpha0_um_v,
-            linear_prev_v: 0.0,
-            command_v: 0.0,
-            static_v_per_um: inverse[..inverse_sections]
-                .iter()
-                .fold(1.0 / plant.dc_gain, |g, s| g * s.dc_gain()),
-            quiet: true,
-        })
-    }
-
-    /// One tick: the setpoint (um, rate-limited) in, the loop's reference and the feedforward
-    /// voltage out. `branch`: the hysteresis model that the caller drives with the applied
-    /// command (None: the linear inverse alone).
-    #[inline]
-    pub fn step(&mut self, setpoint_um: f64, branch: Option<&Hysteresis>) -> FeedforwardOut {
-        let mut w = setpoint_um;
-        for s in &mut self.reference[..self.reference_sections] {
-            w = s.step(w);
-        }
-        // The trajectory arrives exactly: within 1e-9 um it is the setpoint (clients wait for
-        // the reference to reach the setpoint; the binomial filter only approaches it).
-        if (w - setpoint_um).abs() <= ARRIVED_UM {
-            w = setpoint_um;
-        }
-        let mut v = setpoint_um * self.inverse_gain;
-        for s in &mut self.inverse[..self.inverse_sections] {
-            v = s.step(v);
-        }
-        let dv = v - self.linear_prev_v;
-        self.linear_prev_v = v;
-        self.quiet = w == setpoint_um && (v - setpoint_um * self.static_v_per_um).abs() < QUIET_V;
-        self.command_v += match branch {
-            // The inverse of the hysteresis, increment by increment: the linear inverse asks
-            // for `alpha0 dv` of deflection, which the branch the piezo takes in that direction
-            // gives with `dv alpha0 / slope` volts. A ringing's reversals are the plant's too:
-            // its minor loops take the reversal's slope, and close (return-point memory).
-            Some(b) => dv * self.alpha0_um_v / b.bounded_slope_um_v(dv),
-            None => dv,
-        };
-        self.head = (self.head + 1) % DELAY_CAPACITY;
-        self.history[self.head] = w;
-        let at = |k: usize| self.history[(self.head + DELAY_CAPACITY - k) % DELAY_CAPACITY];
-        let older = at(self.delay_whole + 1);
-        let newer = at(self.delay_whole);
-        FeedforwardOut {
-            reference_um: newer + self.delay_frac * (older - newer),
-            command_v: self.command_v,
-        }
-    }
-
-    /// Takes the voltage the hysteresis inverse has added up so far and starts it again from
-    /// 0 V; the trajectory and the linear inverse go on untouched (`ArmController` hands the
-    /// voltage to the feedback, so the command does not change).
-    pub fn take_voltage(&mut self) -> f64 {
-        core::mem::take(&mut self.command_v)
-    }
-
-    /// Starts the trajectory at rest at `setpoint_um`, with no feedforward voltage yet (the
-    /// feedback holds the present command; the feedforward adds only what moves from here).
-    pub fn start_at(&mut self, setpoint_um: f64) {
-        for s in &mut self.reference[..self.reference_sections] {
-            s.settle_at(setpoint_um);
-        }
-        let v = setpoint_um * self.inverse_gain;
-        let mut x = v;
-        for s in &mut self.inverse[..self.inverse_sections] {
-            s.settle_at(x);
-            x *= s.dc_gain();
-        }
-        self.linear_prev_v = x;
-        self.command_v = 0.0;
-        self.quiet = true;
-        self.history = [setpoint_um; DELAY_CAPACITY];
-    }
-
-    /// The largest speed (um/s, at most `requested_um_s`) for a move of `move_um` at which
-    /// the linear inverse's voltage moves no faster than `slew_v_per_s`. A ramp of N ticks at
-    /// v um/s moves it at up to `v rise(N)` V/s (`window_rise_v_per_um`, N rounded up to the
-    /// next window of the table: never less); a short move at full speed is nearly a step, which the
-    /// trajectory's smoothing spreads, a long one needs a slower ramp. Bisection on the speed;
-    /// bounded work, no allocation (the daemon plans a move in its tick).
-    pub fn speed_within_slew_um_s(
-        &self,
-        move_um: f64,
-        requested_um_s: f64,
-        slew_v_per_s: f64,
-    ) -> f64 {
-        let s = move_um.abs();
-        let rate = |v: f64| {
-            let ticks = (s / (v * self.tick_s)).ceil().max(1.0);
-            v * self.window_rise_v_per_um[rise_window_index(ticks)]
-        };
-        if s == 0.0 || rate(requested_um_s) <= slew_v_per_s {
-            return requested_um_s;
-        }
-        let (mut lo, mut hi) = (0.0, requested_um_s);
-        for _ in 0..40 {
-            let mid = 0.5 * (lo + hi);
-            if rate(mid) <= slew_v_per_s {
-                lo = mid
-            } else {
-                hi = mid
-            }
-        }
-        lo.max(1e-3)
-    }
-
-    /// The feedforward voltage of the last step (V).
-    pub fn command_v(&self) -> f64 {
-        self.command_v
-    }
-
-    /// True when, at the last step, the trajectory had arrived at the setpoint and the
-    /// inverse's ringing had died out (its voltage within `QUIET_V` of its static value): a
-    /// move is over, and another feedforward could take over without a bump in the motion.
-    pub fn is_quiet(&self) -> bool {
-        self.quiet
+        })?)
     }
 }
 

@@ -1,8 +1,9 @@
 //! Control mathematics and the real-time controllers of the microgripper.
 //!
-//! Two layers: design-time math (polynomials, transfer functions, state space, c2d,
-//! margins, Bezout; allocates, returns `Result`) and runtime controllers ([`runtime`],
-//! [`arm`]) whose `step` functions are allocation-free. The paper's constants live in
+//! Design-time math (polynomials, transfer functions, state space, c2d, margins, Bezout;
+//! allocates, returns `Result`), and the design of the runtime controllers: [`runtime`],
+//! [`sos`], [`feedforward`] and [`arm`] compute the coefficients of `microgrip-core`'s types,
+//! which run them (re-exported here under the same names). The paper's constants live in
 //! [`paper`] only.
 
 // Matrix and filter kernels index several arrays by the same row/column; index loops say
@@ -36,13 +37,19 @@ pub mod prelude {
     pub use crate::analysis::{
         Margins, Mode as PoleMode, StepMetrics, margins, step_metrics, step_response,
     };
-    pub use crate::arm::{ArmCommand, ArmController, ArmControllerParams, Mode};
+    pub use crate::arm::{
+        ArmCommand, ArmController, ArmControllerDesign, ArmControllerParams, Mode,
+    };
     pub use crate::bezout::{RstDesign, design_rst, solve_bezout};
     pub use crate::error::DesignError;
+    pub use crate::feedforward::FeedforwardDesign;
     pub use crate::models::{Dynamics, HacParams, ModalTerm, PlantVariant, PpfParams};
     pub use crate::poly::Poly;
+    pub use crate::runtime::Design;
     pub use crate::runtime::{Hac, OutputLimits, Ppf, RateLimiter, Rst};
     pub use crate::sos::Biquad;
+    pub use crate::sos::BiquadDesign;
     pub use crate::ss::StateSpace;
     pub use crate::tf::Tf;
+    pub use microgrip_core::{ArmLoop, ArmLoopCommand, ArmLoopParams};
 }

@@ -1,318 +1,112 @@
-//! Runtime controllers, one instance per arm, stepped at the tick rate. Built once through
-//! `Result` (design time, may allocate); every `step` is allocation-free and branch-light.
+//! Design of the runtime controllers: [`Design::new`] computes their coefficients (Tustin
+//! images, the RST's realization and steady states) through `Result`; the controllers
+//! themselves, whose `step` is allocation-free, are `microgrip-core`'s.
 
 use crate::bezout::RstDesign;
 use crate::error::{DesignError, require_positive};
 use crate::models::{HacParams, PpfParams};
-use crate::sos::Biquad;
+use crate::sos::BiquadDesign;
+use microgrip_core::biquad::Biquad;
+pub use microgrip_core::controllers::{
+    Hac, OutputLimits, Ppf, RST_MAX_STATES, RateLimiter, Rst, RstCoefficients,
+};
 use nalgebra::DMatrix;
+
+/// A runtime controller designed from its parameters at the tick `h_s`.
+pub trait Design: Sized {
+    type Params: ?Sized;
+    fn new(p: &Self::Params, h_s: f64) -> Result<Self, DesignError>;
+}
 
 /// PPF (LAC): `K(z)`, the Tustin image of `+g / (1 + 2 xi_f s/w_f + s^2/w_f^2)` prewarped at
 /// `w_f`. Its output is added to the command (positive position feedback).
-#[derive(Clone, Copy, Debug)]
-pub struct Ppf {
-    filter: Biquad,
-}
-
-impl Ppf {
-    pub fn new(p: &PpfParams, h_s: f64) -> Result<Self, DesignError> {
+impl Design for Ppf {
+    type Params = PpfParams;
+    fn new(p: &PpfParams, h_s: f64) -> Result<Self, DesignError> {
         p.validate()?;
-        Ok(Ppf {
-            filter: Biquad::tustin([p.gain, 0.0, 0.0], p.den_ascending(), h_s, Some(p.wf_rad_s))?,
-        })
-    }
-
-    #[inline(always)]
-    pub fn step(&mut self, y_um: f64) -> f64 {
-        self.filter.step(y_um)
-    }
-
-    /// Steady state at a constant measurement (output `g * y`).
-    pub fn settle_at(&mut self, y_um: f64) {
-        self.filter.settle_at(y_um);
-    }
-
-    pub fn dc_gain(&self) -> f64 {
-        self.filter.dc_gain()
-    }
-
-    pub fn biquad(&self) -> &Biquad {
-        &self.filter
+        Ok(Ppf::from_filter(Biquad::tustin(
+            [p.gain, 0.0, 0.0],
+            p.den_ascending(),
+            h_s,
+            Some(p.wf_rad_s),
+        )?))
     }
 }
 
 /// HAC: the Tustin image of `k/s` followed by the lag network `(1 + lead s)/(1 + lag s)` of
-/// eq (16). Anti-windup by conditional integration: the integrator holds while the command is
-/// limited and the error would push it further into the limit.
-#[derive(Clone, Copy, Debug)]
-pub struct Hac {
-    k_h_2: f64,
-    integ: f64,
-    e_prev: f64,
-    lag: Biquad,
-}
-
-impl Hac {
-    pub fn new(p: &HacParams, h_s: f64) -> Result<Self, DesignError> {
+/// eq (16).
+impl Design for Hac {
+    type Params = HacParams;
+    fn new(p: &HacParams, h_s: f64) -> Result<Self, DesignError> {
         p.validate()?;
         require_positive("h_s", h_s)?;
-        Ok(Hac {
-            k_h_2: p.gain_per_s * h_s / 2.0,
-            integ: 0.0,
-            e_prev: 0.0,
-            lag: Biquad::tustin([1.0, p.lead_s, 0.0], [1.0, p.lag_s, 0.0], h_s, None)?,
-        })
-    }
-
-    /// One tick. `limited` is the sign of the previous command's limiting (+1 high, -1 low,
-    /// 0 free): integration stops only in the direction that deepens the limit.
-    #[inline(always)]
-    pub fn step(&mut self, e_um: f64, limited: f64) -> f64 {
-        let inc = self.k_h_2 * (e_um + self.e_prev);
-        self.e_prev = e_um;
-        // inc * limited > 0 means the increment drives further into the active limit.
-        if inc * limited <= 0.0 {
-            self.integ += inc;
-        }
-        self.lag.step(self.integ)
-    }
-
-    /// Bumpless start: the output holds `v` (integrator and lag in steady state at `v`).
-    pub fn start_from(&mut self, v: f64, e_um: f64) {
-        self.integ = v;
-        self.e_prev = e_um;
-        self.lag.settle_at(v);
-    }
-
-    /// Adds `v` to the output from now on, as if the integrator had always held `v` more:
-    /// the response to the error is unchanged (no transient), only the level moves.
-    pub fn shift_output(&mut self, v: f64) {
-        self.integ += v;
-        self.lag.add_steady(v);
+        let lag = Biquad::tustin([1.0, p.lead_s, 0.0], [1.0, p.lag_s, 0.0], h_s, None)?;
+        Ok(Hac::from_coefficients(p.gain_per_s, h_s, lag)?)
     }
 }
-
-/// Maximum controller order of the runtime RST form.
-pub const RST_MAX_STATES: usize = 12;
 
 /// RST `S u = T r - R y` as a discrete state space (Tustin of the balanced continuous
-/// realization), with precomputed steady states for a bumpless start. Anti-windup: the state
-/// holds while the command is limited (see [`Rst::advance`]).
-#[derive(Clone, Debug)]
-pub struct Rst {
-    n: usize,
-    a: [[f64; RST_MAX_STATES]; RST_MAX_STATES],
-    b_r: [f64; RST_MAX_STATES],
-    b_y: [f64; RST_MAX_STATES],
-    c: [f64; RST_MAX_STATES],
-    d_r: f64,
-    d_y: f64,
-    x: [f64; RST_MAX_STATES],
-    /// Steady state for r = y = 1 with output 0, and for output 1 with r = y = 0.
-    settle_y: [f64; RST_MAX_STATES],
-    settle_u: [f64; RST_MAX_STATES],
-}
-
-impl Rst {
-    pub fn new(design: &RstDesign, h_s: f64) -> Result<Self, DesignError> {
-        let ss = design.controller_ss().c2d_tustin(h_s, None)?;
-        let n = ss.order();
-        if n > RST_MAX_STATES {
-            return Err(DesignError::TooManyStates {
-                needed: n,
-                max: RST_MAX_STATES,
-            });
-        }
-        let mut me = Rst {
-            n,
-            a: [[0.0; RST_MAX_STATES]; RST_MAX_STATES],
-            b_r: [0.0; RST_MAX_STATES],
-            b_y: [0.0; RST_MAX_STATES],
-            c: [0.0; RST_MAX_STATES],
-            d_r: ss.d[(0, 0)],
-            d_y: ss.d[(0, 1)],
-            x: [0.0; RST_MAX_STATES],
-            settle_y: [0.0; RST_MAX_STATES],
-            settle_u: [0.0; RST_MAX_STATES],
-        };
-        for i in 0..n {
-            for j in 0..n {
-                me.a[i][j] = ss.a[(i, j)];
-            }
-            me.b_r[i] = ss.b[(i, 0)];
-            me.b_y[i] = ss.b[(i, 1)];
-            me.c[i] = ss.c[(0, i)];
-        }
-        // Steady states: [(I - A); C] x = [(b_r + b_y) y; u - (d_r + d_y) y], least squares
-        // (I - A is singular: the integrator). Two right-hand sides: (y=1,u=0) and (y=0,u=1).
-        let mut m = DMatrix::<f64>::zeros(n + 1, n);
-        let mut rhs = DMatrix::<f64>::zeros(n + 1, 2);
-        for i in 0..n {
-            for j in 0..n {
-                m[(i, j)] = if i == j { 1.0 } else { 0.0 } - ss.a[(i, j)];
-            }
-            m[(n, i)] = ss.c[(0, i)];
-            rhs[(i, 0)] = ss.b[(i, 0)] + ss.b[(i, 1)];
-        }
-        rhs[(n, 0)] = -(me.d_r + me.d_y);
-        rhs[(n, 1)] = 1.0;
-        let sol = m
-            .svd(true, true)
-            .solve(&rhs, 1e-12)
-            .map_err(|_| DesignError::Singular {
-                what: "RST steady state",
-            })?;
-        for i in 0..n {
-            me.settle_y[i] = sol[(i, 0)];
-            me.settle_u[i] = sol[(i, 1)];
-        }
-        Ok(me)
-    }
-
-    pub fn order(&self) -> usize {
-        self.n
-    }
-
-    /// The command for this tick (no state change).
-    #[inline]
-    pub fn output(&self, r_um: f64, y_um: f64) -> f64 {
-        let n = self.n.min(RST_MAX_STATES);
-        let mut u = self.d_r * r_um + self.d_y * y_um;
-        for i in 0..n {
-            u += self.c[i] * self.x[i];
-        }
-        u
-    }
-
-    /// Advances the state by one tick. The caller skips this while the command is limited
-    /// (anti-windup by freezing the controller state).
-    #[inline]
-    pub fn advance(&mut self, r_um: f64, y_um: f64) {
-        let n = self.n.min(RST_MAX_STATES);
-        let mut next = [0.0; RST_MAX_STATES];
-        for (i, row) in self.a.iter().enumerate().take(n) {
-            let mut acc = self.b_r[i] * r_um + self.b_y[i] * y_um;
-            for (a, x) in row.iter().zip(&self.x).take(n) {
-                acc += a * x;
-            }
-            next[i] = acc;
-        }
-        self.x = next;
-    }
-
-    /// Adds `v` to the output from now on (the integrator's direction of the state, which
-    /// holds its output at r = y = 0): the response to the reference and the measurement is
-    /// unchanged, only the level moves.
-    pub fn shift_output(&mut self, v: f64) {
-        for i in 0..self.n {
-            self.x[i] += self.settle_u[i] * v;
-        }
-    }
-
-    /// Bumpless start mid-motion: the state of a steady state at `y`, with the output
-    /// `u` at the reference `r` (which may differ from `y`: the direct feedthrough of the
-    /// tracking error is taken off).
-    pub fn start_tracking(&mut self, y_um: f64, r_um: f64, u_v: f64) {
-        self.start_from(y_um, u_v - self.d_r * (r_um - y_um));
-    }
-
-    /// Bumpless start at measurement `y` (with reference `r = y`) and command `u`.
-    pub fn start_from(&mut self, y_um: f64, u_v: f64) {
-        for i in 0..self.n {
-            self.x[i] = self.settle_y[i] * y_um + self.settle_u[i] * u_v;
-        }
-    }
-
-    pub fn reset(&mut self) {
-        self.x = [0.0; RST_MAX_STATES];
+/// realization), with precomputed steady states for a bumpless start.
+impl Design for Rst {
+    type Params = RstDesign;
+    fn new(design: &RstDesign, h_s: f64) -> Result<Self, DesignError> {
+        Ok(Rst::from_coefficients(&rst_coefficients(design, h_s)?)?)
     }
 }
 
-/// Voltage and slew limits of one arm's command (piezo volts).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct OutputLimits {
-    pub min_v: f64,
-    pub max_v: f64,
-    /// Largest change of the command in one tick (V).
-    pub max_step_v: f64,
-}
-
-impl OutputLimits {
-    pub fn new(min_v: f64, max_v: f64, slew_v_per_s: f64, h_s: f64) -> Result<Self, DesignError> {
-        crate::error::require_finite("min_v", min_v)?;
-        crate::error::require_finite("max_v", max_v)?;
-        require_positive("slew_v_per_s", slew_v_per_s)?;
-        if min_v > 0.0 || max_v < 0.0 || min_v >= max_v {
-            return Err(DesignError::InvalidParameter {
-                name: "min_v..max_v",
-                value: min_v,
-                reason: "must contain 0 V",
-            });
+/// The RST's runtime coefficients.
+pub fn rst_coefficients(design: &RstDesign, h_s: f64) -> Result<RstCoefficients, DesignError> {
+    let ss = design.controller_ss().c2d_tustin(h_s, None)?;
+    let n = ss.order();
+    if n > RST_MAX_STATES {
+        return Err(DesignError::TooManyStates {
+            needed: n,
+            max: RST_MAX_STATES,
+        });
+    }
+    let mut k = RstCoefficients {
+        n,
+        a: [[0.0; RST_MAX_STATES]; RST_MAX_STATES],
+        b_r: [0.0; RST_MAX_STATES],
+        b_y: [0.0; RST_MAX_STATES],
+        c: [0.0; RST_MAX_STATES],
+        d_r: ss.d[(0, 0)],
+        d_y: ss.d[(0, 1)],
+        settle_y: [0.0; RST_MAX_STATES],
+        settle_u: [0.0; RST_MAX_STATES],
+    };
+    for i in 0..n {
+        for j in 0..n {
+            k.a[i][j] = ss.a[(i, j)];
         }
-        Ok(OutputLimits {
-            min_v,
-            max_v,
-            max_step_v: slew_v_per_s * h_s,
-        })
+        k.b_r[i] = ss.b[(i, 0)];
+        k.b_y[i] = ss.b[(i, 1)];
+        k.c[i] = ss.c[(0, i)];
     }
-
-    /// Clamps `u` to the voltage range and to one slew step from `prev`; returns the command
-    /// and the sign of the limiting (+1 high, -1 low, 0 none).
-    #[inline(always)]
-    pub fn apply(&self, u: f64, prev: f64) -> (f64, f64) {
-        let lo = self.min_v.max(prev - self.max_step_v);
-        let hi = self.max_v.min(prev + self.max_step_v);
-        if u > hi {
-            (hi, 1.0)
-        } else if u < lo {
-            (lo, -1.0)
-        } else {
-            (u, 0.0)
+    // Steady states: [(I - A); C] x = [(b_r + b_y) y; u - (d_r + d_y) y], least squares
+    // (I - A is singular: the integrator). Two right-hand sides: (y=1,u=0) and (y=0,u=1).
+    let mut m = DMatrix::<f64>::zeros(n + 1, n);
+    let mut rhs = DMatrix::<f64>::zeros(n + 1, 2);
+    for i in 0..n {
+        for j in 0..n {
+            m[(i, j)] = if i == j { 1.0 } else { 0.0 } - ss.a[(i, j)];
         }
+        m[(n, i)] = ss.c[(0, i)];
+        rhs[(i, 0)] = ss.b[(i, 0)] + ss.b[(i, 1)];
     }
-}
-
-/// Reference shaping: a rate limiter on the setpoint (um per tick).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct RateLimiter {
-    value: f64,
-    max_step: f64,
-}
-
-impl RateLimiter {
-    pub fn new(initial: f64, max_rate_per_s: f64, h_s: f64) -> Result<Self, DesignError> {
-        require_positive("max_rate_per_s", max_rate_per_s)?;
-        Ok(RateLimiter {
-            value: initial,
-            max_step: max_rate_per_s * h_s,
-        })
+    rhs[(n, 0)] = -(k.d_r + k.d_y);
+    rhs[(n, 1)] = 1.0;
+    let sol = m
+        .svd(true, true)
+        .solve(&rhs, 1e-12)
+        .map_err(|_| DesignError::Singular {
+            what: "RST steady state",
+        })?;
+    for i in 0..n {
+        k.settle_y[i] = sol[(i, 0)];
+        k.settle_u[i] = sol[(i, 1)];
     }
-
-    /// One tick toward `target`; the last step lands exactly on it (clients compare the
-    /// reference with the setpoint for equality to know shaping is over).
-    #[inline(always)]
-    pub fn step(&mut self, target: f64) -> f64 {
-        let d = target - self.value;
-        self.value = if d.abs() <= self.max_step {
-            target
-        } else {
-            self.value + self.max_step.copysign(d)
-        };
-        self.value
-    }
-
-    pub fn value(&self) -> f64 {
-        self.value
-    }
-
-    pub fn reset_to(&mut self, v: f64) {
-        self.value = v;
-    }
-
-    /// Changes the rate (a per-command speed); `max_rate_per_s` must be > 0.
-    pub fn set_rate(&mut self, max_rate_per_s: f64, h_s: f64) {
-        self.max_step = max_rate_per_s * h_s;
-    }
+    Ok(k)
 }
 
 #[cfg(test)]

@@ -8,6 +8,7 @@ use microgrip_control::bezout::design_rst;
 use microgrip_control::models::{PlantVariant, plant_tf};
 use microgrip_control::paper;
 use microgrip_control::poly::Poly;
+use microgrip_control::runtime::Design;
 use microgrip_control::runtime::Rst;
 use microgrip_control::ss::StateSpace;
 use microgrip_control::tf::Tf;

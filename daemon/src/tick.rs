@@ -1,17 +1,18 @@
 //! One control tick for both arms: exchange with the card (last tick's outputs out, this
-//! tick's inputs in), safety checks, reference shaping, controller step, limits. The tick writes
-//! the wire record ([`TelemetrySample`]) itself, once: state and telemetry are copies of it.
-//! Allocation-free; the only system call is the backend's I/O.
+//! tick's inputs in) and the conversion of volts to deflections, the safety checks, the two
+//! arms' loops (`microgrip-core`'s [`ArmLoop`]: reference shaping, controller step, limits),
+//! and the record. The tick writes the wire record ([`TelemetrySample`]) itself, once: state
+//! and telemetry are copies of it. Allocation-free; the only system call is the backend's I/O.
 
 // Both arms are indexed together across calibration, controllers and samples.
 #![allow(clippy::needless_range_loop)]
 
 use crate::backend::{Backend, IoOp};
-use microgrip_config::{GripperSpec, SafetySpec, ShapingDefault, Spec};
+use microgrip_config::{GripperSpec, SafetySpec, Spec};
 use microgrip_control::arm::{ArmController, Mode};
 use microgrip_control::error::DesignError;
-use microgrip_control::runtime::RateLimiter;
-use microgrip_wire::{Arm, ArmSample, Fault, FaultCode, Shaping, TelemetrySample, arm_flags};
+use microgrip_core::{ArmLoop, ArmLoopCommand};
+use microgrip_wire::{Arm, ArmSample, Fault, FaultCode, TelemetrySample, arm_flags};
 
 /// A command as the control thread applies it (validated for range by the IPC thread).
 pub use microgrip_config::command::ValidCommand as TickCommand;
@@ -56,16 +57,11 @@ pub fn reaction(code: FaultCode) -> Reaction {
     }
 }
 
-/// The most missed periods the shaped reference path catches up after an overrun (3.2 ms at
-/// 20 kHz; ~250 instructions a period per shaped arm). A longer stall leaves the feedforward
-/// late by the rest, and the feedback corrects what that costs.
-pub const MAX_CATCH_UP_TICKS: u64 = 64;
+pub use microgrip_core::MAX_CATCH_UP_TICKS;
 
 pub struct Tick<B: Backend> {
     backend: B,
-    ctrl: [ArmController; 2],
-    shaper: [RateLimiter; 2],
-    setpoint_um: [f64; 2],
+    arms: [ArmLoop; 2],
     gripper: GripperSpec,
     safety: SafetySpec,
     /// Consecutive ticks without a valid sample, per arm.
@@ -82,31 +78,22 @@ pub struct Tick<B: Backend> {
     last_adc_v: [f64; 2],
     /// The outputs this tick computed, written at the next exchange.
     pending_dac_v: [f64; 2],
-    max_speed_um_s: f64,
-    tick_s: f64,
     shutting_down: bool,
-    shaping_default: ShapingDefault,
 }
 
 impl<B: Backend> Tick<B> {
     pub fn new(spec: &Spec, backend: B) -> Result<Self, TickBuildError> {
         let mk = |i: usize| {
-            ArmController::new(&spec.controller.arms[i]).map_err(|source| TickBuildError {
-                arm: Arm::from_index(i),
-                source,
-            })
+            spec.controller
+                .arm_loop(i, &spec.gripper, spec.controller.start_mode)
+                .map_err(|source| TickBuildError {
+                    arm: Arm::from_index(i),
+                    source,
+                })
         };
-        let shaper = RateLimiter::new(0.0, spec.controller.max_speed_um_s, spec.tick_s()).map_err(
-            |source| TickBuildError {
-                arm: Arm::Left,
-                source,
-            },
-        )?;
-        let mut t = Tick {
+        Ok(Tick {
             backend,
-            ctrl: [mk(0)?, mk(1)?],
-            shaper: [shaper; 2],
-            setpoint_um: [0.0; 2],
+            arms: [mk(0)?, mk(1)?],
             gripper: spec.gripper,
             safety: spec.safety,
             stale: [0; 2],
@@ -122,17 +109,8 @@ impl<B: Backend> Tick<B> {
             last_y_um: [0.0; 2],
             last_adc_v: [0.0; 2],
             pending_dac_v: [0.0; 2],
-            max_speed_um_s: spec.controller.max_speed_um_s,
-            tick_s: spec.tick_s(),
             shutting_down: false,
-            shaping_default: spec.controller.shaping_default,
-        };
-        let start = spec.controller.start_mode;
-        for c in &mut t.ctrl {
-            c.switch_mode(start, 0.0, 0.0);
-            c.set_shaping(spec.controller.shaping_default.for_mode(start), 0.0, 0.0);
-        }
-        Ok(t)
+        })
     }
 
     pub fn backend(&self) -> &B {
@@ -144,12 +122,12 @@ impl<B: Backend> Tick<B> {
     }
 
     pub fn mode(&self) -> Mode {
-        self.ctrl[0].mode()
+        self.arms[0].mode()
     }
 
     /// Arm `i`'s controller (0 left, 1 right), for tests and tools.
     pub fn controller(&self, i: usize) -> &ArmController {
-        &self.ctrl[i]
+        self.arms[i].controller()
     }
 
     pub fn fault(&self) -> Option<Fault> {
@@ -171,38 +149,10 @@ impl<B: Backend> Tick<B> {
         &self.gripper
     }
 
-    /// Switches both arms bumplessly. From a mode without integral action (which may hold a
-    /// static error) into one with it, the reference restarts from the measurement so that
-    /// the integrating controller starts from a steady state; between the two integral modes
-    /// the motion under way goes on (`ArmController::switch_mode`).
-    ///
-    /// Out of mode off (after `stop`, or a fault cleared) the arms hold where they are: the
-    /// setpoint becomes the measured deflection. The setpoint from before the stop is stale
-    /// (the sample may have moved, or been taken out), and going back to it unasked would
-    /// move the arms by surprise.
-    fn set_mode(&mut self, mode: Mode) {
-        let from = self.mode();
-        for i in 0..2 {
-            let y = self.last_y_um[i];
-            let leaving_off = from == Mode::Off && mode != Mode::Off;
-            if leaving_off {
-                let a = &self.gripper.arms[i];
-                self.setpoint_um[i] = y.clamp(a.min_deflection_um, a.max_deflection_um);
-            }
-            // The reference starts from the measurement too: into a mode without integral
-            // action as well, whose command follows the reference at once.
-            if leaving_off || (mode.has_integral_action() && !from.has_integral_action()) {
-                self.shaper[i].reset_to(y);
-            }
-            self.ctrl[i].switch_mode(mode, self.shaper[i].value(), y);
-            // A new mode starts with its configured shaping for the next motion.
-            let shaped = self.shaping_default.for_mode(mode);
-            self.ctrl[i].set_shaping(shaped, self.shaper[i].value(), y);
-            // A move under way goes on at the new mode's speed (a mode without integral
-            // action has its own, `NoIntegralGuard`).
-            let r = self.shaper[i].value();
-            let speed = self.ctrl[i].move_speed_um_s(self.setpoint_um[i] - r, self.max_speed_um_s);
-            self.shaper[i].set_rate(speed, self.tick_s);
+    /// Both arms' loops, the same command.
+    fn command_both(&mut self, c: ArmLoopCommand) {
+        for a in &mut self.arms {
+            a.command(c);
         }
     }
 
@@ -227,7 +177,8 @@ impl<B: Backend> Tick<B> {
             }
             _ if let Some(f) = self.fault => Err(TickRefusal::Faulted(f)),
             TickCommand::SetMode(m) => {
-                self.set_mode(m);
+                // Bumpless, and out of off the arms hold where they are (`ArmLoop::command`).
+                self.command_both(ArmLoopCommand::SetMode(m));
                 Ok(())
             }
             TickCommand::SetDeflections { .. } if self.mode() == Mode::Off => {
@@ -238,29 +189,14 @@ impl<B: Backend> Tick<B> {
                 speed_um_s,
                 shaping,
             } => {
-                let speed = if speed_um_s > 0.0 {
-                    speed_um_s
-                } else {
-                    self.max_speed_um_s
-                };
-                let shaped = match shaping {
-                    Shaping::On => true,
-                    Shaping::Off => false,
-                    Shaping::Default => self.shaping_default.for_mode(self.mode()),
-                };
+                // The IPC thread admits `On` only when the config has a feedforward.
                 for i in 0..2 {
-                    // Bumpless: the trajectory starts where the reference is now. The IPC
-                    // thread admits `On` only when the config has a feedforward.
-                    let r = self.shaper[i].value();
-                    self.ctrl[i].set_shaping(shaped, r, self.last_y_um[i]);
-                    // The feedforward's voltage so far goes to the feedback (it cannot pile
-                    // up over many moves).
-                    self.ctrl[i].rebase_feedforward();
-                    // A shaped move no faster than its feedforward can follow the slew limit.
-                    let speed = self.ctrl[i].move_speed_um_s(um[i] - r, speed);
-                    self.shaper[i].set_rate(speed, self.tick_s);
+                    self.arms[i].command(ArmLoopCommand::MoveTo {
+                        um: um[i],
+                        speed_um_s,
+                        shaping,
+                    });
                 }
-                self.setpoint_um = um;
                 Ok(())
             }
         }
@@ -272,15 +208,8 @@ impl<B: Backend> Tick<B> {
     /// [`MAX_CATCH_UP_TICKS`], so that it stays in time with the plant
     /// (`ArmController::advance_feedforward`). O(min(ticks, cap)), allocation-free.
     pub fn skip_periods(&mut self, ticks: u64) {
-        let n = ticks.min(MAX_CATCH_UP_TICKS);
-        for i in 0..2 {
-            if !self.ctrl[i].is_shaped() {
-                continue;
-            }
-            for _ in 0..n {
-                let r = self.shaper[i].step(self.setpoint_um[i]);
-                self.ctrl[i].advance_feedforward(r);
-            }
+        for a in &mut self.arms {
+            a.skip(ticks);
         }
     }
 
@@ -298,8 +227,8 @@ impl<B: Backend> Tick<B> {
             Reaction::SlewToZero => {
                 self.stop();
                 match f.arm {
-                    Some(a) => self.ctrl[a.index()].stop_at_slew_limit(),
-                    None => self.ctrl.iter_mut().for_each(|c| c.stop_at_slew_limit()),
+                    Some(a) => self.arms[a.index()].command(ArmLoopCommand::StopAtSlewLimit),
+                    None => self.command_both(ArmLoopCommand::StopAtSlewLimit),
                 }
             }
         }
@@ -318,16 +247,14 @@ impl<B: Backend> Tick<B> {
     /// Ramps both outputs to 0 V over the configured stop ramp, then holds them off. A stop
     /// while already stopping keeps the ramp that runs.
     pub fn stop(&mut self) {
-        for c in &mut self.ctrl {
-            c.stop(self.safety.stop_ramp_ticks);
-        }
+        self.command_both(ArmLoopCommand::Stop {
+            ramp_ticks: self.safety.stop_ramp_ticks,
+        });
     }
 
     /// True once both outputs are at 0 V in mode off.
     pub fn is_parked(&self) -> bool {
-        self.ctrl
-            .iter()
-            .all(|c| c.mode() == Mode::Off && c.last_command_v() == 0.0)
+        self.arms.iter().all(|a| a.is_parked())
     }
 
     /// The backend's outputs to 0 V now (after the loop, or when giving up).
@@ -392,8 +319,7 @@ impl<B: Backend> Tick<B> {
         let mut feedforward = [0.0; 2];
         let mut flags = [0u32; 2];
         for i in 0..2 {
-            let r = self.shaper[i].step(self.setpoint_um[i]);
-            let cmd = self.ctrl[i].step(r, self.last_y_um[i]);
+            let cmd = self.arms[i].step(self.last_y_um[i]);
             self.pending_dac_v[i] = self.gripper.arms[i].dac_v(cmd.command_v);
             reference[i] = cmd.reference_um;
             command[i] = cmd.command_v;
@@ -402,7 +328,7 @@ impl<B: Backend> Tick<B> {
             // unreachable setpoint, a plant that left its model): park. The envelope of a
             // mode without integral action is not a limit reached: it holds the command there
             // by design (`at_envelope`).
-            if cmd.limited != 0.0 && self.ctrl[i].mode() != Mode::Off {
+            if cmd.limited != 0.0 && self.arms[i].mode() != Mode::Off {
                 self.saturated[i] += 1;
                 if self.saturated[i] > self.safety.saturation_limit_ticks {
                     self.raise_fault(
@@ -428,7 +354,7 @@ impl<B: Backend> Tick<B> {
                 };
         }
         let arm = |i: usize| ArmSample {
-            setpoint_um: self.setpoint_um[i],
+            setpoint_um: self.arms[i].setpoint_um(),
             reference_um: reference[i],
             measured_um: self.last_y_um[i],
             command_v: command[i],
@@ -443,8 +369,8 @@ impl<B: Backend> Tick<B> {
         let s = TelemetrySample {
             tick: self.tick,
             time_ns: woke_ns as u64,
-            mode: self.ctrl[0].mode() as u8,
-            shaping: self.ctrl[0].is_shaped() as u8,
+            mode: self.arms[0].mode() as u8,
+            shaping: self.arms[0].is_shaped() as u8,
             fault_arm,
             _pad0: 0,
             fault_code,
@@ -452,7 +378,9 @@ impl<B: Backend> Tick<B> {
             fault_detail,
             _pad2: 0,
             opening_um: self.gripper.opening_um(self.last_y_um),
-            opening_setpoint_um: self.gripper.opening_um(self.setpoint_um),
+            opening_setpoint_um: self
+                .gripper
+                .opening_um(self.arms.each_ref().map(|a| a.setpoint_um())),
             left: arm(0),
             right: arm(1),
         };

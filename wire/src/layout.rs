@@ -44,6 +44,7 @@ impl RecordLayout {
 }
 
 /// Every record of the contract, in dependency order.
+#[cfg(feature = "std")]
 pub fn all() -> Vec<RecordLayout> {
     use crate::records::*;
     vec![
@@ -56,6 +57,7 @@ pub fn all() -> Vec<RecordLayout> {
     ]
 }
 
+#[cfg(feature = "std")]
 /// The Markdown of `docs/wire.md` (generated; `cargo run -p microgrip-wire --example wire_doc`
 /// rewrites the file, and a test fails when it is out of date).
 pub fn markdown() -> String {

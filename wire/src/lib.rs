@@ -15,18 +15,28 @@
 //!
 //! With the default `ipc` feature the records derive iceoryx2's `ZeroCopySend` with stable type
 //! names and a domain builds its iceoryx2 configuration; without it the crate depends on libc
-//! only.
+//! only. Without the `std` feature it is `no_std`: the vocabulary and the records, the parts
+//! `microgrip-core` needs on a microcontroller.
 
+// Without `std` the crate is the vocabulary and the records alone, for `microgrip-core`
+// (which runs on a microcontroller too).
+#![cfg_attr(not(feature = "std"), no_std)]
+
+#[cfg(feature = "std")]
 pub mod domain;
 #[cfg(feature = "ipc")]
 pub mod domain_service;
+#[cfg(feature = "std")]
 pub mod file;
 pub mod layout;
 pub mod records;
+#[cfg(feature = "std")]
 pub mod sched;
+#[cfg(feature = "std")]
 pub mod services;
 pub mod vocab;
 
 pub use records::*;
+#[cfg(feature = "std")]
 pub use services::{WIRE_VERSION, WIRE_VERSION_KEY};
 pub use vocab::*;

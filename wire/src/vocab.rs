@@ -52,6 +52,7 @@ impl Mode {
         Mode::ALL.iter().copied().find(|m| m.name() == s)
     }
 
+    #[cfg(feature = "std")]
     /// The names, for messages ("off, open-loop, ppf, hac-lac, rst").
     pub fn names() -> String {
         Mode::ALL.map(Mode::name).join(", ")
@@ -74,6 +75,7 @@ impl fmt::Display for Mode {
     }
 }
 
+#[cfg(feature = "std")]
 impl core::str::FromStr for Mode {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
@@ -87,6 +89,7 @@ impl core::str::FromStr for Mode {
     }
 }
 
+#[cfg(feature = "std")]
 /// A mode code as read from the wire: known, or a code this build does not know.
 pub fn mode_name(code: u8) -> String {
     match Mode::from_code(code) {
@@ -266,6 +269,7 @@ impl fmt::Display for Fault {
         }
         if self.detail != 0 {
             match self.code {
+                #[cfg(feature = "std")]
                 FaultCode::IoRead | FaultCode::IoWrite => {
                     write!(f, ": {}", std::io::Error::from_raw_os_error(self.detail))?
                 }
@@ -355,31 +359,47 @@ impl Reason {
         }
     }
 
-    pub fn text(self) -> String {
-        match self {
-            Reason::NotFinite => "a value is NaN or infinite".into(),
-            Reason::OutOfRange => "beyond the configured stroke".into(),
-            Reason::UnknownMode => "unknown mode".into(),
-            Reason::UnknownCommand => "unknown command".into(),
-            Reason::Faulted => "the daemon is in a fault state (clear the fault first)".into(),
-            Reason::BadSpeed => "speed must be > 0 and at most the configured maximum".into(),
-            Reason::Busy => "the command queue to the control loop is full".into(),
-            Reason::ShuttingDown => "the daemon is shutting down".into(),
+    /// What the reason means, for a person (a code this build does not know has none).
+    fn known_text(self) -> Option<&'static str> {
+        Some(match self {
+            Reason::NotFinite => "a value is NaN or infinite",
+            Reason::OutOfRange => "beyond the configured stroke",
+            Reason::UnknownMode => "unknown mode",
+            Reason::UnknownCommand => "unknown command",
+            Reason::Faulted => "the daemon is in a fault state (clear the fault first)",
+            Reason::BadSpeed => "speed must be > 0 and at most the configured maximum",
+            Reason::Busy => "the command queue to the control loop is full",
+            Reason::ShuttingDown => "the daemon is shutting down",
             Reason::BadShaping => {
-                "unknown shaping value, or shaping on without a configured feedforward".into()
+                "unknown shaping value, or shaping on without a configured feedforward"
             }
             Reason::ModeOff => {
                 "the loop is off (after stop or a fault): set a mode first (gripctl mode hac-lac)"
-                    .into()
             }
-            Reason::Unknown(c) => format!("unknown reason code {c} (a newer daemon?)"),
+            Reason::Unknown(_) => return None,
+        })
+    }
+
+    #[cfg(feature = "std")]
+    pub fn text(self) -> String {
+        match self.known_text() {
+            Some(t) => t.into(),
+            None => format!("unknown reason code {} (a newer daemon?)", self.code()),
         }
     }
 }
 
 impl fmt::Display for Reason {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{} ({})", self.name(), self.text())
+        match self.known_text() {
+            Some(t) => write!(f, "{} ({t})", self.name()),
+            None => write!(
+                f,
+                "{} (unknown reason code {} (a newer daemon?))",
+                self.name(),
+                self.code()
+            ),
+        }
     }
 }
 
@@ -513,6 +533,7 @@ pub mod rt_flags {
         NAMES.iter().find(|(_, n)| *n == name).map(|(b, _)| *b)
     }
 
+    #[cfg(feature = "std")]
     /// The names of the bits set, and of any bit this build does not know.
     pub fn names(flags: u32) -> Vec<String> {
         let mut out: Vec<String> = NAMES
