@@ -46,6 +46,10 @@ declare -A FN=(
     [controller-open-loop]='*ArmController::step*'
     [controller-hac-lac-ff]='*ArmController::step*'
     [controller-rst-ff]='*ArmController::step*'
+    [arm-loops-hac-lac]='*arm_loops_step*'
+    [arm-loops-hac-lac-ff]='*arm_loops_step*'
+    [arm-loops-rst]='*arm_loops_step*'
+    [arm-loops-rst-ff]='*arm_loops_step*'
     [plant-arm]='*arm_plant_tick*'
     [plant-gripper]='*gripper_plant_tick*'
     [full-tick]='*daemon_tick*'
@@ -56,7 +60,7 @@ declare -A OWN=(
     [comedi-exchange]='ComediBackend|step_cost::comedi_exchange'
 )
 status=0
-for c in controller-hac-lac controller-rst controller-open-loop controller-hac-lac-ff controller-rst-ff plant-arm plant-gripper full-tick comedi-exchange comedi-exchange-inclusive; do
+for c in controller-hac-lac controller-rst controller-open-loop controller-hac-lac-ff controller-rst-ff arm-loops-hac-lac arm-loops-hac-lac-ff arm-loops-rst arm-loops-rst-ff plant-arm plant-gripper full-tick comedi-exchange comedi-exchange-inclusive; do
     run=${c%-inclusive}
     a=$(ir "$run" "$N1" "${FN[$c]}" "${OWN[$c]:-}")
     b=$(ir "$run" "$N2" "${FN[$c]}" "${OWN[$c]:-}")

@@ -3,13 +3,14 @@
 //! whatever the inliner does elsewhere; callgrind collects only inside the component's own
 //! functions (`--toggle-collect`), and the script divides by the number of calls.
 //!
-//! Usage: step_cost <controller-hac-lac|controller-rst|controller-open-loop|controller-hac-lac-ff|controller-rst-ff|plant-arm|plant-gripper|full-tick|comedi-exchange> N [CONFIG]
+//! Usage: step_cost <controller-hac-lac|controller-rst|controller-open-loop|controller-hac-lac-ff|controller-rst-ff|arm-loops-hac-lac[-ff]|arm-loops-rst[-ff]|plant-arm|plant-gripper|full-tick|comedi-exchange> N [CONFIG]
 //! (`comedi-exchange` needs a Comedi config and the device: `benches/callgrind.sh` starts the
 //! emulated card and preloads the interposer.)
 
 use microgrip_config::Config;
 use microgrip_control::arm::ArmControllerDesign;
 use microgrip_control::arm::{ArmCommand, ArmController, Mode};
+use microgrip_core::{ArmLoop, ArmLoopCommand};
 use microgrip_plant_sim::arm::{ArmPlant, ArmReading};
 use microgrip_plant_sim::gripper::GripperPlant;
 use microgripd::backend::comedi::ComediBackend;
@@ -45,6 +46,13 @@ fn arm_plant_tick(p: &mut ArmPlant, dac_v: f64) -> ArmReading {
     let r = p.read();
     p.write(dac_v, 0.0);
     r
+}
+
+/// Both arms' loops (`microgrip-core`'s ArmLoop) with this tick's measurements: the two-arm
+/// step the firmware counts on the Cortex-M7 (tests/firmware_qemu.rs), here on the host.
+#[inline(never)]
+fn arm_loops_step(loops: &mut [ArmLoop; 2], y_um: [f64; 2]) -> [ArmCommand; 2] {
+    microgrip_core::replay::step_both(loops, y_um)
 }
 
 #[inline(never)]
@@ -96,6 +104,42 @@ fn main() {
                 );
                 plant.write(u / 50.0, 0.0);
                 acc += u;
+            }
+        }
+        "arm-loops-hac-lac" | "arm-loops-hac-lac-ff" | "arm-loops-rst" | "arm-loops-rst-ff" => {
+            // Both arms in closed loop on the simulated gripper, +-2 um moves every 2048 ticks
+            // (the commands outside the measured function), plain or shaped.
+            let mode = if what.starts_with("arm-loops-hac-lac") {
+                Mode::HacLac
+            } else {
+                Mode::Rst
+            };
+            let shaping = if what.ends_with("-ff") {
+                microgrip_wire::Shaping::On
+            } else {
+                microgrip_wire::Shaping::Off
+            };
+            let mut loops = [0, 1].map(|i| cfg.controller.arm_loop(i, &cfg.gripper, mode).unwrap());
+            let mut plant = GripperPlant::new(*cfg.sim_plant().unwrap());
+            let arms = cfg.gripper.arms;
+            let f = black_box(arm_loops_step as fn(&mut [ArmLoop; 2], [f64; 2]) -> [ArmCommand; 2]);
+            for k in 0..n {
+                if k % 2048 == 0 {
+                    let um = if k & 2048 == 0 { 2.0 } else { -2.0 };
+                    for l in &mut loops {
+                        l.command(ArmLoopCommand::MoveTo {
+                            um,
+                            speed_um_s: 0.0,
+                            shaping,
+                        });
+                    }
+                }
+                let r = plant.read();
+                let y = [0, 1].map(|i| arms[i].deflection_um(r[i].adc_v));
+                let c = f(&mut loops, y);
+                assert_eq!(c[0].shaped, what.ends_with("-ff"));
+                plant.write([0, 1].map(|i| arms[i].dac_v(c[i].command_v)));
+                acc += c[0].command_v;
             }
         }
         "plant-arm" => {

@@ -89,7 +89,10 @@ impl ArmLoop {
     /// The loop of `ctrl` (fresh, in mode off), started in `p.start_mode` at rest at 0 um.
     pub fn new(mut ctrl: ArmController, p: ArmLoopParams) -> Result<Self, ParamError> {
         require_positive("tick_s", p.tick_s)?;
-        if !(p.min_deflection_um <= p.max_deflection_um) {
+        // NaN is refused too.
+        if p.min_deflection_um.partial_cmp(&p.max_deflection_um) != Some(core::cmp::Ordering::Less)
+            && p.min_deflection_um != p.max_deflection_um
+        {
             return Err(ParamError {
                 name: "min_deflection_um",
                 value: p.min_deflection_um,

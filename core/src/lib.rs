@@ -6,7 +6,8 @@
 //! - [`feedforward`] and [`hysteresis`]: the trajectory, the plant's inverse, and the inverse of
 //!   the piezo's hysteresis;
 //! - [`arm`]: the mode state machine and bumpless switching ([`ArmController`]);
-//! - [`arm_loop`]: the per-tick sequence of one arm, [`ArmLoop`] (`command`, `step`, `skip`).
+//! - [`arm_loop`]: the per-tick sequence of one arm, [`ArmLoop`] (`command`, `step`, `skip`);
+//! - [`replay`]: a recorded trace through both arms' loops, as the host and a target replay it.
 //!
 //! `no_std`, no allocation, no I/O. Design (`microgrip-control`, with std and nalgebra)
 //! computes the coefficients; the core only runs them. The math functions are `libm`'s on
@@ -25,6 +26,7 @@ pub mod controllers;
 pub mod error;
 pub mod feedforward;
 pub mod hysteresis;
+pub mod replay;
 
 pub use arm::{ArmCommand, ArmController, Mode};
 pub use arm_loop::{ArmLoop, ArmLoopCommand, ArmLoopParams, MAX_CATCH_UP_TICKS};

@@ -339,7 +339,8 @@ fn commanded(
 /// Where `gripctl record` writes: MCAP (`microgrip_client::mcap`) or CSV
 /// (`microgrip_client::csv`), the same samples and the same gaps either way.
 enum Sink {
-    Mcap(microgrip_client::mcap::McapRecorder<std::io::BufWriter<std::fs::File>>),
+    // Boxed: the MCAP writer's state is over a kilobyte, the CSV writer's a hundred bytes.
+    Mcap(Box<microgrip_client::mcap::McapRecorder<std::io::BufWriter<std::fs::File>>>),
     Csv(microgrip_client::csv::CsvWriter<std::io::BufWriter<std::fs::File>>),
 }
 
@@ -405,7 +406,7 @@ fn record(
         RecordFormat::Csv => {
             Sink::Csv(microgrip_client::csv::CsvWriter::new(file, rate_hz).map_err(io)?)
         }
-        RecordFormat::Mcap => Sink::Mcap(
+        RecordFormat::Mcap => Sink::Mcap(Box::new(
             microgrip_client::mcap::McapRecorder::new(
                 file,
                 &microgrip_client::mcap::RecordingInfo {
@@ -415,7 +416,7 @@ fn record(
                 },
             )
             .map_err(|e| failed(e.to_string()))?,
-        ),
+        )),
     };
     let mut batches = 0u64;
     // Pre-trigger: the last `pre` samples, until a command shows.
