@@ -62,28 +62,13 @@ impl From<microgrip_core::ParamError> for DesignError {
     }
 }
 
-/// Checks that a parameter is finite and strictly positive.
+/// Checks that a parameter is finite and strictly positive (the core's check, as a
+/// `DesignError`).
 pub fn require_positive(name: &'static str, value: f64) -> Result<f64, DesignError> {
-    if value.is_finite() && value > 0.0 {
-        Ok(value)
-    } else {
-        Err(DesignError::InvalidParameter {
-            name,
-            value,
-            reason: "must be finite and > 0",
-        })
-    }
+    Ok(microgrip_core::error::require_positive(name, value)?)
 }
 
 /// Checks that a parameter is finite.
 pub fn require_finite(name: &'static str, value: f64) -> Result<f64, DesignError> {
-    if value.is_finite() {
-        Ok(value)
-    } else {
-        Err(DesignError::InvalidParameter {
-            name,
-            value,
-            reason: "must be finite",
-        })
-    }
+    Ok(microgrip_core::error::require_finite(name, value)?)
 }

@@ -108,29 +108,3 @@ pub fn rst_coefficients(design: &RstDesign, h_s: f64) -> Result<RstCoefficients,
     }
     Ok(k)
 }
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn rate_limiter_lands_exactly_on_the_target() {
-        // 0.1 + (2.5 - 0.1) is not 2.5 in floating point for every pair; the limiter must be.
-        for (start, target) in [(0.1, 2.5), (0.3, -1.7), (1.0 / 3.0, 2.0 / 7.0), (-4.9, 4.9)] {
-            let mut r = RateLimiter::new(start, 1e4, 50e-6).unwrap();
-            let mut n = 0;
-            while r.step(target) != target {
-                n += 1;
-                assert!(n < 100, "never reached {target} from {start}");
-            }
-            // And the rate holds on the way: 0.5 um per tick here.
-            let mut r = RateLimiter::new(start, 1e4, 50e-6).unwrap();
-            let mut prev = start;
-            for _ in 0..20 {
-                let v = r.step(target);
-                assert!((v - prev).abs() <= 0.5 + 1e-12);
-                prev = v;
-            }
-        }
-    }
-}

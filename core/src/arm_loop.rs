@@ -89,10 +89,8 @@ impl ArmLoop {
     /// The loop of `ctrl` (fresh, in mode off), started in `p.start_mode` at rest at 0 um.
     pub fn new(mut ctrl: ArmController, p: ArmLoopParams) -> Result<Self, ParamError> {
         require_positive("tick_s", p.tick_s)?;
-        // NaN is refused too.
-        if p.min_deflection_um.partial_cmp(&p.max_deflection_um) != Some(core::cmp::Ordering::Less)
-            && p.min_deflection_um != p.max_deflection_um
-        {
+        let (lo, hi) = (p.min_deflection_um, p.max_deflection_um);
+        if lo.is_nan() || hi.is_nan() || lo > hi {
             return Err(ParamError {
                 name: "min_deflection_um",
                 value: p.min_deflection_um,

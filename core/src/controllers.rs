@@ -264,8 +264,16 @@ pub struct RateLimiter {
 }
 
 impl RateLimiter {
+    /// `max_rate_per_s` may be infinite: no limit (a tool's setpoint that steps).
     pub fn new(initial: f64, max_rate_per_s: f64, h_s: f64) -> Result<Self, ParamError> {
-        require_positive("max_rate_per_s", max_rate_per_s)?;
+        if max_rate_per_s.is_nan() || max_rate_per_s <= 0.0 {
+            return Err(ParamError {
+                name: "max_rate_per_s",
+                value: max_rate_per_s,
+                reason: "must be > 0 (infinite: no limit)",
+            });
+        }
+        require_positive("h_s", h_s)?;
         Ok(RateLimiter {
             value: initial,
             max_step: max_rate_per_s * h_s,
@@ -302,6 +310,15 @@ impl RateLimiter {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_unlimited_rate_limiter_passes_the_target_through() {
+        let mut r = RateLimiter::new(0.0, f64::INFINITY, 50e-6).unwrap();
+        assert_eq!(r.step(123.25), 123.25);
+        assert_eq!(r.step(-7.5), -7.5);
+        assert!(RateLimiter::new(0.0, f64::NAN, 50e-6).is_err());
+        assert!(RateLimiter::new(0.0, 0.0, 50e-6).is_err());
+    }
 
     #[test]
     fn rate_limiter_lands_exactly_on_the_target() {

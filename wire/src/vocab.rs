@@ -4,54 +4,123 @@
 
 use core::fmt;
 
-/// Control mode of both arms. The discriminants are the wire encoding.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
-#[repr(u8)]
-pub enum Mode {
-    /// The command ramps to 0 V (at the stop ramp rate) and stays there.
-    #[default]
-    Off = 0,
-    /// Feed-through: U = r / alpha0 (no feedback), with limits.
-    OpenLoop = 1,
-    /// PPF damping only, with a static feed-forward for the setpoint.
-    Ppf = 2,
-    /// PPF inner loop + integral HAC outer loop (the paper's section V).
-    HacLac = 3,
-    /// RST robust pole placement (the paper's section VI).
-    Rst = 4,
+/// A closed enum of the vocabulary: every value has a code and a name, and a code this build
+/// does not know decodes to `None`. Writes the enum (`#[repr]`, the codes as discriminants),
+/// `ALL`, `code`, `from_code`, `name`, `from_name` and `Display`.
+macro_rules! closed_vocabulary {
+    (
+        $(#[$meta:meta])*
+        pub enum $name:ident: $repr:ident {
+            $( $(#[$vmeta:meta])* $variant:ident = $code:literal => $label:literal, )+
+        }
+    ) => {
+        $(#[$meta])*
+        #[repr($repr)]
+        pub enum $name {
+            $( $(#[$vmeta])* $variant = $code, )+
+        }
+
+        impl $name {
+            /// Every value, in code order.
+            pub const ALL: [$name; [$(stringify!($variant)),+].len()] = [$($name::$variant),+];
+
+            pub const fn code(self) -> $repr {
+                self as $repr
+            }
+
+            pub const fn from_code(c: $repr) -> Option<$name> {
+                match c {
+                    $( $code => Some($name::$variant), )+
+                    _ => None,
+                }
+            }
+
+            pub const fn name(self) -> &'static str {
+                match self {
+                    $( $name::$variant => $label, )+
+                }
+            }
+
+            pub fn from_name(s: &str) -> Option<$name> {
+                $name::ALL.iter().copied().find(|v| v.name() == s)
+            }
+        }
+
+        impl fmt::Display for $name {
+            fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                f.write_str(self.name())
+            }
+        }
+    };
+}
+
+/// An open enum of the vocabulary: code 0 means none (no fault, accepted), and a code this
+/// build does not know (a newer daemon) decodes to `Unknown(code)`, which prints as unknown,
+/// never as another meaning. Writes the enum, `KNOWN`, `code`, `from_code` and `name`.
+macro_rules! open_vocabulary {
+    (
+        $(#[$meta:meta])*
+        pub enum $name:ident: $repr:ident {
+            $( $(#[$vmeta:meta])* $variant:ident = $code:literal => $label:literal, )+
+        }
+    ) => {
+        $(#[$meta])*
+        pub enum $name {
+            $( $(#[$vmeta])* $variant, )+
+            /// A code this build does not know (a newer daemon).
+            Unknown($repr),
+        }
+
+        impl $name {
+            /// Every value this build knows, in code order.
+            pub const KNOWN: [$name; [$(stringify!($variant)),+].len()] = [$($name::$variant),+];
+
+            #[inline]
+            pub const fn code(self) -> $repr {
+                match self {
+                    $( $name::$variant => $code, )+
+                    $name::Unknown(c) => c,
+                }
+            }
+
+            /// `None` for 0.
+            pub const fn from_code(c: $repr) -> Option<$name> {
+                match c {
+                    0 => None,
+                    $( $code => Some($name::$variant), )+
+                    _ => Some($name::Unknown(c)),
+                }
+            }
+
+            pub const fn name(self) -> &'static str {
+                match self {
+                    $( $name::$variant => $label, )+
+                    $name::Unknown(_) => "unknown",
+                }
+            }
+        }
+    };
+}
+
+closed_vocabulary! {
+    /// Control mode of both arms. The discriminants are the wire encoding.
+    #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
+    pub enum Mode: u8 {
+        /// The command ramps to 0 V (at the stop ramp rate) and stays there.
+        #[default]
+        Off = 0 => "off",
+        /// Feed-through: U = r / alpha0 (no feedback), with limits.
+        OpenLoop = 1 => "open-loop",
+        /// PPF damping only, with a static feed-forward for the setpoint.
+        Ppf = 2 => "ppf",
+        /// PPF inner loop + integral HAC outer loop (the paper's section V).
+        HacLac = 3 => "hac-lac",
+        /// RST robust pole placement (the paper's section VI).
+        Rst = 4 => "rst",
+    }
 }
 
 impl Mode {
-    pub const ALL: [Mode; 5] = [
-        Mode::Off,
-        Mode::OpenLoop,
-        Mode::Ppf,
-        Mode::HacLac,
-        Mode::Rst,
-    ];
-
-    pub const fn code(self) -> u8 {
-        self as u8
-    }
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Mode::Off => "off",
-            Mode::OpenLoop => "open-loop",
-            Mode::Ppf => "ppf",
-            Mode::HacLac => "hac-lac",
-            Mode::Rst => "rst",
-        }
-    }
-
-    pub fn from_code(c: u8) -> Option<Mode> {
-        Mode::ALL.get(c as usize).copied()
-    }
-
-    pub fn from_name(s: &str) -> Option<Mode> {
-        Mode::ALL.iter().copied().find(|m| m.name() == s)
-    }
-
     #[cfg(feature = "std")]
     /// The names, for messages ("off, open-loop, ppf, hac-lac, rst").
     pub fn names() -> String {
@@ -66,12 +135,6 @@ impl Mode {
     /// Modes that close a loop on the measurement.
     pub fn is_closed_loop(self) -> bool {
         matches!(self, Mode::Ppf | Mode::HacLac | Mode::Rst)
-    }
-}
-
-impl fmt::Display for Mode {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
     }
 }
 
@@ -98,122 +161,45 @@ pub fn mode_name(code: u8) -> String {
     }
 }
 
-/// One of the two arms. Wire encoding in [`Fault`]: 0 none (both or neither), 1 left, 2 right.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub enum Arm {
-    Left,
-    Right,
+closed_vocabulary! {
+    /// One of the two arms. Wire encoding in [`Fault`]: 0 none (both or neither), 1 left, 2
+    /// right.
+    #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+    pub enum Arm: u8 {
+        Left = 1 => "left",
+        Right = 2 => "right",
+    }
 }
 
 impl Arm {
-    pub const BOTH: [Arm; 2] = [Arm::Left, Arm::Right];
+    pub const BOTH: [Arm; 2] = Arm::ALL;
 
+    /// 0 left, 1 right: the arms' index into per-arm arrays.
     pub fn index(self) -> usize {
-        match self {
-            Arm::Left => 0,
-            Arm::Right => 1,
-        }
+        self.code() as usize - 1
     }
 
     pub fn from_index(i: usize) -> Arm {
         if i == 0 { Arm::Left } else { Arm::Right }
     }
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Arm::Left => "left",
-            Arm::Right => "right",
-        }
-    }
-
-    pub const fn code(self) -> u8 {
-        match self {
-            Arm::Left => 1,
-            Arm::Right => 2,
-        }
-    }
-
-    pub fn from_code(c: u8) -> Option<Arm> {
-        match c {
-            1 => Some(Arm::Left),
-            2 => Some(Arm::Right),
-            _ => None,
-        }
-    }
 }
 
-impl fmt::Display for Arm {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.name())
-    }
-}
-
-/// Why the daemon drove the outputs safe. Code 0 on the wire means no fault.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub enum FaultCode {
-    /// The sensor reading left its valid range, or reads failed, for too many ticks.
-    StaleSample,
-    /// The backend could not read an input (device gone, I/O error); `detail` is the errno.
-    IoRead,
-    /// The backend could not write an output; `detail` is the errno.
-    IoWrite,
-    /// Too many consecutive missed periods.
-    Overrun,
-    /// The measured deflection left the configured stroke plus its margin.
-    StrokeExceeded,
-    /// The command stayed at a voltage or slew limit for longer than allowed.
-    Saturated,
-    /// A code this build does not know (a newer daemon).
-    Unknown(u16),
-}
-
-impl FaultCode {
-    pub const KNOWN: [FaultCode; 6] = [
-        FaultCode::StaleSample,
-        FaultCode::IoRead,
-        FaultCode::IoWrite,
-        FaultCode::Overrun,
-        FaultCode::StrokeExceeded,
-        FaultCode::Saturated,
-    ];
-
-    #[inline]
-    pub const fn code(self) -> u16 {
-        match self {
-            FaultCode::StaleSample => 1,
-            FaultCode::IoRead => 2,
-            FaultCode::IoWrite => 3,
-            FaultCode::Overrun => 4,
-            FaultCode::StrokeExceeded => 5,
-            FaultCode::Saturated => 6,
-            FaultCode::Unknown(c) => c,
-        }
-    }
-
-    /// `None` for 0 (no fault).
-    pub fn from_code(c: u16) -> Option<FaultCode> {
-        match c {
-            0 => None,
-            _ => Some(
-                FaultCode::KNOWN
-                    .iter()
-                    .copied()
-                    .find(|f| f.code() == c)
-                    .unwrap_or(FaultCode::Unknown(c)),
-            ),
-        }
-    }
-
-    pub fn name(self) -> &'static str {
-        match self {
-            FaultCode::StaleSample => "stale-sample",
-            FaultCode::IoRead => "io-read",
-            FaultCode::IoWrite => "io-write",
-            FaultCode::Overrun => "overrun",
-            FaultCode::StrokeExceeded => "stroke-exceeded",
-            FaultCode::Saturated => "saturated",
-            FaultCode::Unknown(_) => "unknown",
-        }
+open_vocabulary! {
+    /// Why the daemon drove the outputs safe. Code 0 on the wire means no fault.
+    #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+    pub enum FaultCode: u16 {
+        /// The sensor reading left its valid range, or reads failed, for too many ticks.
+        StaleSample = 1 => "stale-sample",
+        /// The backend could not read an input (device gone, I/O error); `detail` is the errno.
+        IoRead = 2 => "io-read",
+        /// The backend could not write an output; `detail` is the errno.
+        IoWrite = 3 => "io-write",
+        /// Too many consecutive missed periods.
+        Overrun = 4 => "overrun",
+        /// The measured deflection left the configured stroke plus its margin.
+        StrokeExceeded = 5 => "stroke-exceeded",
+        /// The command stayed at a voltage or slew limit for longer than allowed.
+        Saturated = 6 => "saturated",
     }
 }
 
@@ -280,85 +266,26 @@ impl fmt::Display for Fault {
     }
 }
 
-/// Why a command was rejected. Code 0 on the wire means accepted.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub enum Reason {
-    NotFinite,
-    OutOfRange,
-    UnknownMode,
-    UnknownCommand,
-    Faulted,
-    BadSpeed,
-    Busy,
-    ShuttingDown,
-    BadShaping,
-    /// A motion while the loop is off (after `stop`, a fault, or at start in mode off): it
-    /// would change the setpoint and move nothing.
-    ModeOff,
-    /// A code this build does not know (a newer daemon).
-    Unknown(u8),
+open_vocabulary! {
+    /// Why a command was rejected. Code 0 on the wire means accepted.
+    #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+    pub enum Reason: u8 {
+        NotFinite = 1 => "not-finite",
+        OutOfRange = 2 => "out-of-range",
+        UnknownMode = 3 => "unknown-mode",
+        UnknownCommand = 4 => "unknown-command",
+        Faulted = 5 => "faulted",
+        BadSpeed = 6 => "bad-speed",
+        Busy = 7 => "busy",
+        ShuttingDown = 8 => "shutting-down",
+        BadShaping = 9 => "bad-shaping",
+        /// A motion while the loop is off (after `stop`, a fault, or at start in mode off): it
+        /// would change the setpoint and move nothing.
+        ModeOff = 10 => "mode-off",
+    }
 }
 
 impl Reason {
-    pub const KNOWN: [Reason; 10] = [
-        Reason::NotFinite,
-        Reason::OutOfRange,
-        Reason::UnknownMode,
-        Reason::UnknownCommand,
-        Reason::Faulted,
-        Reason::BadSpeed,
-        Reason::Busy,
-        Reason::ShuttingDown,
-        Reason::BadShaping,
-        Reason::ModeOff,
-    ];
-
-    pub const fn code(self) -> u8 {
-        match self {
-            Reason::NotFinite => 1,
-            Reason::OutOfRange => 2,
-            Reason::UnknownMode => 3,
-            Reason::UnknownCommand => 4,
-            Reason::Faulted => 5,
-            Reason::BadSpeed => 6,
-            Reason::Busy => 7,
-            Reason::ShuttingDown => 8,
-            Reason::BadShaping => 9,
-            Reason::ModeOff => 10,
-            Reason::Unknown(c) => c,
-        }
-    }
-
-    /// `None` for 0 (accepted).
-    pub fn from_code(c: u8) -> Option<Reason> {
-        match c {
-            0 => None,
-            _ => Some(
-                Reason::KNOWN
-                    .iter()
-                    .copied()
-                    .find(|r| r.code() == c)
-                    .unwrap_or(Reason::Unknown(c)),
-            ),
-        }
-    }
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Reason::NotFinite => "not-finite",
-            Reason::OutOfRange => "out-of-range",
-            Reason::UnknownMode => "unknown-mode",
-            Reason::UnknownCommand => "unknown-command",
-            Reason::Faulted => "faulted",
-            Reason::BadSpeed => "bad-speed",
-            Reason::Busy => "busy",
-            Reason::ShuttingDown => "shutting-down",
-            Reason::BadShaping => "bad-shaping",
-            Reason::ModeOff => "mode-off",
-            Reason::Unknown(_) => "unknown",
-        }
-    }
-
     /// What the reason means, for a person (a code this build does not know has none).
     fn known_text(self) -> Option<&'static str> {
         Some(match self {
@@ -403,99 +330,43 @@ impl fmt::Display for Reason {
     }
 }
 
-/// Command kinds (`Command::kind`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-#[repr(u8)]
-pub enum CommandKind {
-    /// Symmetric grip: both arms move to (rest gap - opening) / 2.
-    SetOpening = 1,
-    /// Each arm's inward deflection.
-    SetDeflections = 2,
-    SetMode = 3,
-    /// Ramp both outputs to 0 V, then mode off.
-    Stop = 4,
-    ClearFault = 5,
-}
-
-impl CommandKind {
-    pub const ALL: [CommandKind; 5] = [
-        CommandKind::SetOpening,
-        CommandKind::SetDeflections,
-        CommandKind::SetMode,
-        CommandKind::Stop,
-        CommandKind::ClearFault,
-    ];
-
-    pub const fn code(self) -> u8 {
-        self as u8
-    }
-
-    pub fn from_code(c: u8) -> Option<CommandKind> {
-        CommandKind::ALL.iter().copied().find(|k| k.code() == c)
+closed_vocabulary! {
+    /// Command kinds (`Command::kind`).
+    #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+    pub enum CommandKind: u8 {
+        /// Symmetric grip: both arms move to (rest gap - opening) / 2.
+        SetOpening = 1 => "set-opening",
+        /// Each arm's inward deflection.
+        SetDeflections = 2 => "set-deflections",
+        SetMode = 3 => "set-mode",
+        /// Ramp both outputs to 0 V, then mode off.
+        Stop = 4 => "stop",
+        ClearFault = 5 => "clear-fault",
     }
 }
 
-/// Reference shaping requested with a motion command (`Command::shaping`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
-#[repr(u8)]
-pub enum Shaping {
-    /// The mode's configured default.
-    #[default]
-    Default = 0,
-    /// Feedback only: the rate-limited reference goes straight to the loop.
-    Off = 1,
-    /// The two-degree-of-freedom path (planned trajectory + feedforward).
-    On = 2,
-}
-
-impl Shaping {
-    pub const ALL: [Shaping; 3] = [Shaping::Default, Shaping::Off, Shaping::On];
-
-    pub const fn code(self) -> u8 {
-        self as u8
-    }
-
-    pub fn from_code(c: u8) -> Option<Shaping> {
-        Shaping::ALL.get(c as usize).copied()
-    }
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Shaping::Default => "default",
-            Shaping::Off => "off",
-            Shaping::On => "on",
-        }
-    }
-
-    pub fn from_name(s: &str) -> Option<Shaping> {
-        Shaping::ALL.iter().copied().find(|m| m.name() == s)
+closed_vocabulary! {
+    /// Reference shaping requested with a motion command (`Command::shaping`).
+    #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
+    pub enum Shaping: u8 {
+        /// The mode's configured default.
+        #[default]
+        Default = 0 => "default",
+        /// Feedback only: the rate-limited reference goes straight to the loop.
+        Off = 1 => "off",
+        /// The two-degree-of-freedom path (planned trajectory + feedforward).
+        On = 2 => "on",
     }
 }
 
-/// The daemon's lifecycle as the state reports it (`State::lifecycle`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-#[repr(u8)]
-pub enum Lifecycle {
-    /// Controlling; commands are accepted.
-    Running = 1,
-    /// Ramping to 0 V before exiting; only stop and clear-fault are accepted.
-    Stopping = 2,
-}
-
-impl Lifecycle {
-    pub fn from_code(c: u8) -> Option<Lifecycle> {
-        match c {
-            1 => Some(Lifecycle::Running),
-            2 => Some(Lifecycle::Stopping),
-            _ => None,
-        }
-    }
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Lifecycle::Running => "running",
-            Lifecycle::Stopping => "stopping",
-        }
+closed_vocabulary! {
+    /// The daemon's lifecycle as the state reports it (`State::lifecycle`).
+    #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+    pub enum Lifecycle: u8 {
+        /// Controlling; commands are accepted.
+        Running = 1 => "running",
+        /// Ramping to 0 V before exiting; only stop and clear-fault are accepted.
+        Stopping = 2 => "stopping",
     }
 }
 
