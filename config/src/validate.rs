@@ -373,7 +373,7 @@ fn channels(
             RangeSelect::Volts(lo, hi)
         }
     };
-    use microgrip_plant_sim::comedi_abi::*;
+    use microgrip_comedi_abi::*;
     let aref = match ch.aref {
         ArefConfig::Ground => AREF_GROUND,
         ArefConfig::Common => AREF_COMMON,

@@ -9,13 +9,7 @@ use microgrip_control::models::{Dynamics, ModalTerm, PlantVariant, filter_ss};
 use microgrip_control::paper;
 use microgrip_control::ss::StateSpace;
 
-/// Rounds to the nearest integer (ties to even) for |x| < 2^51 with two additions: without
-/// SSE4.1, `f64::round` is a libm call, which would dominate the sensor model's cost.
-#[inline(always)]
-pub fn round_half_even(x: f64) -> f64 {
-    const MAGIC: f64 = 6_755_399_441_055_744.0; // 1.5 * 2^52
-    (x + MAGIC) - MAGIC
-}
+pub use microgrip_comedi_abi::round_half_even;
 
 /// A symmetric converter of `bits` over `+-range_v` (bipolar, mid-tread). `bits == 0` is an
 /// ideal converter that only clips to the range: the plant behind an emulated card, whose
@@ -247,26 +241,6 @@ impl ArmPlant {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn magic_rounding_matches_round_half_even() {
-        for x in [
-            -2.5f64,
-            -1.5,
-            -0.5,
-            0.4,
-            0.5,
-            0.6,
-            1.5,
-            2.5,
-            12345.49,
-            -99999.51,
-            1e9 + 0.5,
-        ] {
-            let want = x.round_ties_even();
-            assert_eq!(round_half_even(x), want, "{x}");
-        }
-    }
 
     #[test]
     fn converter_quantizes_and_clips() {

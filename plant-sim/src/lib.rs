@@ -9,7 +9,6 @@
 pub mod arm;
 pub mod card;
 pub mod coleman;
-pub mod comedi_abi;
 pub mod config;
 pub mod gripper;
 pub mod hysteresis;

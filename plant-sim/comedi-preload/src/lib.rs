@@ -18,10 +18,10 @@
 
 use core::ffi::{c_char, c_int, c_uint, c_ulong, c_void};
 use core::sync::atomic::{AtomicI32, AtomicPtr, Ordering};
+use microgrip_comedi_abi::*;
 use microgrip_plant_sim::card::board::{self, SUBDEVICES};
 use microgrip_plant_sim::card::shm::{CardMapping, MAGIC, now_ns};
 use microgrip_plant_sim::card::{AI_CHANNELS, AO_CHANNELS};
-use microgrip_plant_sim::comedi_abi::*;
 use std::ffi::CStr;
 use std::sync::OnceLock;
 

@@ -3,7 +3,7 @@
 //! digital, calibration and memory subdevices such a board shows. Only synchronous
 //! instructions are emulated (no asynchronous commands, so no `SDF_CMD`).
 
-use crate::comedi_abi::*;
+use microgrip_comedi_abi::*;
 
 pub const DRIVER_NAME: &str = "ni_pcimio";
 pub const BOARD_NAME: &str = "pxi-6259";

@@ -4,8 +4,8 @@
 
 use super::lib::Handle;
 use crate::backend::Mismatch;
+use microgrip_comedi_abi::*;
 use microgrip_config::{ChannelsSpec, RangeSelect};
-use microgrip_plant_sim::comedi_abi::*;
 use std::fmt::Write as _;
 
 #[derive(Clone, Debug, PartialEq)]

@@ -9,7 +9,7 @@
 
 use crate::backend::OpenError;
 use core::ffi::{c_char, c_int, c_uint, c_void};
-use microgrip_plant_sim::comedi_abi::{
+use microgrip_comedi_abi::{
     AREF_GROUND, ComediInsn, ComediInsnlist, ComediPolynomial, ComediRange, INSN_READ, Lsampl,
     cr_pack,
 };

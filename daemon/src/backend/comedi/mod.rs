@@ -12,9 +12,8 @@ pub use owner::{OpenOptions, Ownership};
 use super::{Backend, BackendClock, IoError, IoOp, IoRanges, Mismatch, OpenError, fit_checks};
 use device::{DeviceInfo, ResolvedChannels, resolve};
 use lib::{Comedilib, Device, Handle};
+use microgrip_comedi_abi::*;
 use microgrip_config::{CalibrationSpec, ComediSpec, GripperSpec, SafetySpec};
-use microgrip_plant_sim::arm::round_half_even;
-use microgrip_plant_sim::comedi_abi::*;
 use microgrip_wire::Arm;
 use std::ffi::CString;
 

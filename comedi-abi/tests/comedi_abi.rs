@@ -1,10 +1,10 @@
-//! The Rust mirror of comedi.h (`src/comedi_abi.rs`) against the real header: a C program
+//! The Rust mirror of comedi.h (`src/lib.rs`) against the real header: a C program
 //! compiled with the system's `comedi.h`/`comedilib.h` (Debian's libcomedi-dev, which
 //! `.ci/setup` installs) prints every size, offset, ioctl number and constant, and they must be
 //! ours. An independent reference: the header is the one libcomedi and the kernel are built from.
 
 use core::mem::{offset_of, size_of};
-use microgrip_plant_sim::comedi_abi::*;
+use microgrip_comedi_abi::*;
 use std::collections::HashMap;
 use std::process::Command;
 

@@ -2,10 +2,23 @@
 //! `#[repr(C)]` mirrors of the ioctl structures and the constants both sides use. The daemon's
 //! Comedi backend uses the library side (instructions); the emulated card's interposer answers
 //! the kernel side (device, subdevice, channel and range information, instruction lists).
-//! `plant-sim/tests/comedi_abi.rs` compiles a C program against the real header and checks every
-//! size, offset and ioctl number here.
+//! `comedi-abi/tests/comedi_abi.rs` compiles a C program against the real header and checks every
+//! size, offset and ioctl number here. Its own crate, so that the backend does not import the
+//! emulated card.
+
+#![no_std]
 
 use core::ffi::{c_char, c_int, c_uint, c_void};
+
+/// Rounds to the nearest integer (ties to even) for |x| < 2^51 with two additions: a volt
+/// value's converter code, on the card (`microgrip-plant-sim`'s converters) and in the backend
+/// that writes it. Without SSE4.1, `f64::round` is a libm call, which would dominate the sensor
+/// model's cost.
+#[inline(always)]
+pub fn round_half_even(x: f64) -> f64 {
+    const MAGIC: f64 = 6_755_399_441_055_744.0; // 1.5 * 2^52
+    (x + MAGIC) - MAGIC
+}
 
 pub type Lsampl = c_uint;
 
@@ -231,3 +244,29 @@ pub const COMEDI_RANGEINFO: u32 = ior(8, core::mem::size_of::<ComediRangeinfo>()
 pub const COMEDI_INSNLIST: u32 = ior(11, core::mem::size_of::<ComediInsnlist>());
 pub const COMEDI_INSN: u32 = ior(12, core::mem::size_of::<ComediInsn>());
 pub const COMEDI_POLL: u32 = io(15);
+
+#[cfg(test)]
+mod tests {
+    extern crate std;
+    use super::*;
+
+    #[test]
+    fn magic_rounding_matches_round_half_even() {
+        for x in [
+            -2.5f64,
+            -1.5,
+            -0.5,
+            0.4,
+            0.5,
+            0.6,
+            1.5,
+            2.5,
+            12345.49,
+            -99999.51,
+            1e9 + 0.5,
+        ] {
+            let want = x.round_ties_even();
+            assert_eq!(round_half_even(x), want, "{x}");
+        }
+    }
+}
