@@ -157,6 +157,15 @@ fn the_page_in_headless_chromium_plots_live_data_and_its_buttons_move_the_arm() 
         .unwrap();
     assert!(shown > t0, "the state's tick on the page did not advance");
 
+    // The mode selector offers the daemon's vocabulary, every mode in it.
+    let offered =
+        page.eval("Array.from(document.querySelectorAll('#mode-select option')).map(o => o.value)");
+    let want: Vec<&str> = microgrip_client::Mode::ALL
+        .iter()
+        .map(|m| m.name())
+        .collect();
+    assert_eq!(offered, serde_json::json!(want), "the page's modes");
+
     // The buttons: set the mode, then open to a value; telemetry must show it.
     let sub = g.telemetry().unwrap();
     let rest = g.state().unwrap().rest_gap_um;
@@ -309,17 +318,28 @@ fn a_read_only_server_and_foreign_origins_command_nothing() {
     let _ = d.child.wait();
     let start = Instant::now();
     let mut ended = None;
+    // What came instead, for the failure's message: the last text and the error that ended it.
+    let (mut last_text, mut read_error) = (String::new(), None);
     while start.elapsed() < Duration::from_secs(10) {
         match ws.read() {
             Ok(tungstenite::Message::Text(t)) if t.as_str().contains("\"op\":\"ended\"") => {
                 ended = Some(t.to_string());
                 break;
             }
+            Ok(tungstenite::Message::Text(t)) => last_text = t.chars().take(200).collect(),
             Ok(_) => {}
-            Err(_) => break,
+            Err(e) => {
+                read_error = Some(e.to_string());
+                break;
+            }
         }
     }
-    let ended = ended.expect("the page was not told that the daemon is gone");
+    let ended = ended.unwrap_or_else(|| {
+        panic!(
+            "the page was not told that the daemon is gone after {:?}: last text {last_text:?}, read error {read_error:?}",
+            start.elapsed()
+        )
+    });
     assert!(
         ended.contains("gone") || ended.contains("no new state"),
         "{ended}"

@@ -87,6 +87,8 @@ pub(super) fn serve(stream: TcpStream, ctx: &Ctx, peer: &Peer) {
         "decimation": ctx.rates.decimation,
         "frame_hz": ctx.rates.frame_hz,
         "rest_gap_um": ctx.rest_gap_um,
+        // The mode selector's choices come from the vocabulary (a new mode needs no page edit).
+        "modes": microgrip_wire::Mode::ALL.map(|m| m.name()),
     });
     if ws.send(Message::text(hello.to_string())).is_err() {
         return;

@@ -228,6 +228,12 @@ function connect() {
     else if (m.op === "hello") {
       view.hello = m;
       set("gripper", m.gripper + " — viewed by " + m.viewer);
+      // The daemon's modes, from its vocabulary; HAC/LAC first chosen, as the paper's.
+      const sel = document.getElementById("mode-select");
+      if (!sel.options.length) {
+        for (const name of m.modes) sel.add(new Option(name, name));
+        if (m.modes.includes("hac-lac")) sel.value = "hac-lac";
+      }
       const o = document.getElementById("open-um"), c = document.getElementById("close-um");
       if (!o.value) o.value = (m.rest_gap_um - 2).toFixed(1);
       if (!c.value) c.value = (m.rest_gap_um - 10).toFixed(1);
