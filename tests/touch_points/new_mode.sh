@@ -37,7 +37,7 @@ PY
 cargo run -q -p microgrip-wire --example wire_doc > docs/wire.md
 
 cargo check -q --workspace --all-targets
-cargo test -q -p microgrip-wire
+cargo test -q --release -p microgrip-wire
 (cd python && python3 -m unittest -q tests.test_layout)
 
 echo "a new mode took, outside tests:"
