@@ -280,5 +280,13 @@ fn the_cortex_m7_replays_the_trace_as_the_host_does_bit_for_bit() {
             .unwrap_or_else(|| panic!("no steps of {mode} shaped={shaped}: {costs:?}"));
         assert!(c.steps > 500, "{c:?}");
         assert!(c.mean > 0 && c.max >= c.mean, "{c:?}");
+        // Issue #18's budget, a deterministic count like the callgrind gate's (not a time):
+        // one two-arm step, shaped or not, within 6000 instructions, which leaves 3x headroom
+        // at 20 kHz on a 400 MHz Cortex-M7 at up to 1.1 cycles per instruction.
+        assert!(
+            c.max <= 6000,
+            "{mode} shaped={shaped}: a two-arm step took {} instructions (budget 6000)",
+            c.max
+        );
     }
 }
