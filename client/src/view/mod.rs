@@ -254,6 +254,13 @@ pub fn serve(opts: &ViewOptions, on_ready: impl FnOnce(&ViewUrl)) -> Result<(), 
             Err(e) => eprintln!("view: accept: {e}"),
         }
     }
+    // The connections tell their pages why it ended (`ended`) and close. Exiting before they
+    // have written it resets the sockets, and a reset discards what was in flight: give them
+    // that time, bounded.
+    let drain_until = std::time::Instant::now() + Duration::from_secs(2);
+    while ctx.live.load(Ordering::SeqCst) > 0 && std::time::Instant::now() < drain_until {
+        std::thread::sleep(Duration::from_millis(10));
+    }
     let why = shared.failure.lock().unwrap().clone();
     match hub.join() {
         Ok(Err(e)) => Err(ViewError::Client(e)),
