@@ -103,7 +103,7 @@ fn the_cards_run_length_is_finite_and_positive_or_refused() {
                 "microgrip-card",
                 &[
                     "--config",
-                    concat!(env!("CARGO_MANIFEST_DIR"), "/config/card.ron"),
+                    concat!(env!("MICROGRIP_ROOT"), "/config/card.ron"),
                     "--seconds",
                     v,
                 ],
@@ -123,7 +123,7 @@ fn the_cards_run_length_is_finite_and_positive_or_refused() {
         "microgrip-card",
         &[
             "--config",
-            concat!(env!("CARGO_MANIFEST_DIR"), "/config/card.ron"),
+            concat!(env!("MICROGRIP_ROOT"), "/config/card.ron"),
             "--device",
             &device,
             "--seconds",

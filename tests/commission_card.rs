@@ -153,7 +153,7 @@ fn two_off_nominal_grippers_commissioned_on_the_card_run_as_predicted() {
                 linear[1],
                 step.longest_stall_periods
             );
-            // The commissioning's own rule (src/commission.rs, `StepCheck::agreement`): t5
+            // The commissioning's own rule (design/src/commission.rs, `StepCheck::agreement`): t5
             // within 20 % of that interval, or, where t5 jumps at the band's edge (a HAC/LAC
             // step designed to overshoot up to 3 %; the opening adds both arms'), its range
             // for bands of 6 to 4 % meeting it.

@@ -15,10 +15,10 @@
 
 mod common;
 
-use microgrip::commission::{ArmCommissioning, CommissionRun, commission_gripper};
 use microgrip_config::BackendSpec;
 use microgrip_config::Config;
 use microgrip_control::autotune::TuneTargets;
+use microgrip_design::commission::{ArmCommissioning, CommissionRun, commission_gripper};
 use microgrip_plant_sim::noise::SplitMix64;
 use microgripd::backend::sim::SimBackend;
 
@@ -125,7 +125,7 @@ impl Figures {
                 c.measured.t5_ms.unwrap_or(f64::NAN),
                 c.predicted.t5_ms.unwrap_or(f64::NAN),
             );
-            let gap = microgrip::commission::largest_gap_pct(&c.measured, &c.predicted);
+            let gap = microgrip_design::commission::largest_gap_pct(&c.measured, &c.predicted);
             if c.shaped {
                 let (t5, ratio, g) = match c.mode.name() {
                     "hac-lac" => (
@@ -224,7 +224,8 @@ fn every_plant_of_the_seeded_set_is_commissioned_and_verified() {
                 if let Some(dir) = std::env::var_os("COMMISSION_REPORTS") {
                     let dir = std::path::Path::new(&dir).join(format!("plant-{k}"));
                     let why: Vec<String> = c.arms.iter().flat_map(|a| a.disagreements()).collect();
-                    microgrip::commission_report::write(&dir, &spec, "sim", &c, &why).unwrap();
+                    microgrip_design::commission_report::write(&dir, &spec, "sim", &c, &why)
+                        .unwrap();
                     if std::env::var_os("COMMISSION_DUMP").is_some() {
                         for a in &c.arms {
                             for s in &a.steps {
@@ -312,10 +313,10 @@ fn every_plant_of_the_seeded_set_is_commissioned_and_verified() {
 /// (`autotune::design_ppf_and_hac`, BENCHMARKS.md).
 #[test]
 fn on_the_paper_plant_the_automatic_design_is_at_least_as_good_as_the_hand_design() {
-    use microgrip::commission::closed_loop_step;
-    use microgrip::loop_sweep::measure_margins;
     use microgrip_control::arm::{ArmControllerParams, Mode};
     use microgrip_control::autotune::{hac_margins, ppf_worst_damping};
+    use microgrip_design::commission::closed_loop_step;
+    use microgrip_design::loop_sweep::measure_margins;
     let spec = Config::embedded_default();
     let BackendSpec::Sim(plant) = &spec.backend else {
         panic!("sim.ron names the sim")
@@ -356,7 +357,7 @@ fn on_the_paper_plant_the_automatic_design_is_at_least_as_good_as_the_hand_desig
     let column = |p: &ArmControllerParams| {
         let mut s = spec.clone();
         s.controller.arms[0] = p.clone();
-        let settle_s = microgrip::loop_sweep::settle_time_s(&m.dynamics);
+        let settle_s = microgrip_design::loop_sweep::settle_time_s(&m.dynamics);
         let step = closed_loop_step(
             &mut SimBackend::open(plant),
             &s,
@@ -526,10 +527,10 @@ fn a_trajectory_the_arm_cannot_follow_is_lengthened_until_it_does() {
         let ff = a.feedforward.as_ref().expect("sim.ron has a feedforward");
         let shaped: Vec<_> = c.arms[i].steps.iter().filter(|s| s.shaped).collect();
         for s in shaped {
-            let t5 = match s.mode {
-                microgrip_control::arm::Mode::Rst => ff.rst.t5_s,
-                _ => ff.hac_lac.t5_s,
-            };
+            let t5 = ff.per_mode[s.mode]
+                .as_ref()
+                .expect("a shaped step's mode has a feedforward")
+                .t5_s;
             assert!(
                 t5 > 1.0e-3,
                 "the written trajectory is still the one asked for"

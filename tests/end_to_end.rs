@@ -3,8 +3,8 @@
 mod common;
 
 use common::{Daemon, collect, gripctl};
-use microgrip::design::{DesignSetup, report};
 use microgrip_client::{ClientError, Command, Gripper, Mode, Reason, TelemetrySample};
+use microgrip_design::design::{DesignSetup, report};
 use std::time::{Duration, Instant};
 
 const STEP_UM: f64 = 5.0;

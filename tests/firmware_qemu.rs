@@ -93,7 +93,7 @@ fn replay_on_host(loops_bytes: &[u8], events: &[ReplayEvent], trace: &[[f64; 2]]
 }
 
 fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+    PathBuf::from(env!("MICROGRIP_ROOT"))
 }
 
 /// Builds the firmware (its own workspace, for thumbv7em-none-eabihf).

@@ -188,7 +188,7 @@ fn another_processs_real_time_thread_on_the_loops_cpu_is_named_at_start() {
         let mut c = Command::new(bin("microgrip-card"));
         c.args([
             "--config",
-            concat!(env!("CARGO_MANIFEST_DIR"), "/config/card.ron"),
+            concat!(env!("MICROGRIP_ROOT"), "/config/card.ron"),
             "--device",
             &device,
             "--seconds",
@@ -357,8 +357,7 @@ fn the_status_line_gives_wall_time_and_open_wait_gives_the_settling_time() {
 /// domain), not only "No such file or directory".
 #[test]
 fn a_missing_deployed_domain_says_how_to_make_it_or_what_to_use() {
-    let rig =
-        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/config/rig.ron")).unwrap();
+    let rig = std::fs::read_to_string(concat!(env!("MICROGRIP_ROOT"), "/config/rig.ron")).unwrap();
     let missing = format!("/run/microgrip-missing-{}", std::process::id());
     let edited = rig.replacen("Dir(\"/run/microgrip\")", &format!("Dir(\"{missing}\")"), 1);
     assert_ne!(edited, rig, "rig.ron names its domain");

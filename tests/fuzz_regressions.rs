@@ -8,7 +8,7 @@ mod checks;
 use std::path::Path;
 
 fn inputs(dirs: &[&str]) -> Vec<(String, Vec<u8>)> {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let root = Path::new(env!("MICROGRIP_ROOT"));
     let mut out = Vec::new();
     for d in dirs {
         let Ok(entries) = std::fs::read_dir(root.join(d)) else {

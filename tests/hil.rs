@@ -7,8 +7,8 @@
 mod common;
 
 use common::{Card, Daemon, daemon_command, hil_config, remove_card_file, with_card_env};
-use microgrip::design::{DesignSetup, report};
 use microgrip_client::{ClientError, FaultCode, Mode};
+use microgrip_design::design::{DesignSetup, report};
 use std::process::Command;
 use std::sync::Mutex;
 use std::time::{Duration, Instant};
@@ -193,7 +193,7 @@ fn configs_that_do_not_fit_the_device_are_refused_with_the_field_and_the_capabil
 }
 
 /// The design report's shaped nominal step (`microgrip-design report`'s feedforward table).
-fn feedforward_t5_ms(r: &microgrip::design::Report, mode: &str) -> f64 {
+fn feedforward_t5_ms(r: &microgrip_design::design::Report, mode: &str) -> f64 {
     r.feedforward
         .iter()
         .find(|c| c.mode == mode && c.case == "nominal" && c.tracking.as_deref() == Some("inverse"))
@@ -487,7 +487,7 @@ fn after_a_sigkill_the_units_stop_post_command_parks_both_outputs() {
     );
     // The unit's ExecStopPost, pointed at this build and this config.
     let unit = std::fs::read_to_string(concat!(
-        env!("CARGO_MANIFEST_DIR"),
+        env!("MICROGRIP_ROOT"),
         "/config/microgripd.service"
     ))
     .unwrap();

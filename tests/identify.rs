@@ -2,11 +2,11 @@
 //! simulated plant, recovers what the plant was configured with, and its RON fragment is a
 //! design model the config accepts.
 
-use microgrip::identify::{
-    Driver, identify_hysteresis, identify_modes, modal_gain_from_antiresonance, ron_fragment,
-};
 use microgrip_config::{Config, EMBEDDED_SIM_RON};
 use microgrip_control::models::Dynamics;
+use microgrip_design::identify::{
+    Driver, identify_hysteresis, identify_modes, modal_gain_from_antiresonance, ron_fragment,
+};
 use microgripd::backend;
 
 #[test]

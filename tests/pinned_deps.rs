@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 
 /// (name, version, source) of every package in Cargo.lock.
 fn locked() -> Vec<(String, String, Option<String>)> {
-    let lock = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/Cargo.lock")).unwrap();
+    let lock = std::fs::read_to_string(concat!(env!("MICROGRIP_ROOT"), "/Cargo.lock")).unwrap();
     let mut out = Vec::new();
     for block in lock.split("[[package]]").skip(1) {
         let field = |k: &str| {
@@ -48,8 +48,7 @@ fn every_iceoryx2_crate_is_locked_at_the_patched_version_and_the_patch_is_used()
         cal[0].2
     );
     // And the manifest pins them exactly.
-    let manifest =
-        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/Cargo.toml")).unwrap();
+    let manifest = std::fs::read_to_string(concat!(env!("MICROGRIP_ROOT"), "/Cargo.toml")).unwrap();
     for (name, _, _) in &iox {
         if *name != "iceoryx2-cal" {
             assert!(

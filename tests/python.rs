@@ -10,7 +10,7 @@ use microgrip_client::TelemetrySample;
 use std::process::Command;
 use std::time::Duration;
 
-const PYTHON_DIR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/python");
+const PYTHON_DIR: &str = concat!(env!("MICROGRIP_ROOT"), "/python");
 
 fn python() -> Command {
     let mut c = Command::new("python3");

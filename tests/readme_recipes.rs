@@ -17,7 +17,7 @@ use std::os::unix::process::CommandExt;
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-const ROOT: &str = env!("CARGO_MANIFEST_DIR");
+const ROOT: &str = env!("MICROGRIP_ROOT");
 
 /// The lines of the first `sh` block after `marker`, comments dropped.
 fn block_after(marker: &str) -> Vec<String> {

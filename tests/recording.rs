@@ -17,7 +17,7 @@ use std::time::{Duration, Instant};
 fn read_back(path: &Path) -> Value {
     let out = std::process::Command::new("python3")
         .arg(concat!(
-            env!("CARGO_MANIFEST_DIR"),
+            env!("MICROGRIP_ROOT"),
             "/tests/recording/mcap_dump.py"
         ))
         .arg(path)

@@ -16,7 +16,7 @@ use common::users::root_or_skip;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-const ROOT: &str = env!("CARGO_MANIFEST_DIR");
+const ROOT: &str = env!("MICROGRIP_ROOT");
 
 /// What the container needs, read-only at /opt/payload: the binaries, the deploy scripts
 /// with what they install, and the configs.

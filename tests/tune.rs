@@ -21,7 +21,7 @@ fn a_tuned_arm_section_validates_and_the_daemon_runs_on_it() {
     let dir = std::env::temp_dir().join(unique_name("tune"));
     std::fs::create_dir_all(&dir).unwrap();
     let section = dir.join("right.ron");
-    let sim = format!("{}/config/sim.ron", env!("CARGO_MANIFEST_DIR"));
+    let sim = format!("{}/config/sim.ron", env!("MICROGRIP_ROOT"));
     let out = Command::new(common::bin("microgrip-design"))
         .args(["tune", "--config", &sim, "--arm", "right", "--out"])
         .arg(&section)

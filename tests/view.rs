@@ -33,7 +33,7 @@ fn a_foxglove_client_receives_every_channel_as_the_rust_client_saw_it() {
     let sub = g.telemetry().unwrap();
     let py = Command::new("python3")
         .arg(concat!(
-            env!("CARGO_MANIFEST_DIR"),
+            env!("MICROGRIP_ROOT"),
             "/tests/view/foxglove_client.py"
         ))
         .arg(format!("ws://{}", v.addr))

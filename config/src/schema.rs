@@ -3,6 +3,7 @@
 //! simulated plant, an emulated card and a real card alike.
 
 pub use microgrip_control::models::DynamicsConfig;
+use microgrip_core::{Mode, ModeTable};
 pub use microgrip_plant_sim::config::{
     ArmTruthConfig, ConverterConfig, ObjectConfig, PlantModelConfig, SimConfig,
 };
@@ -217,6 +218,31 @@ pub struct FeedforwardConfig {
     pub hysteresis: HysteresisCompensationConfig,
     pub hac_lac: FeedforwardModeConfig,
     pub rst: FeedforwardModeConfig,
+}
+
+impl FeedforwardConfig {
+    /// Mode `m`'s section and its field's name (for the errors that name it), None for a mode
+    /// without one: with `section_mut`, the one place that says which section is which mode's.
+    pub fn section(&self, m: Mode) -> Option<(&'static str, &FeedforwardModeConfig)> {
+        match m {
+            Mode::HacLac => Some(("hac_lac", &self.hac_lac)),
+            Mode::Rst => Some(("rst", &self.rst)),
+            _ => None,
+        }
+    }
+
+    pub fn section_mut(&mut self, m: Mode) -> Option<(&'static str, &mut FeedforwardModeConfig)> {
+        match m {
+            Mode::HacLac => Some(("hac_lac", &mut self.hac_lac)),
+            Mode::Rst => Some(("rst", &mut self.rst)),
+            _ => None,
+        }
+    }
+
+    /// The sections as one table indexed by mode.
+    pub fn per_mode(&self) -> ModeTable<Option<(&'static str, &FeedforwardModeConfig)>> {
+        ModeTable::from_fn(|m| self.section(m))
+    }
 }
 
 /// One mode's feedforward.

@@ -8,6 +8,7 @@ use crate::feedforward::{Feedforward, FeedforwardDesign, FeedforwardParams, Inve
 use crate::hysteresis::HysteresisParams;
 use crate::models::{Dynamics, HacParams, PpfParams};
 use crate::runtime::{Design, Hac, OutputLimits, Ppf, Rst};
+pub use microgrip_core::ModeTable;
 pub use microgrip_core::arm::{
     ArmCommand, ArmController, ArmControllerParts, Mode, NoIntegralGuard, SHAPED_SLEW_FRACTION,
     TwoDofParts,
@@ -32,11 +33,12 @@ pub struct ArmControllerParams {
     pub feedforward: Option<ArmFeedforwardParams>,
 }
 
-/// The feedforwards of HAC/LAC and RST (`feedforward.rs`), on the design model.
+/// The feedforwards (`feedforward.rs`) of the modes that have one (HAC/LAC and RST), on the
+/// design model.
 #[derive(Clone, Debug)]
 pub struct ArmFeedforwardParams {
-    pub hac_lac: FeedforwardParams,
-    pub rst: FeedforwardParams,
+    /// Per mode, its feedforward's design (`None`: that mode is not shaped).
+    pub per_mode: ModeTable<Option<FeedforwardParams>>,
     /// The controllers' design model of D(s) (the feedforwards invert it).
     pub dynamics: Dynamics,
     /// The hysteresis both compensate (None: the linear inverse alone).
@@ -70,12 +72,12 @@ impl ArmControllerDesign for ArmController {
                     ..p.rst.clone()
                 };
                 let plant = InvertedPlant::bare(p.alpha0_um_v, &f.dynamics)?;
-                if let Some(h) = f.hysteresis {
-                    h.validate()?;
-                }
+                // (The hysteresis is validated where it is built, by the core.)
                 Some(TwoDofParts {
-                    hac_lac: Feedforward::new(&f.hac_lac, &plant)?,
-                    rst: Feedforward::new(&f.rst, &plant)?,
+                    feedforwards: f
+                        .per_mode
+                        .clone()
+                        .try_map(|_, d| d.map(|d| Feedforward::new(&d, &plant)).transpose())?,
                     ppf_on_reference: Ppf::new(&p.ppf, p.tick_s)?,
                     rst_on_error: Rst::new(&error_design, p.tick_s)?,
                     hysteresis: f.hysteresis,
@@ -160,24 +162,32 @@ mod tests {
         let tick_s = 1.0 / paper::SAMPLE_RATE_HZ;
         ArmControllerParams {
             feedforward: Some(ArmFeedforwardParams {
-                hac_lac: FeedforwardParams {
-                    tick_s,
-                    t5_s: 2.5e-3,
-                    delay_s: 1.5 * tick_s,
-                    alpha0_um_v: paper::ALPHA0_UM_V,
-                    min_zero_damping: 0.0,
-                    min_mode_damping: 0.0,
-                    tracking: Tracking::Inverse,
-                },
-                rst: FeedforwardParams {
-                    tick_s,
-                    t5_s: 2.5e-3,
-                    delay_s: 1.5 * tick_s,
-                    alpha0_um_v: paper::ALPHA0_UM_V,
-                    min_zero_damping: 0.035,
-                    min_mode_damping: 0.03,
-                    tracking: Tracking::Inverse,
-                },
+                per_mode: ModeTable::with([
+                    (
+                        Mode::HacLac,
+                        FeedforwardParams {
+                            tick_s,
+                            t5_s: 2.5e-3,
+                            delay_s: 1.5 * tick_s,
+                            alpha0_um_v: paper::ALPHA0_UM_V,
+                            min_zero_damping: 0.0,
+                            min_mode_damping: 0.0,
+                            tracking: Tracking::Inverse,
+                        },
+                    ),
+                    (
+                        Mode::Rst,
+                        FeedforwardParams {
+                            tick_s,
+                            t5_s: 2.5e-3,
+                            delay_s: 1.5 * tick_s,
+                            alpha0_um_v: paper::ALPHA0_UM_V,
+                            min_zero_damping: 0.035,
+                            min_mode_damping: 0.03,
+                            tracking: Tracking::Inverse,
+                        },
+                    ),
+                ]),
                 dynamics: PlantVariant::Modal.into(),
                 hysteresis: Some(HysteresisParams {
                     a_um_v: paper::COLEMAN_A_UM_V,
@@ -187,6 +197,44 @@ mod tests {
             }),
             ..params()
         }
+    }
+
+    /// The feedforwards are a table indexed by mode: a mode without an entry tracks with its
+    /// feedback alone while shaping is on, another mode shapes on its own, and a switch
+    /// between the two holds the command (no bump from a reference path left behind).
+    #[test]
+    fn a_mode_without_a_feedforward_in_the_table_tracks_with_its_feedback_alone() {
+        let mut p = with_feedforward();
+        p.feedforward.as_mut().unwrap().per_mode[Mode::HacLac] = None;
+        let mut c = ArmController::new(&p).unwrap();
+        assert!(c.set_shaping(true, 0.0, 0.0));
+        assert_eq!(c.feedforward_mode(), Some(Mode::Rst));
+        c.switch_mode(Mode::HacLac, 0.0, 0.0);
+        assert!(!c.is_shaped());
+        for _ in 0..200 {
+            assert!(!c.step(1.0, 0.5).shaped);
+        }
+        assert_eq!(
+            c.feedforward_mode(),
+            Some(Mode::Rst),
+            "HAC/LAC has none to run"
+        );
+        // The integral action holds some volts now; the arm arrives (no error).
+        let before_v = c.last_command_v();
+        assert!(before_v.abs() > 1.0, "{before_v}");
+        c.switch_mode(Mode::Rst, 1.0, 1.0);
+        assert!(c.is_shaped());
+        let first = c.step(1.0, 1.0);
+        assert!(first.shaped);
+        assert!(
+            (first.command_v - before_v).abs() < 1e-6 * before_v.abs(),
+            "the switch moved the command from {before_v} to {} V",
+            first.command_v
+        );
+        // A table with no feedforward at all is no two-degree-of-freedom path.
+        let mut empty = with_feedforward();
+        empty.feedforward.as_mut().unwrap().per_mode = ModeTable::from_fn(|_| None);
+        assert!(ArmController::new(&empty).is_err());
     }
 
     /// The feedforward is outside the loop: at a constant reference, the controller's answer

@@ -6,6 +6,7 @@ use crate::controllers::{Hac, OutputLimits, Ppf, Rst};
 use crate::error::{ParamError, require_positive};
 use crate::feedforward::{Feedforward, FeedforwardOut};
 use crate::hysteresis::{Hysteresis, HysteresisParams};
+use crate::mode_table::ModeTable;
 use serde::{Deserialize, Serialize};
 
 pub use microgrip_wire::Mode;
@@ -73,8 +74,8 @@ pub struct ArmControllerParts {
 /// The designed parts of the two-degree-of-freedom path.
 #[derive(Clone, Debug)]
 pub struct TwoDofParts {
-    pub hac_lac: Feedforward,
-    pub rst: Feedforward,
+    /// Per mode, its feedforward (`None`: the mode is not shaped). At least one.
+    pub feedforwards: ModeTable<Option<Feedforward>>,
     /// The PPF again (its response to the trajectory is taken off, HAC/LAC).
     pub ppf_on_reference: Ppf,
     /// The RST with `T = R` (it acts on the error; the reference path is the feedforward's).
@@ -109,9 +110,8 @@ struct TwoDof {
     /// Per mode, the reference filter and the inverse of the bare plant: the voltage the piezo
     /// needs to follow the trajectory, whatever the loop. Their damping floors differ: the PPF
     /// damps the modes an exact inverse excites when they are off the model, the RST does
-    /// not (BENCHMARKS.md).
-    hac_lac: Feedforward,
-    rst: Feedforward,
+    /// not (BENCHMARKS.md). A mode without one is not shaped.
+    feedforwards: ModeTable<Option<Feedforward>>,
     /// The PPF's own response to the trajectory (HAC/LAC): subtracted from the feedforward
     /// so that the positive feedback acts on the tracking error only, and the whole voltage
     /// the piezo needs comes through the hysteresis-compensated inverse.
@@ -123,7 +123,8 @@ struct TwoDof {
     /// The piezo's hysteresis, driven by the command applied: where on which branch it is.
     branch: Option<Hysteresis>,
     /// Whose feedforward the move runs on (HAC/LAC's or the RST's): the mode's when the
-    /// trajectory starts; a switch between the two modes keeps it (`continue_in`).
+    /// trajectory starts; a switch between the two modes keeps it (`continue_in`). Always a
+    /// mode with a feedforward.
     #[serde(with = "crate::serde_mode")]
     active: Mode,
     /// The reference the feedback tracked and the feedforward voltage, at the last step.
@@ -132,31 +133,31 @@ struct TwoDof {
 }
 
 impl TwoDof {
+    /// True when `mode` has a feedforward.
+    #[inline]
+    fn shapes(&self, mode: Mode) -> bool {
+        self.feedforwards[mode].is_some()
+    }
+
     /// The active feedforward.
     fn feedforward(&self) -> &Feedforward {
-        if self.active == Mode::HacLac {
-            &self.hac_lac
-        } else {
-            &self.rst
-        }
+        self.feedforwards[self.active]
+            .as_ref()
+            .expect("the active mode has a feedforward")
     }
 
     fn feedforward_mut(&mut self) -> &mut Feedforward {
-        if self.active == Mode::HacLac {
-            &mut self.hac_lac
-        } else {
-            &mut self.rst
-        }
+        self.feedforwards[self.active]
+            .as_mut()
+            .expect("the active mode has a feedforward")
     }
 
     /// One step of the active feedforward, on the branch the piezo is on.
     #[inline]
     fn step_feedforward(&mut self, r_um: f64) -> FeedforwardOut {
-        let f = if self.active == Mode::HacLac {
-            &mut self.hac_lac
-        } else {
-            &mut self.rst
-        };
+        let f = self.feedforwards[self.active]
+            .as_mut()
+            .expect("the active mode has a feedforward");
         f.step(r_um, self.branch.as_ref())
     }
 
@@ -200,8 +201,12 @@ impl ArmController {
         let two_dof = match p.two_dof {
             None => None,
             Some(t) => Some(TwoDof {
-                hac_lac: t.hac_lac,
-                rst: t.rst,
+                active: t.feedforwards.modes().next().ok_or(ParamError {
+                    name: "feedforwards",
+                    value: 0.0,
+                    reason: "a two-degree-of-freedom path needs a mode with a feedforward",
+                })?,
+                feedforwards: t.feedforwards,
                 ppf_on_reference: t.ppf_on_reference,
                 ppf_on_reference_start_v: 0.0,
                 ppf_on_reference_last_v: 0.0,
@@ -213,7 +218,6 @@ impl ArmController {
                     }
                     None => None,
                 },
-                active: Mode::HacLac,
                 last_reference_um: 0.0,
                 last_feedforward_v: 0.0,
             }),
@@ -270,7 +274,14 @@ impl ArmController {
 
     /// True when the present mode tracks through the feedforward path.
     pub fn is_shaped(&self) -> bool {
-        self.shaping && matches!(self.mode, Mode::HacLac | Mode::Rst) && self.two_dof.is_some()
+        self.is_shaped_in(self.mode)
+    }
+
+    /// True when `mode` would track through the feedforward path (shaping on, and `mode` has
+    /// a feedforward in the table).
+    #[inline]
+    fn is_shaped_in(&self, mode: Mode) -> bool {
+        self.shaping && self.two_dof.as_ref().is_some_and(|t| t.shapes(mode))
     }
 
     /// Turns the two-degree-of-freedom path on or off, bumplessly (the feedback takes over the
@@ -376,7 +387,7 @@ impl ArmController {
         self.rebase_feedforward();
         let mode = self.mode;
         if let Some(t) = &mut self.two_dof {
-            if t.active == mode {
+            if t.active == mode || !t.shapes(mode) {
                 return;
             }
             t.active = mode;
@@ -469,10 +480,15 @@ impl ArmController {
 
     /// Switches mode without a jump of the command: the new controller starts from the
     /// current command `last_command_v()` at the current reference and measurement. Between
-    /// the two modes with integral action the motion goes on (`continue_in`); any other
-    /// switch restarts the reference path at `r_um` (`restart`).
+    /// the two modes with integral action the motion goes on (`continue_in`) when both track
+    /// alike (both through their feedforward, or both by feedback alone); any other switch
+    /// restarts the reference path at `r_um` (`restart`): a move cannot go on across a change
+    /// of reference path.
     pub fn switch_mode(&mut self, mode: Mode, r_um: f64, y_um: f64) {
-        if self.mode.has_integral_action() && mode.has_integral_action() {
+        if self.mode.has_integral_action()
+            && mode.has_integral_action()
+            && self.is_shaped() == self.is_shaped_in(mode)
+        {
             self.continue_in(mode, r_um, y_um);
         } else {
             self.restart(mode, r_um, y_um);
@@ -558,11 +574,14 @@ impl ArmController {
         if let Some(t) = &mut self.two_dof {
             // The trajectory starts at rest where the reference is; the feedback holds the
             // present command, the feedforward adds only what moves from here.
-            t.hac_lac.start_at(r_um);
-            t.rst.start_at(r_um);
+            for (_, f) in t.feedforwards.iter_mut() {
+                if let Some(f) = f {
+                    f.start_at(r_um);
+                }
+            }
             t.restart_ppf_on_reference(r_um);
             t.rst_on_error.start_from(y_um, u);
-            if mode.has_integral_action() {
+            if t.shapes(mode) {
                 t.active = mode;
             }
             t.last_reference_um = r_um;

@@ -10,6 +10,7 @@
 use crate::arm::{ArmCommand, ArmController, Mode};
 use crate::controllers::RateLimiter;
 use crate::error::{ParamError, require_positive};
+use crate::mode_table::ModeTable;
 use microgrip_wire::Shaping;
 use serde::{Deserialize, Serialize};
 
@@ -28,9 +29,8 @@ pub struct ArmLoopParams {
     /// deflection, clamped into them.
     pub min_deflection_um: f64,
     pub max_deflection_um: f64,
-    /// Per mode (indexed by its wire code): does a move with the default shaping go through
-    /// the feedforward?
-    pub shaped_by_default: [bool; Mode::ALL.len()],
+    /// Per mode: does a move with the default shaping go through the feedforward?
+    pub shaped_by_default: ModeTable<bool>,
     /// The mode the loop starts in (at 0 um, 0 V).
     #[serde(with = "crate::serde_mode")]
     pub start_mode: Mode,
@@ -46,7 +46,7 @@ impl ArmLoopParams {
             max_speed_um_s: f64::INFINITY,
             min_deflection_um: f64::NEG_INFINITY,
             max_deflection_um: f64::INFINITY,
-            shaped_by_default: Mode::ALL.map(|m| shaped && m.has_integral_action()),
+            shaped_by_default: ModeTable::from_fn(|m| shaped && m.has_integral_action()),
             start_mode,
         }
     }
@@ -99,7 +99,7 @@ impl ArmLoop {
         }
         let shaper = RateLimiter::new(0.0, p.max_speed_um_s, p.tick_s)?;
         ctrl.switch_mode(p.start_mode, 0.0, 0.0);
-        ctrl.set_shaping(p.shaped_by_default[p.start_mode as usize], 0.0, 0.0);
+        ctrl.set_shaping(p.shaped_by_default[p.start_mode], 0.0, 0.0);
         Ok(ArmLoop {
             ctrl,
             shaper,
@@ -146,8 +146,7 @@ impl ArmLoop {
         let r = self.shaper.value();
         self.ctrl.switch_mode(mode, r, y);
         // A new mode starts with its configured shaping for the next motion.
-        self.ctrl
-            .set_shaping(self.p.shaped_by_default[mode as usize], r, y);
+        self.ctrl.set_shaping(self.p.shaped_by_default[mode], r, y);
         // A move under way goes on at the new mode's speed (a mode without integral action has
         // its own, `NoIntegralGuard`).
         let speed = self.planned_speed_um_s(self.setpoint_um - r, self.p.max_speed_um_s);
@@ -163,7 +162,7 @@ impl ArmLoop {
         let shaped = match shaping {
             Shaping::On => true,
             Shaping::Off => false,
-            Shaping::Default => self.p.shaped_by_default[self.ctrl.mode() as usize],
+            Shaping::Default => self.p.shaped_by_default[self.ctrl.mode()],
         };
         // Bumpless: the trajectory starts where the reference is now. Without a feedforward,
         // on is refused by the controller (the caller admits `On` only when there is one).

@@ -7,6 +7,7 @@
 //!   the piezo's hysteresis;
 //! - [`arm`]: the mode state machine and bumpless switching ([`ArmController`]);
 //! - [`arm_loop`]: the per-tick sequence of one arm, [`ArmLoop`] (`command`, `step`, `skip`);
+//! - [`mode_table`]: per-mode data, one table indexed by mode ([`ModeTable`]);
 //! - [`replay`]: a recorded trace through both arms' loops, as the host and a target replay it.
 //!
 //! `no_std`, no allocation, no I/O. Design (`microgrip-control`, with std and nalgebra)
@@ -26,11 +27,13 @@ pub mod controllers;
 pub mod error;
 pub mod feedforward;
 pub mod hysteresis;
+pub mod mode_table;
 pub mod replay;
 
 pub use arm::{ArmCommand, ArmController, Mode};
 pub use arm_loop::{ArmLoop, ArmLoopCommand, ArmLoopParams, MAX_CATCH_UP_TICKS};
 pub use error::ParamError;
+pub use mode_table::ModeTable;
 
 /// The vocabulary's `Mode` by its wire code (the wire crate does not depend on serde).
 pub(crate) mod serde_mode {

@@ -280,7 +280,7 @@ pub fn preload_library() -> PathBuf {
                     "--bin",
                     "microgrip-card",
                 ])
-                .current_dir(env!("CARGO_MANIFEST_DIR"))
+                .current_dir(env!("MICROGRIP_ROOT"))
                 .output()
                 .expect("run cargo");
             assert!(
@@ -322,8 +322,7 @@ impl Card {
     pub fn start_with(device: &str, edits: &[(&str, &str)]) -> Card {
         preload_library();
         let mut text =
-            std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/config/card.ron"))
-                .unwrap();
+            std::fs::read_to_string(concat!(env!("MICROGRIP_ROOT"), "/config/card.ron")).unwrap();
         for (from, to) in edits {
             assert!(text.contains(from), "fixture: {from:?} not in card.ron");
             text = text.replacen(from, to, 1);
@@ -414,7 +413,7 @@ pub fn remove_card_file(device: &str) {
 
 /// `config/hil.ron` for `device`, with `edits` (from, to) applied, written to a temp file.
 pub fn hil_config(device: &str, edits: &[(&str, &str)]) -> PathBuf {
-    let mut text = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/config/hil.ron"))
+    let mut text = std::fs::read_to_string(concat!(env!("MICROGRIP_ROOT"), "/config/hil.ron"))
         .unwrap()
         .replace("\"/dev/comedi0\"", &format!("{device:?}"));
     for (from, to) in edits {

@@ -6,7 +6,7 @@ use core::fmt;
 
 /// A closed enum of the vocabulary: every value has a code and a name, and a code this build
 /// does not know decodes to `None`. Writes the enum (`#[repr]`, the codes as discriminants),
-/// `ALL`, `code`, `from_code`, `name`, `from_name` and `Display`.
+/// `ALL`, `COUNT`, `index`, `code`, `from_code`, `name`, `from_name` and `Display`.
 macro_rules! closed_vocabulary {
     (
         $(#[$meta:meta])*
@@ -23,6 +23,30 @@ macro_rules! closed_vocabulary {
         impl $name {
             /// Every value, in code order.
             pub const ALL: [$name; [$(stringify!($variant)),+].len()] = [$($name::$variant),+];
+
+            /// How many values there are: the length of a table indexed by [`Self::index`].
+            pub const COUNT: usize = $name::ALL.len();
+
+            /// The value's position in [`Self::ALL`]: its index into a table with one entry
+            /// per value. (Each arm's position is computed at compile time: a table lookup
+            /// in the tick costs a match, not a search.)
+            #[inline(always)]
+            pub const fn index(self) -> usize {
+                /// The position of the value whose code is `code`.
+                const fn position_of(code: $repr) -> usize {
+                    let mut i = 0;
+                    while i < $name::COUNT {
+                        if $name::ALL[i] as $repr == code {
+                            return i;
+                        }
+                        i += 1;
+                    }
+                    panic!("a code of the vocabulary is in ALL")
+                }
+                match self {
+                    $( $name::$variant => const { position_of($code) }, )+
+                }
+            }
 
             pub const fn code(self) -> $repr {
                 self as $repr
@@ -173,11 +197,6 @@ closed_vocabulary! {
 
 impl Arm {
     pub const BOTH: [Arm; 2] = Arm::ALL;
-
-    /// 0 left, 1 right: the arms' index into per-arm arrays.
-    pub fn index(self) -> usize {
-        self.code() as usize - 1
-    }
 
     pub fn from_index(i: usize) -> Arm {
         if i == 0 { Arm::Left } else { Arm::Right }

@@ -16,6 +16,19 @@ fn modes_round_trip_by_code_and_name() {
 }
 
 #[test]
+fn index_is_the_position_in_all() {
+    // Tables indexed by mode or by arm rely on it: distinct, dense, in ALL's order.
+    for (i, m) in Mode::ALL.into_iter().enumerate() {
+        assert_eq!(m.index(), i, "{m}");
+    }
+    assert_eq!((Arm::Left.index(), Arm::Right.index()), (0, 1));
+    assert_eq!(Arm::COUNT, 2);
+    for (i, k) in CommandKind::ALL.into_iter().enumerate() {
+        assert_eq!(k.index(), i, "{k}");
+    }
+}
+
+#[test]
 fn faults_round_trip_and_unknown_codes_stay_unknown() {
     for code in FaultCode::KNOWN {
         for arm in [None, Some(Arm::Left), Some(Arm::Right)] {

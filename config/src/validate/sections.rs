@@ -196,10 +196,18 @@ pub(super) fn controller(
 pub(super) fn describe_shaping(s: Option<ShapingDefault>) -> String {
     match s {
         None => "none".into(),
-        Some(d) => format!(
-            "one, by default in hac-lac {} and in rst {}",
-            d.hac_lac, d.rst
-        ),
+        Some(d) => {
+            let on: Vec<&str> = d
+                .iter()
+                .filter(|(_, on)| **on)
+                .map(|(m, _)| m.name())
+                .collect();
+            if on.is_empty() {
+                "one, off by default in every mode".into()
+            } else {
+                format!("one, on by default in {}", on.join(" and "))
+            }
+        }
     }
 }
 
@@ -386,17 +394,17 @@ pub(super) fn feedforward(
             Ok(params)
         };
     let arm = ArmFeedforwardParams {
-        hac_lac: mode("hac_lac", &f.hac_lac)?,
-        rst: mode("rst", &f.rst)?,
+        per_mode: f
+            .per_mode()
+            .try_map(|_, m| m.map(|(name, m)| mode(name, m)).transpose())?,
         dynamics: *dynamics,
         hysteresis,
     };
     Ok(FeedforwardSpec {
         arm,
-        default_on: ShapingDefault {
-            hac_lac: f.hac_lac.by_default,
-            rst: f.rst.by_default,
-        },
+        default_on: f
+            .per_mode()
+            .map(|_, m| m.is_some_and(|(_, m)| m.by_default)),
     })
 }
 

@@ -8,7 +8,7 @@ use microgrip_control::bezout::RstDesign;
 use microgrip_control::error::DesignError;
 use microgrip_control::models::{Dynamics, HacParams, PpfParams};
 use microgrip_control::runtime::OutputLimits;
-use microgrip_core::{ArmLoop, ArmLoopParams};
+use microgrip_core::{ArmLoop, ArmLoopParams, ModeTable};
 use microgrip_plant_sim::config::ArmPhysics;
 use microgrip_plant_sim::gripper::GripperPlantParams;
 use microgrip_wire::services::check_gripper_name;
@@ -177,27 +177,9 @@ pub struct ControllerSpec {
     pub shaping_default: ShapingDefault,
 }
 
-/// Per mode: does a motion command with the default shaping use the feedforward?
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub struct ShapingDefault {
-    pub hac_lac: bool,
-    pub rst: bool,
-}
-
-impl ShapingDefault {
-    pub fn for_mode(&self, m: Mode) -> bool {
-        match m {
-            Mode::HacLac => self.hac_lac,
-            Mode::Rst => self.rst,
-            _ => false,
-        }
-    }
-
-    /// The same, as the table `ArmLoopParams::shaped_by_default` (indexed by mode code).
-    pub fn table(&self) -> [bool; Mode::ALL.len()] {
-        Mode::ALL.map(|m| self.for_mode(m))
-    }
-}
+/// Per mode: does a motion command with the default shaping use the feedforward? (false for
+/// a mode without one). `ArmLoopParams::shaped_by_default` takes it as it is.
+pub type ShapingDefault = ModeTable<bool>;
 
 impl ControllerSpec {
     /// Arm `i`'s loop (0 left, 1 right), started in `start_mode`: the one per-tick sequence
@@ -217,7 +199,7 @@ impl ControllerSpec {
                 max_speed_um_s: self.max_speed_um_s,
                 min_deflection_um: stroke.min_deflection_um,
                 max_deflection_um: stroke.max_deflection_um,
-                shaped_by_default: self.shaping_default.table(),
+                shaped_by_default: self.shaping_default,
                 start_mode,
             },
         )?)

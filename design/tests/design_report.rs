@@ -1,8 +1,8 @@
 //! The design report reproduces `docs/paper-conventions.md` (continuous, alpha0,
 //! default plant), and the discretized loop agrees with the continuous one.
 
-use microgrip::design::{DesignSetup, Report, report};
 use microgrip_control::models::PlantVariant;
+use microgrip_design::design::{DesignSetup, Report, report};
 use std::process::Command;
 use std::sync::OnceLock;
 
@@ -303,7 +303,7 @@ fn options_change_the_model_and_bad_options_are_refused() {
 
 #[test]
 fn config_file_option_reads_a_microgripd_config() {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/config/sim.ron");
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../config/sim.ron");
     let out = design_tool(&["report", "--json", "--config", path]);
     assert!(
         out.status.success(),

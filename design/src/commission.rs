@@ -866,9 +866,8 @@ fn lengthen_trajectory(
     let Some(ff) = arms[i].design.feedforward.as_ref() else {
         return Ok(None);
     };
-    let ff_mode = match mode {
-        Mode::Rst => &ff.rst,
-        _ => &ff.hac_lac,
+    let Some((_, ff_mode)) = ff.section(mode) else {
+        return Ok(None);
     };
     let from_ms = ff_mode.t5_ms;
     if arms[i]
@@ -896,10 +895,7 @@ fn lengthen_trajectory(
         return Ok(None);
     };
     let ff = arms[i].design.feedforward.as_mut().expect("checked above");
-    let m = match mode {
-        Mode::Rst => &mut ff.rst,
-        _ => &mut ff.hac_lac,
-    };
+    let (_, m) = ff.section_mut(mode).expect("checked above");
     m.t5_ms = (from_ms * TRAJECTORY_LENGTHENING * 1e3).round() / 1e3;
     Ok(Some(format!(
         "{}: trajectory t5 lengthened from {from_ms} to {} ms (x{TRAJECTORY_LENGTHENING}): on the design's model, {why}",

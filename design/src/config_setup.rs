@@ -37,12 +37,10 @@ pub fn from_spec(c: &Spec, arm: usize) -> DesignSetup {
         rst_tc_s: k.rst.tc_ms * 1e-3,
         rst_tf_s: k.rst.tf_ms * 1e-3,
         rate_hz: c.loop_.rate_hz as f64,
-        feedforward_hac_lac: k
-            .feedforward
-            .map_or(defaults.feedforward_hac_lac, |f| design(&f.hac_lac)),
-        feedforward_rst: k
-            .feedforward
-            .map_or(defaults.feedforward_rst, |f| design(&f.rst)),
+        feedforwards: match k.feedforward {
+            None => defaults.feedforwards,
+            Some(f) => f.per_mode().map(|_, m| m.map(|(_, m)| design(m))),
+        },
         rst_reference_model: defaults.rst_reference_model,
     }
 }

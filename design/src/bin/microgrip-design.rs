@@ -4,11 +4,11 @@
 //! card, a real card) and writes the fitted design model as a RON fragment.
 
 use clap::{Args, Parser, Subcommand};
-use microgrip::design::{DesignSetup, LoopReport, Report, report};
-use microgrip::identify::{Driver, identify_hysteresis, identify_modes, ron_fragment};
 use microgrip_config::{Config, Spec};
 use microgrip_control::analysis::oscillatory_modes;
 use microgrip_control::models::PlantVariant;
+use microgrip_design::design::{DesignSetup, LoopReport, Report, report};
+use microgrip_design::identify::{Driver, identify_hysteresis, identify_modes, ron_fragment};
 use microgrip_plant_sim::coleman::ColemanReading;
 use microgripd::backend::{self, Backend};
 use std::process::ExitCode;
@@ -118,7 +118,7 @@ impl MeasureArgs {
     /// Starts the raw log, if asked for.
     fn start_raw(&self, what: &str) -> Result<(), String> {
         match &self.save_raw {
-            Some(p) => microgrip::raw_log::start(p, what),
+            Some(p) => microgrip_design::raw_log::start(p, what),
             None => Ok(()),
         }
     }
@@ -126,7 +126,7 @@ impl MeasureArgs {
 
 /// Ends the raw log (after the run, whatever its outcome: what was measured is kept).
 fn finish_raw(result: Result<(), String>) -> Result<(), String> {
-    let finished = microgrip::raw_log::finish();
+    let finished = microgrip_design::raw_log::finish();
     match finished {
         Ok(Some((path, n))) => eprintln!(
             "microgrip-design: the raw excitation and response: {n} ticks in {}",
@@ -173,9 +173,10 @@ fn in_range(lo: f64, hi: f64) -> impl Fn(&str) -> Result<f64, String> + Clone {
 impl SetupArgs {
     fn setup(&self) -> Result<DesignSetup, String> {
         let mut s = match &self.config {
-            Some(path) => {
-                microgrip::config_setup::from_config_file(path, usize::from(self.arm == "right"))?
-            }
+            Some(path) => microgrip_design::config_setup::from_config_file(
+                path,
+                usize::from(self.arm == "right"),
+            )?,
             None => DesignSetup::default(),
         };
         // Explicit flags override the config file.
@@ -455,7 +456,7 @@ fn commission(
     targets: &microgrip_control::autotune::TuneTargets,
     run: &MeasureArgs,
 ) -> Result<(), String> {
-    use microgrip::commission::commission_gripper;
+    use microgrip_design::commission::commission_gripper;
     let spec = Config::from_file_for_commissioning(config).map_err(|e| e.to_string())?;
     let b = &mut open_backend(&spec, run.force)?;
     let backend_name = b.name();
@@ -476,7 +477,7 @@ fn commission(
     let c = commission_gripper(
         b,
         &spec,
-        &microgrip::commission::CommissionRun {
+        &microgrip_design::commission::CommissionRun {
             backend_name,
             file: &file,
             points: run.points as usize,
@@ -488,13 +489,13 @@ fn commission(
     b.close().map_err(|e| e.to_string())?;
     let disagreements: Vec<String> = c.arms.iter().flat_map(|a| a.disagreements()).collect();
     if let Some(dir) = report_dir {
-        microgrip::commission_report::write(dir, &spec, backend_name, &c, &disagreements)?;
+        microgrip_design::commission_report::write(dir, &spec, backend_name, &c, &disagreements)?;
         say(&format!("wrote the report to {}", dir.display()));
     }
     if json {
         println!(
             "{}",
-            microgrip::commission_report::json(&spec, backend_name, &c, &disagreements)?
+            microgrip_design::commission_report::json(&spec, backend_name, &c, &disagreements)?
         );
     }
     if !disagreements.is_empty() {
@@ -579,8 +580,8 @@ fn tune(setup: &SetupArgs, out: &Option<std::path::PathBuf>) -> Result<(), Strin
             None => None,
         };
         let design =
-            microgrip::tune_fragment::arm_design(&model, &s.dynamics_name, &t, feedforward)?;
-        let text = microgrip::tune_fragment::arm_section(&setup.arm, &design)?;
+            microgrip_design::tune_fragment::arm_design(&model, &s.dynamics_name, &t, feedforward)?;
+        let text = microgrip_design::tune_fragment::arm_section(&setup.arm, &design)?;
         std::fs::write(path, text).map_err(|e| format!("{}: {e}", path.display()))?;
         println!("wrote {}", path.display());
     }
@@ -589,7 +590,7 @@ fn tune(setup: &SetupArgs, out: &Option<std::path::PathBuf>) -> Result<(), Strin
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    microgrip::identify::stop_on_signals();
+    microgrip_design::identify::stop_on_signals();
     let result = match &cli.command {
         Cmd::Report { json, setup } => setup.setup().and_then(|s| {
             report(&s).map_err(|e| e.to_string()).map(|r| {
@@ -605,7 +606,7 @@ fn main() -> ExitCode {
         }),
         Cmd::Plot { out, setup } => setup
             .setup()
-            .and_then(|s| microgrip::plots::write_all(&s, out)),
+            .and_then(|s| microgrip_design::plots::write_all(&s, out)),
         Cmd::Tune { setup, out } => tune(setup, out),
         Cmd::Commission {
             config,

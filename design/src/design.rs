@@ -7,7 +7,7 @@ use microgrip_control::analysis::{
     Margins, Mode as PoleMode, Response, continuation_of, is_stable_continuous, is_stable_discrete,
     margins, oscillatory_modes, step_metrics, step_response,
 };
-use microgrip_control::arm::Mode;
+use microgrip_control::arm::{Mode, ModeTable};
 use microgrip_control::bezout::{RstDesign, design_rst};
 use microgrip_control::error::DesignError;
 use microgrip_control::feedforward::Tracking;
@@ -35,9 +35,9 @@ pub struct DesignSetup {
     pub rst_tc_s: f64,
     pub rst_tf_s: f64,
     pub rate_hz: f64,
-    /// Each mode's feedforward (`sim.ron`'s `controller.feedforward`).
-    pub feedforward_hac_lac: FeedforwardDesign,
-    pub feedforward_rst: FeedforwardDesign,
+    /// Each mode's feedforward (`sim.ron`'s `controller.feedforward`), None for a mode
+    /// without one.
+    pub feedforwards: ModeTable<Option<FeedforwardDesign>>,
     /// The RST's alternative compared in the report: its reference model.
     pub rst_reference_model: FeedforwardDesign,
 }
@@ -55,12 +55,17 @@ impl Default for DesignSetup {
             rst_tc_s: paper::RST_TC_S,
             rst_tf_s: 1.0e3,
             rate_hz: paper::SAMPLE_RATE_HZ,
-            feedforward_hac_lac: FeedforwardDesign::exact_inverse(2.5e-3),
-            feedforward_rst: FeedforwardDesign {
-                min_zero_damping: 0.035,
-                min_mode_damping: 0.03,
-                ..FeedforwardDesign::exact_inverse(2.5e-3)
-            },
+            feedforwards: ModeTable::with([
+                (Mode::HacLac, FeedforwardDesign::exact_inverse(2.5e-3)),
+                (
+                    Mode::Rst,
+                    FeedforwardDesign {
+                        min_zero_damping: 0.035,
+                        min_mode_damping: 0.03,
+                        ..FeedforwardDesign::exact_inverse(2.5e-3)
+                    },
+                ),
+            ]),
             rst_reference_model: FeedforwardDesign {
                 tracking: Tracking::ReferenceModel,
                 ..FeedforwardDesign::exact_inverse(4.0e-3)
@@ -90,14 +95,6 @@ impl FeedforwardDesign {
 }
 
 impl DesignSetup {
-    /// The feedforward of `mode` (HAC/LAC's for the modes without one).
-    pub fn feedforward(&self, mode: Mode) -> FeedforwardDesign {
-        match mode {
-            Mode::Rst => self.feedforward_rst,
-            _ => self.feedforward_hac_lac,
-        }
-    }
-
     pub fn tick_s(&self) -> f64 {
         1.0 / self.rate_hz
     }

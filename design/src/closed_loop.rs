@@ -12,7 +12,7 @@ use microgrip_control::feedforward::FeedforwardParams;
 use microgrip_control::hysteresis::HysteresisParams;
 use microgrip_control::loops::runtime_delay_s;
 use microgrip_control::runtime::OutputLimits;
-use microgrip_core::{ArmLoop, ArmLoopCommand, ArmLoopParams};
+use microgrip_core::{ArmLoop, ArmLoopCommand, ArmLoopParams, ModeTable};
 use microgrip_plant_sim::arm::{ArmPlant, ArmPlantParams};
 use microgrip_plant_sim::coleman::ColemanParams;
 use microgrip_wire::Shaping;
@@ -125,8 +125,8 @@ pub fn simulate_case(s: &DesignSetup, c: &StepCase) -> Result<CaseResult, Design
             tracking: f.tracking,
         };
         ArmFeedforwardParams {
-            hac_lac: params.clone(),
-            rst: params,
+            // The modes with integral action, both on the case's trajectory.
+            per_mode: ModeTable::from_fn(|m| m.has_integral_action().then(|| params.clone())),
             dynamics: s.dynamics,
             hysteresis: c.hysteresis_compensation.then_some(HysteresisParams {
                 a_um_v: coleman.a_um_v,
@@ -281,7 +281,7 @@ pub const FEEDFORWARD_CASES: [(&str, bool, f64, f64, f64); 11] = [
 /// noise, the slew limit of `sim.ron`, the setpoint's rate limit, the card's one-tick delay.
 pub fn daemon_like_step(s: &DesignSetup, mode: Mode, feedforward: bool) -> StepCase {
     StepCase {
-        feedforward: feedforward.then_some(s.feedforward(mode)),
+        feedforward: s.feedforwards[mode].filter(|_| feedforward),
         hysteresis_compensation: true,
         noise_rms_um: 0.002,
         slew_v_per_s: 50_000.0,
@@ -300,12 +300,12 @@ pub fn feedforward_cases(s: &DesignSetup) -> Result<Vec<FeedforwardCaseReport>, 
     let mut out = Vec::new();
     // (mode, its feedforward, whether the feedback-alone cases run beside it: once per mode,
     // not again beside the reference model).
-    let runs = [
-        (Mode::HacLac, s.feedforward_hac_lac, true),
-        (Mode::Rst, s.feedforward_rst, true),
-        (Mode::Rst, s.rst_reference_model, false),
-    ];
-    for &(mode, design, with_feedback_alone) in &runs {
+    let runs = s
+        .feedforwards
+        .iter()
+        .filter_map(|(m, f)| f.map(|f| (m, f, true)))
+        .chain([(Mode::Rst, s.rst_reference_model, false)]);
+    for (mode, design, with_feedback_alone) in runs {
         for &(case, feedforward, gain_scale, frequency_scale, pre_move_um) in &FEEDFORWARD_CASES {
             if !feedforward && !with_feedback_alone {
                 continue;

@@ -1,6 +1,6 @@
-//! microgrip: the design report and identification procedures of the paper, computed from
-//! the workspace's control and plant crates (the `microgrip-design` tool), plus the
-//! workspace's end-to-end tests and benches.
+//! microgrip-design: the design report and identification procedures of the paper, computed
+//! from the workspace's control and plant crates, and the commissioning of a gripper on any
+//! backend (the `microgrip-design` tool).
 
 pub mod closed_loop;
 pub mod commission;
