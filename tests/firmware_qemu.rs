@@ -175,6 +175,10 @@ fn the_cortex_m7_replays_the_trace_as_the_host_does_bit_for_bit() {
     let (events, ticks) = scenario();
     let (trace, recorded) = record(&events, ticks);
     let loops_bytes = postcard::to_allocvec(&loops()).unwrap();
+    eprintln!(
+        "both loops: {} bytes of postcard (docs/microcontroller.md)",
+        loops_bytes.len()
+    );
     // The host's replay is the recording: the loop is deterministic, and the replay open loop
     // on the measurements it saw gives the commands it gave.
     let host = replay_on_host(&loops_bytes, &events, &trace);

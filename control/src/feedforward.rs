@@ -40,10 +40,10 @@
 use crate::Complex;
 use crate::error::{DesignError, require_positive};
 use crate::models::{Dynamics, plant_ss};
-use crate::sos::{Biquad, BiquadDesign};
+use crate::sos::{Biquad, BiquadDesign, BiquadState};
 pub use microgrip_core::feedforward::{
-    DELAY_CAPACITY, Feedforward, FeedforwardOut, FeedforwardParts, MAX_SECTIONS, RISE_TABLE,
-    rise_window_ticks,
+    DELAY_CAPACITY, Feedforward, FeedforwardOut, FeedforwardParts, FeedforwardState, MAX_SECTIONS,
+    RISE_TABLE, rise_window_ticks,
 };
 
 /// The 5 % settling time of `1 / (s + 1)^n` (in units of tau): the solution of
@@ -129,13 +129,14 @@ impl Tracking {
 
 /// The 5 % settling time (s) of `sections`' unit step response, simulated for `horizon_s`,
 /// interpolated between ticks (from the last tick outside the band).
-fn step_t5_s(sections: &mut [Biquad], tick_s: f64, horizon_s: f64) -> f64 {
+fn step_t5_s(sections: &[Biquad], tick_s: f64, horizon_s: f64) -> f64 {
     let n = (horizon_s / tick_s).ceil() as usize;
+    let mut states = vec![BiquadState::default(); sections.len()];
     let (mut last_out, mut prev, mut exit_frac) = (0usize, 0.0, 0.0);
     for k in 1..=n {
         let mut y = 1.0;
-        for s in sections.iter_mut() {
-            y = s.step(y);
+        for (s, st) in sections.iter().zip(&mut states) {
+            y = s.process(st, y);
         }
         if (y - 1.0f64).abs() > 0.05 {
             last_out = k;
@@ -297,12 +298,8 @@ impl FeedforwardDesign for Feedforward {
                 let (mut lo, mut hi) = (0.25 * guess, 4.0 * guess);
                 for _ in 0..40 {
                     let mid = 0.5 * (lo + hi);
-                    let (mut reference, _) = build(mid)?;
-                    if step_t5_s(
-                        &mut reference[..reference_sections],
-                        p.tick_s,
-                        40.0 * p.t5_s,
-                    ) < p.t5_s
+                    let (reference, _) = build(mid)?;
+                    if step_t5_s(&reference[..reference_sections], p.tick_s, 40.0 * p.t5_s) < p.t5_s
                     {
                         lo = mid
                     } else {
@@ -326,12 +323,12 @@ impl FeedforwardDesign for Feedforward {
         // Its largest N-tick rise, for N a power of two (and every N below: the envelope).
         let window_rise_v_per_um = {
             let n = (40.0 * p.t5_s / p.tick_s).ceil() as usize;
-            let mut sections = inverse;
+            let mut states = [BiquadState::default(); MAX_SECTIONS];
             let step: Vec<f64> = (0..n)
                 .map(|_| {
                     let mut v = 1.0 / plant.dc_gain;
-                    for s in &mut sections[..inverse_sections] {
-                        v = s.step(v);
+                    for (s, st) in inverse[..inverse_sections].iter().zip(&mut states) {
+                        v = s.process(st, v);
                     }
                     v
                 })
@@ -425,13 +422,14 @@ mod tests {
                 min_mode_damping: floor,
                 ..params(2.5)
             };
-            let mut ff = Feedforward::new(&p, &bare()).unwrap();
+            let ff = Feedforward::new(&p, &bare()).unwrap();
+            let mut st = FeedforwardState::ZERO;
             let g = plant_ss(paper::ALPHA0_UM_V, &Dynamics::paper(PlantVariant::Modal))
                 .c2d_zoh(p.tick_s);
             let n = 400;
             let (mut u, mut w) = (Vec::new(), Vec::new());
             for _ in 0..n {
-                let o = ff.step(1.0, None);
+                let o = ff.step(&mut st, 1.0, None);
                 u.push(o.command_v);
                 w.push(o.reference_um);
             }
@@ -467,12 +465,12 @@ mod tests {
         let speed = ff.speed_within_slew_um_s(-12.0, 10_000.0, slew_v_per_s);
         assert!(speed < 5_000.0, "{speed}");
         for (move_um, speed_um_s) in [(2.5, 10_000.0), (-12.0, speed)] {
-            let mut ff = ff;
+            let mut st = FeedforwardState::ZERO;
             let mut shaper = crate::runtime::RateLimiter::new(0.0, speed_um_s, p.tick_s).unwrap();
-            let mut prev = ff.step(0.0, None).command_v;
+            let mut prev = ff.step(&mut st, 0.0, None).command_v;
             let mut steepest: f64 = 0.0;
             for _ in 0..400 {
-                let v = ff.step(shaper.step(move_um), None).command_v;
+                let v = ff.step(&mut st, shaper.step(move_um), None).command_v;
                 steepest = steepest.max((v - prev).abs() / p.tick_s);
                 prev = v;
             }

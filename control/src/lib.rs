@@ -47,9 +47,9 @@ pub mod prelude {
     pub use crate::poly::Poly;
     pub use crate::runtime::Design;
     pub use crate::runtime::{Hac, OutputLimits, Ppf, RateLimiter, Rst};
-    pub use crate::sos::Biquad;
     pub use crate::sos::BiquadDesign;
+    pub use crate::sos::{Biquad, BiquadState};
     pub use crate::ss::StateSpace;
     pub use crate::tf::Tf;
-    pub use microgrip_core::{ArmLoop, ArmLoopCommand, ArmLoopParams};
+    pub use microgrip_core::{ArmLoop, ArmLoopCommand, ArmLoopParams, ModeTable};
 }

@@ -3,7 +3,7 @@
 
 use crate::error::DesignError;
 use crate::ss::tustin_effective_period;
-pub use microgrip_core::biquad::Biquad;
+pub use microgrip_core::biquad::{Biquad, BiquadState};
 
 /// Design-time constructors and analysis of a [`Biquad`].
 pub trait BiquadDesign: Sized {
@@ -73,7 +73,8 @@ mod tests {
     #[test]
     fn impulse_response_matches_an_independent_recursion() {
         // y[n] = b0 x[n] + b1 x[n-1] + b2 x[n-2] - a1 y[n-1] - a2 y[n-2], direct form I.
-        let mut bq = Biquad::new([0.2, 0.3, 0.1], [1.0, -0.5, 0.25]).unwrap();
+        let bq = Biquad::new([0.2, 0.3, 0.1], [1.0, -0.5, 0.25]).unwrap();
+        let mut st = BiquadState::default();
         let x: Vec<f64> = (0..50)
             .map(|k| {
                 if k == 0 {
@@ -93,36 +94,36 @@ mod tests {
                 - 0.25 * ym(2, &y_ref);
         }
         for n in 0..50 {
-            assert!((bq.step(x[n]) - y_ref[n]).abs() < 1e-15);
+            assert!((bq.process(&mut st, x[n]) - y_ref[n]).abs() < 1e-15);
         }
     }
 
     #[test]
-    fn settle_at_holds_the_output() {
-        let mut bq = Biquad::new([0.2, 0.3, 0.1], [1.0, -0.5, 0.25]).unwrap();
-        bq.settle_at(2.0);
+    fn the_steady_state_holds_the_output() {
+        let bq = Biquad::new([0.2, 0.3, 0.1], [1.0, -0.5, 0.25]).unwrap();
+        let mut st = bq.steady_state(2.0);
         for _ in 0..10 {
-            assert!((bq.step(2.0) - 2.0 * bq.dc_gain()).abs() < 1e-12);
+            assert!((bq.process(&mut st, 2.0) - 2.0 * bq.dc_gain()).abs() < 1e-12);
         }
         let _ = Complex::new(0.0, 0.0);
     }
 
     #[test]
     fn add_steady_shifts_the_output_by_the_static_gain_without_a_transient() {
-        let mut a = Biquad::new([0.2, 0.3, 0.1], [1.0, -0.5, 0.25]).unwrap();
-        let mut b = a;
+        let bq = Biquad::new([0.2, 0.3, 0.1], [1.0, -0.5, 0.25]).unwrap();
+        let (mut a, mut b) = (BiquadState::default(), BiquadState::default());
         for k in 0..7 {
             let x = (k as f64 * 0.7).sin();
-            a.step(x);
-            b.step(x);
+            bq.process(&mut a, x);
+            bq.process(&mut b, x);
         }
         // As if every past input had been 1.5 larger, and from now on it is.
-        b.add_steady(1.5);
+        bq.add_steady(&mut b, 1.5);
         for k in 0..50 {
             let x = (k as f64 * 0.3).cos();
-            let (ya, yb) = (a.step(x), b.step(x + 1.5));
+            let (ya, yb) = (bq.process(&mut a, x), bq.process(&mut b, x + 1.5));
             assert!(
-                (yb - ya - 1.5 * a.dc_gain()).abs() < 1e-12,
+                (yb - ya - 1.5 * bq.dc_gain()).abs() < 1e-12,
                 "{k}: {ya} {yb}"
             );
         }

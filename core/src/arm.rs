@@ -4,7 +4,7 @@
 
 use crate::controllers::{Hac, OutputLimits, Ppf, Rst};
 use crate::error::{ParamError, require_positive};
-use crate::feedforward::{Feedforward, FeedforwardOut};
+use crate::feedforward::{Feedforward, FeedforwardOut, FeedforwardState};
 use crate::hysteresis::{Hysteresis, HysteresisParams};
 use crate::mode_table::ModeTable;
 use serde::{Deserialize, Serialize};
@@ -110,8 +110,12 @@ struct TwoDof {
     /// Per mode, the reference filter and the inverse of the bare plant: the voltage the piezo
     /// needs to follow the trajectory, whatever the loop. Their damping floors differ: the PPF
     /// damps the modes an exact inverse excites when they are off the model, the RST does
-    /// not (BENCHMARKS.md). A mode without one is not shaped.
+    /// not (BENCHMARKS.md). A mode without one is not shaped. Coefficients only: the move in
+    /// progress is `state`, run by the active mode's.
     feedforwards: ModeTable<Option<Feedforward>>,
+    /// The state of the move in progress, on the active feedforward (one move at a time: a
+    /// hand-over starts the next mode's at rest where the trajectory arrived).
+    state: FeedforwardState,
     /// The PPF's own response to the trajectory (HAC/LAC): subtracted from the feedforward
     /// so that the positive feedback acts on the tracking error only, and the whole voltage
     /// the piezo needs comes through the hysteresis-compensated inverse.
@@ -139,16 +143,11 @@ impl TwoDof {
         self.feedforwards[mode].is_some()
     }
 
-    /// The active feedforward.
+    /// The active feedforward's coefficients.
+    #[inline]
     fn feedforward(&self) -> &Feedforward {
         self.feedforwards[self.active]
             .as_ref()
-            .expect("the active mode has a feedforward")
-    }
-
-    fn feedforward_mut(&mut self) -> &mut Feedforward {
-        self.feedforwards[self.active]
-            .as_mut()
             .expect("the active mode has a feedforward")
     }
 
@@ -156,9 +155,14 @@ impl TwoDof {
     #[inline]
     fn step_feedforward(&mut self, r_um: f64) -> FeedforwardOut {
         let f = self.feedforwards[self.active]
-            .as_mut()
+            .as_ref()
             .expect("the active mode has a feedforward");
-        f.step(r_um, self.branch.as_ref())
+        f.step(&mut self.state, r_um, self.branch.as_ref())
+    }
+
+    /// Starts the move's state at rest at `r_um` on the active feedforward.
+    fn start_at(&mut self, r_um: f64) {
+        self.state = self.feedforward().at_rest(r_um);
     }
 
     /// The PPF's response to the trajectory is removed from here on (HAC/LAC): it starts
@@ -207,6 +211,7 @@ impl ArmController {
                     reason: "a two-degree-of-freedom path needs a mode with a feedforward",
                 })?,
                 feedforwards: t.feedforwards,
+                state: FeedforwardState::ZERO,
                 ppf_on_reference: t.ppf_on_reference,
                 ppf_on_reference_start_v: 0.0,
                 ppf_on_reference_last_v: 0.0,
@@ -368,7 +373,7 @@ impl ArmController {
             return;
         }
         let t = self.two_dof.as_mut().expect("is_shaped checked it");
-        let v = t.feedforward_mut().take_voltage();
+        let v = t.state.take_voltage();
         if self.mode == Mode::HacLac {
             let ppf_v = t.ppf_on_reference_last_v - t.ppf_on_reference_start_v;
             t.ppf_on_reference_start_v = t.ppf_on_reference_last_v;
@@ -392,7 +397,7 @@ impl ArmController {
             }
             t.active = mode;
             let at = t.last_reference_um;
-            t.feedforward_mut().start_at(at);
+            t.start_at(at);
             if mode == Mode::HacLac {
                 t.restart_ppf_on_reference(at);
             }
@@ -406,7 +411,7 @@ impl ArmController {
         if self
             .two_dof
             .as_ref()
-            .is_some_and(|t| t.active != self.mode && t.feedforward().is_quiet())
+            .is_some_and(|t| t.active != self.mode && t.state.is_quiet())
         {
             self.hand_over_feedforward();
         }
@@ -516,7 +521,7 @@ impl ArmController {
                 if mode == Mode::HacLac {
                     t.restart_ppf_on_reference(t.last_reference_um);
                 }
-                (t.last_reference_um, t.feedforward().command_v())
+                (t.last_reference_um, t.state.command_v())
             }
             _ => (r_um, 0.0),
         };
@@ -526,7 +531,7 @@ impl ArmController {
             Mode::HacLac => {
                 // The PPF did not run under the RST: it starts in steady state.
                 self.ppf.settle_at(y_um);
-                let ppf_v = self.ppf.biquad().peek(y_um);
+                let ppf_v = self.ppf.peek(y_um);
                 self.hac.start_from(feedback_v - ppf_v, reference_um - y_um);
             }
             _ => {
@@ -539,12 +544,7 @@ impl ArmController {
         }
         self.mode = mode;
         // At rest, the new mode's feedforward takes over now (mid-move, when the move ends).
-        if shaped
-            && self
-                .two_dof
-                .as_ref()
-                .is_some_and(|t| t.feedforward().is_quiet())
-        {
+        if shaped && self.two_dof.as_ref().is_some_and(|t| t.state.is_quiet()) {
             self.hand_over_feedforward();
         }
     }
@@ -574,16 +574,12 @@ impl ArmController {
         if let Some(t) = &mut self.two_dof {
             // The trajectory starts at rest where the reference is; the feedback holds the
             // present command, the feedforward adds only what moves from here.
-            for (_, f) in t.feedforwards.iter_mut() {
-                if let Some(f) = f {
-                    f.start_at(r_um);
-                }
-            }
-            t.restart_ppf_on_reference(r_um);
-            t.rst_on_error.start_from(y_um, u);
             if t.shapes(mode) {
                 t.active = mode;
             }
+            t.start_at(r_um);
+            t.restart_ppf_on_reference(r_um);
+            t.rst_on_error.start_from(y_um, u);
             t.last_reference_um = r_um;
             t.last_feedforward_v = 0.0;
         }

@@ -2,7 +2,7 @@
 //! come from design (`microgrip-control`'s `runtime`, through `Result`); every `step` is
 //! allocation-free and branch-light.
 
-use crate::biquad::Biquad;
+use crate::biquad::{Biquad, BiquadState};
 use crate::error::{ParamError, require_positive};
 use serde::{Deserialize, Serialize};
 
@@ -11,28 +11,39 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Ppf {
     filter: Biquad,
+    state: BiquadState,
 }
 
 impl Ppf {
-    /// The PPF of the Tustin section `filter` (`Design::new` in `microgrip-control` builds it).
+    /// The PPF of the Tustin section `filter` (`Design::new` in `microgrip-control` builds it),
+    /// at rest.
     pub fn from_filter(filter: Biquad) -> Self {
-        Ppf { filter }
+        Ppf {
+            filter,
+            state: BiquadState::default(),
+        }
     }
 
     #[inline(always)]
     pub fn step(&mut self, y_um: f64) -> f64 {
-        self.filter.step(y_um)
+        self.filter.process(&mut self.state, y_um)
     }
 
     /// Steady state at a constant measurement (output `g * y`).
     pub fn settle_at(&mut self, y_um: f64) {
-        self.filter.settle_at(y_um);
+        self.state = self.filter.steady_state(y_um);
+    }
+
+    /// The output the next `step(y_um)` would give, without changing state.
+    pub fn peek(&self, y_um: f64) -> f64 {
+        self.filter.peek(&self.state, y_um)
     }
 
     pub fn dc_gain(&self) -> f64 {
         self.filter.dc_gain()
     }
 
+    /// The coefficients (a second state runs on them: the PPF's response to the trajectory).
     pub fn biquad(&self) -> &Biquad {
         &self.filter
     }
@@ -47,6 +58,7 @@ pub struct Hac {
     integ: f64,
     e_prev: f64,
     lag: Biquad,
+    lag_state: BiquadState,
 }
 
 impl Hac {
@@ -60,6 +72,7 @@ impl Hac {
             integ: 0.0,
             e_prev: 0.0,
             lag,
+            lag_state: BiquadState::default(),
         })
     }
 
@@ -73,21 +86,21 @@ impl Hac {
         if inc * limited <= 0.0 {
             self.integ += inc;
         }
-        self.lag.step(self.integ)
+        self.lag.process(&mut self.lag_state, self.integ)
     }
 
     /// Bumpless start: the output holds `v` (integrator and lag in steady state at `v`).
     pub fn start_from(&mut self, v: f64, e_um: f64) {
         self.integ = v;
         self.e_prev = e_um;
-        self.lag.settle_at(v);
+        self.lag_state = self.lag.steady_state(v);
     }
 
     /// Adds `v` to the output from now on, as if the integrator had always held `v` more:
     /// the response to the error is unchanged (no transient), only the level moves.
     pub fn shift_output(&mut self, v: f64) {
         self.integ += v;
-        self.lag.add_steady(v);
+        self.lag.add_steady(&mut self.lag_state, v);
     }
 }
 
@@ -95,21 +108,13 @@ impl Hac {
 pub const RST_MAX_STATES: usize = 12;
 
 /// RST `S u = T r - R y` as a discrete state space (Tustin of the balanced continuous
-/// realization), with precomputed steady states for a bumpless start. Anti-windup: the state
-/// holds while the command is limited (see [`Rst::advance`]).
+/// realization), with precomputed steady states for a bumpless start: its coefficients
+/// ([`RstCoefficients`]) and its state, apart. Anti-windup: the state holds while the command
+/// is limited (see [`Rst::advance`]).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Rst {
-    n: usize,
-    a: [[f64; RST_MAX_STATES]; RST_MAX_STATES],
-    b_r: [f64; RST_MAX_STATES],
-    b_y: [f64; RST_MAX_STATES],
-    c: [f64; RST_MAX_STATES],
-    d_r: f64,
-    d_y: f64,
+    k: RstCoefficients,
     x: [f64; RST_MAX_STATES],
-    /// Steady state for r = y = 1 with output 0, and for output 1 with r = y = 0.
-    settle_y: [f64; RST_MAX_STATES],
-    settle_u: [f64; RST_MAX_STATES],
 }
 
 /// The RST's discrete state space and its two steady states (design computes them: the
@@ -140,30 +145,22 @@ impl Rst {
             });
         }
         Ok(Rst {
-            n: k.n,
-            a: k.a,
-            b_r: k.b_r,
-            b_y: k.b_y,
-            c: k.c,
-            d_r: k.d_r,
-            d_y: k.d_y,
+            k: k.clone(),
             x: [0.0; RST_MAX_STATES],
-            settle_y: k.settle_y,
-            settle_u: k.settle_u,
         })
     }
 
     pub fn order(&self) -> usize {
-        self.n
+        self.k.n
     }
 
     /// The command for this tick (no state change).
     #[inline]
     pub fn output(&self, r_um: f64, y_um: f64) -> f64 {
-        let n = self.n.min(RST_MAX_STATES);
-        let mut u = self.d_r * r_um + self.d_y * y_um;
+        let n = self.k.n.min(RST_MAX_STATES);
+        let mut u = self.k.d_r * r_um + self.k.d_y * y_um;
         for i in 0..n {
-            u += self.c[i] * self.x[i];
+            u += self.k.c[i] * self.x[i];
         }
         u
     }
@@ -172,10 +169,10 @@ impl Rst {
     /// (anti-windup by freezing the controller state).
     #[inline]
     pub fn advance(&mut self, r_um: f64, y_um: f64) {
-        let n = self.n.min(RST_MAX_STATES);
+        let n = self.k.n.min(RST_MAX_STATES);
         let mut next = [0.0; RST_MAX_STATES];
-        for (i, row) in self.a.iter().enumerate().take(n) {
-            let mut acc = self.b_r[i] * r_um + self.b_y[i] * y_um;
+        for (i, row) in self.k.a.iter().enumerate().take(n) {
+            let mut acc = self.k.b_r[i] * r_um + self.k.b_y[i] * y_um;
             for (a, x) in row.iter().zip(&self.x).take(n) {
                 acc += a * x;
             }
@@ -188,8 +185,8 @@ impl Rst {
     /// holds its output at r = y = 0): the response to the reference and the measurement is
     /// unchanged, only the level moves.
     pub fn shift_output(&mut self, v: f64) {
-        for i in 0..self.n {
-            self.x[i] += self.settle_u[i] * v;
+        for i in 0..self.k.n {
+            self.x[i] += self.k.settle_u[i] * v;
         }
     }
 
@@ -197,13 +194,13 @@ impl Rst {
     /// `u` at the reference `r` (which may differ from `y`: the direct feedthrough of the
     /// tracking error is taken off).
     pub fn start_tracking(&mut self, y_um: f64, r_um: f64, u_v: f64) {
-        self.start_from(y_um, u_v - self.d_r * (r_um - y_um));
+        self.start_from(y_um, u_v - self.k.d_r * (r_um - y_um));
     }
 
     /// Bumpless start at measurement `y` (with reference `r = y`) and command `u`.
     pub fn start_from(&mut self, y_um: f64, u_v: f64) {
-        for i in 0..self.n {
-            self.x[i] = self.settle_y[i] * y_um + self.settle_u[i] * u_v;
+        for i in 0..self.k.n {
+            self.x[i] = self.k.settle_y[i] * y_um + self.k.settle_u[i] * u_v;
         }
     }
 

@@ -1,9 +1,11 @@
 //! One arm's two-degree-of-freedom reference path at runtime: the trajectory, the linear
 //! inverse of the plant and its hysteresis-compensated voltage, the loop's delayed reference
 //! and the speed planning of a move. `microgrip-control`'s `feedforward` designs it (its
-//! comment has the whole construction); `step` allocates nothing.
+//! comment has the whole construction); `step` allocates nothing. The coefficients
+//! ([`Feedforward`]) are apart from the state they run ([`FeedforwardState`]): an arm holds a
+//! feedforward per mode and one state, that of the move in progress.
 
-use crate::biquad::Biquad;
+use crate::biquad::{Biquad, BiquadState};
 use crate::error::{ParamError, require_finite, require_positive};
 use crate::hysteresis::Hysteresis;
 use serde::{Deserialize, Serialize};
@@ -52,7 +54,8 @@ pub struct FeedforwardOut {
     pub command_v: f64,
 }
 
-/// One arm's reference filter and feedforward; allocation-free `step`.
+/// One arm's reference filter and feedforward, its coefficients: allocation-free `step` of a
+/// [`FeedforwardState`].
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Feedforward {
     reference: [Biquad; MAX_SECTIONS],
@@ -65,18 +68,58 @@ pub struct Feedforward {
     #[serde(with = "BigArray")]
     window_rise_v_per_um: [f64; RISE_TABLE],
     tick_s: f64,
-    /// Trajectory samples, newest at `head`.
-    history: [f64; DELAY_CAPACITY],
-    head: usize,
     delay_whole: usize,
     delay_frac: f64,
     alpha0_um_v: f64,
-    linear_prev_v: f64,
-    command_v: f64,
     /// The linear inverse's static gain (V/um): where it settles for a constant setpoint.
     static_v_per_um: f64,
+}
+
+/// What a [`Feedforward`] remembers from tick to tick: its sections' states, the trajectory's
+/// recent samples (the loop's delay), and the voltage it has added up.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FeedforwardState {
+    reference: [BiquadState; MAX_SECTIONS],
+    inverse: [BiquadState; MAX_SECTIONS],
+    /// Trajectory samples, newest at `head`.
+    history: [f64; DELAY_CAPACITY],
+    head: usize,
+    linear_prev_v: f64,
+    command_v: f64,
     /// The trajectory has arrived and the inverse's ringing has died out (last step).
     quiet: bool,
+}
+
+impl FeedforwardState {
+    /// Every feedforward at rest at 0 um (the state `Feedforward::at_rest(0.0)` gives).
+    pub const ZERO: FeedforwardState = FeedforwardState {
+        reference: [BiquadState::ZERO; MAX_SECTIONS],
+        inverse: [BiquadState::ZERO; MAX_SECTIONS],
+        history: [0.0; DELAY_CAPACITY],
+        head: 0,
+        linear_prev_v: 0.0,
+        command_v: 0.0,
+        quiet: true,
+    };
+
+    /// Takes the voltage the hysteresis inverse has added up so far and starts it again from
+    /// 0 V; the trajectory and the linear inverse go on untouched (`ArmController` hands the
+    /// voltage to the feedback, so the command does not change).
+    pub fn take_voltage(&mut self) -> f64 {
+        core::mem::take(&mut self.command_v)
+    }
+
+    /// The feedforward voltage of the last step (V).
+    pub fn command_v(&self) -> f64 {
+        self.command_v
+    }
+
+    /// True when, at the last step, the trajectory had arrived at the setpoint and the
+    /// inverse's ringing had died out (its voltage within `QUIET_V` of its static value): a
+    /// move is over, and another feedforward could take over without a bump in the motion.
+    pub fn is_quiet(&self) -> bool {
+        self.quiet
+    }
 }
 
 /// What a feedforward is built from (design computes it: `microgrip-control`'s
@@ -101,7 +144,8 @@ pub struct FeedforwardParts {
 }
 
 impl Feedforward {
-    /// The feedforward of `p`, at rest at 0 um.
+    /// The feedforward of `p` (its state starts as [`FeedforwardState::ZERO`] or
+    /// [`Feedforward::at_rest`]).
     pub fn from_parts(p: &FeedforwardParts) -> Result<Self, ParamError> {
         if !(p.reference_sections <= MAX_SECTIONS && p.inverse_sections <= MAX_SECTIONS) {
             return Err(ParamError {
@@ -129,17 +173,12 @@ impl Feedforward {
             inverse_gain: p.inverse_gain,
             window_rise_v_per_um: p.window_rise_v_per_um,
             tick_s: p.tick_s,
-            history: [0.0; DELAY_CAPACITY],
-            head: 0,
             delay_whole: whole as usize,
             delay_frac: p.delay_ticks - whole,
             alpha0_um_v: p.alpha0_um_v,
-            linear_prev_v: 0.0,
-            command_v: 0.0,
             static_v_per_um: p.inverse[..p.inverse_sections]
                 .iter()
                 .fold(p.inverse_gain, |g, s| g * s.dc_gain()),
-            quiet: true,
         })
     }
 
@@ -147,10 +186,16 @@ impl Feedforward {
     /// voltage out. `branch`: the hysteresis model that the caller drives with the applied
     /// command (None: the linear inverse alone).
     #[inline]
-    pub fn step(&mut self, setpoint_um: f64, branch: Option<&Hysteresis>) -> FeedforwardOut {
+    pub fn step(
+        &self,
+        st: &mut FeedforwardState,
+        setpoint_um: f64,
+        branch: Option<&Hysteresis>,
+    ) -> FeedforwardOut {
         let mut w = setpoint_um;
-        for s in &mut self.reference[..self.reference_sections] {
-            w = s.step(w);
+        let n = self.reference_sections;
+        for (k, s) in self.reference[..n].iter().zip(&mut st.reference[..n]) {
+            w = k.process(s, w);
         }
         // The trajectory arrives exactly: within 1e-9 um it is the setpoint (clients wait for
         // the reference to reach the setpoint; the binomial filter only approaches it).
@@ -158,13 +203,14 @@ impl Feedforward {
             w = setpoint_um;
         }
         let mut v = setpoint_um * self.inverse_gain;
-        for s in &mut self.inverse[..self.inverse_sections] {
-            v = s.step(v);
+        let n = self.inverse_sections;
+        for (k, s) in self.inverse[..n].iter().zip(&mut st.inverse[..n]) {
+            v = k.process(s, v);
         }
-        let dv = v - self.linear_prev_v;
-        self.linear_prev_v = v;
-        self.quiet = w == setpoint_um && (v - setpoint_um * self.static_v_per_um).abs() < QUIET_V;
-        self.command_v += match branch {
+        let dv = v - st.linear_prev_v;
+        st.linear_prev_v = v;
+        st.quiet = w == setpoint_um && (v - setpoint_um * self.static_v_per_um).abs() < QUIET_V;
+        st.command_v += match branch {
             // The inverse of the hysteresis, increment by increment: the linear inverse asks
             // for `alpha0 dv` of deflection, which the branch the piezo takes in that direction
             // gives with `dv alpha0 / slope` volts. A ringing's reversals are the plant's too:
@@ -172,40 +218,35 @@ impl Feedforward {
             Some(b) => dv * self.alpha0_um_v / b.bounded_slope_um_v(dv),
             None => dv,
         };
-        self.head = (self.head + 1) % DELAY_CAPACITY;
-        self.history[self.head] = w;
-        let at = |k: usize| self.history[(self.head + DELAY_CAPACITY - k) % DELAY_CAPACITY];
+        st.head = (st.head + 1) % DELAY_CAPACITY;
+        st.history[st.head] = w;
+        let at = |k: usize| st.history[(st.head + DELAY_CAPACITY - k) % DELAY_CAPACITY];
         let older = at(self.delay_whole + 1);
         let newer = at(self.delay_whole);
         FeedforwardOut {
             reference_um: newer + self.delay_frac * (older - newer),
-            command_v: self.command_v,
+            command_v: st.command_v,
         }
     }
 
-    /// Takes the voltage the hysteresis inverse has added up so far and starts it again from
-    /// 0 V; the trajectory and the linear inverse go on untouched (`ArmController` hands the
-    /// voltage to the feedback, so the command does not change).
-    pub fn take_voltage(&mut self) -> f64 {
-        core::mem::take(&mut self.command_v)
-    }
-
-    /// Starts the trajectory at rest at `setpoint_um`, with no feedforward voltage yet (the
-    /// feedback holds the present command; the feedforward adds only what moves from here).
-    pub fn start_at(&mut self, setpoint_um: f64) {
-        for s in &mut self.reference[..self.reference_sections] {
-            s.settle_at(setpoint_um);
+    /// The state of the trajectory at rest at `setpoint_um`, with no feedforward voltage yet
+    /// (the feedback holds the present command; the feedforward adds only what moves from
+    /// here).
+    pub fn at_rest(&self, setpoint_um: f64) -> FeedforwardState {
+        let mut st = FeedforwardState::ZERO;
+        let n = self.reference_sections;
+        for (k, s) in self.reference[..n].iter().zip(&mut st.reference[..n]) {
+            *s = k.steady_state(setpoint_um);
         }
-        let v = setpoint_um * self.inverse_gain;
-        let mut x = v;
-        for s in &mut self.inverse[..self.inverse_sections] {
-            s.settle_at(x);
-            x *= s.dc_gain();
+        let mut x = setpoint_um * self.inverse_gain;
+        let n = self.inverse_sections;
+        for (k, s) in self.inverse[..n].iter().zip(&mut st.inverse[..n]) {
+            *s = k.steady_state(x);
+            x *= k.dc_gain();
         }
-        self.linear_prev_v = x;
-        self.command_v = 0.0;
-        self.quiet = true;
-        self.history = [setpoint_um; DELAY_CAPACITY];
+        st.linear_prev_v = x;
+        st.history = [setpoint_um; DELAY_CAPACITY];
+        st
     }
 
     /// The largest speed (um/s, at most `requested_um_s`) for a move of `move_um` at which
@@ -238,17 +279,5 @@ impl Feedforward {
             }
         }
         lo.max(1e-3)
-    }
-
-    /// The feedforward voltage of the last step (V).
-    pub fn command_v(&self) -> f64 {
-        self.command_v
-    }
-
-    /// True when, at the last step, the trajectory had arrived at the setpoint and the
-    /// inverse's ringing had died out (its voltage within `QUIET_V` of its static value): a
-    /// move is over, and another feedforward could take over without a bump in the motion.
-    pub fn is_quiet(&self) -> bool {
-        self.quiet
     }
 }
