@@ -4,6 +4,12 @@
 //! verified config; `microgripd` then runs on that config against the same card, and a 5 um
 //! opening step in each integral mode, feedback alone, settles with the t5 the commissioning
 //! predicted (within issue #17's 20 %), measured from the daemon's recorded telemetry.
+//!
+//! By default the first gripper only (about 200 s of the card's real clock; both took 400 s,
+//! a quarter of CI's 30 minutes, BENCHMARKS.md "Where CI's time goes"): its arms are off the
+//! paper's and unequal, which is what the test is about. The simulated commissioning
+//! (`commission.rs`) runs both grippers in every run. Both on the card:
+//! `COMMISSION_CARD_GRIPPERS=2 cargo test --release --test commission_card -- --nocapture`.
 
 mod common;
 
@@ -46,7 +52,23 @@ fn two_off_nominal_grippers_commissioned_on_the_card_run_as_predicted() {
     ) {
         return;
     }
-    for (k, (left, right)) in common::OFF_NOMINAL_GRIPPERS.iter().enumerate() {
+    let grippers: usize = std::env::var("COMMISSION_CARD_GRIPPERS")
+        .ok()
+        .map(|v| {
+            v.parse()
+                .unwrap_or_else(|_| panic!("COMMISSION_CARD_GRIPPERS={v:?}: a count of grippers"))
+        })
+        .unwrap_or(1);
+    assert!(
+        (1..=common::OFF_NOMINAL_GRIPPERS.len()).contains(&grippers),
+        "COMMISSION_CARD_GRIPPERS: 1 to {}",
+        common::OFF_NOMINAL_GRIPPERS.len()
+    );
+    for (k, (left, right)) in common::OFF_NOMINAL_GRIPPERS
+        .iter()
+        .take(grippers)
+        .enumerate()
+    {
         let device = Card::device(&format!("commission{k}"));
         let (end, truths) = common::arm_truths_edit(left, right);
         let card = Card::start_with(&device, &[(end, truths.as_str())]);
