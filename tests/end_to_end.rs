@@ -485,9 +485,10 @@ fn a_capture_around_the_next_command_keeps_its_pre_trigger() {
     assert_eq!(change_tick, ack.effective_tick, "{said}");
     assert_eq!(change, 400, "20 ms of pre-trigger at 20 kHz");
     assert_eq!(change_tick - first_tick, 400);
-    // Then 0.1 s after the trigger (at least; batches come whole), in the loop's periods: the
-    // rows and the periods the loop missed between them (`missed_before`). A host stall runs
-    // fewer ticks in 0.1 s: one CI run had 1952 rows after the trigger.
+    // Then 0.1 s after the trigger, counted in the loop's periods: the rows and the periods
+    // the loop missed between them (`missed_before`). (Counted on the recorder's own clock it
+    // came out short when its last batch came later than the trigger's: 1909 rows and 24
+    // missed periods on one CI run.)
     let missed_after: usize = rows[change..]
         .iter()
         .map(|r| r[2].parse::<usize>().unwrap())

@@ -385,7 +385,10 @@ impl Sink {
 
 /// `gripctl record`: every field of every tick into MCAP or CSV. With `pre_trigger_ms`, it
 /// waits for the next command to take effect and keeps that much before it, as a scope's
-/// pre-trigger. A daemon that goes away mid-recording leaves a file that says so (CSV: its last
+/// pre-trigger, and `seconds` after it counted in the loop's periods (from the trigger's tick,
+/// missed periods included): measured on this process's clock from when it saw the trigger,
+/// the window came out short by however much later its last batch arrived than the
+/// trigger's (1909 rows and 24 missed periods for 0.1 s, on a CI run). A daemon that goes away mid-recording leaves a file that says so (CSV: its last
 /// line; MCAP: its `recording` metadata), and a non-zero exit.
 fn record(
     g: &mut Gripper,
@@ -429,11 +432,14 @@ fn record(
     } else {
         None
     };
+    // With a pre-trigger: the first tick past the window after the trigger.
+    let post_ticks = (seconds * rate_hz as f64).ceil() as u64;
+    let mut end_tick: Option<u64> = None;
     if pre.is_some() {
         eprintln!("gripctl: waiting for the next command to take effect (Ctrl-C to give up)");
     }
-    let ended = loop {
-        if triggered_at.is_some_and(|t| t.elapsed().as_secs_f64() >= seconds) {
+    let ended = 'recording: loop {
+        if pre.is_none() && triggered_at.is_some_and(|t| t.elapsed().as_secs_f64() >= seconds) {
             break None;
         }
         let mut got = false;
@@ -444,6 +450,12 @@ fn record(
                 got = true;
                 batches += 1;
                 for s in b.samples() {
+                    if end_tick.is_some_and(|end| s.tick >= end) {
+                        // The first sample at or past the window's end, kept: the periods the
+                        // loop missed just before it are counted in it.
+                        w.write(s).map_err(failed)?;
+                        break 'recording None;
+                    }
                     if triggered_at.is_none() {
                         if prev.is_some_and(|p| commanded(&p, s)) {
                             eprintln!(
@@ -455,6 +467,7 @@ fn record(
                                 w.write(&r).map_err(failed)?;
                             }
                             triggered_at = Some(Instant::now());
+                            end_tick = Some(s.tick + post_ticks);
                         } else {
                             ring.push_back(*s);
                             if ring.len() > pre.unwrap_or(0) {
