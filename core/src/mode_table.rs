@@ -22,10 +22,6 @@ impl<T> ModeTable<T> {
         Mode::ALL.into_iter().zip(self.0.iter())
     }
 
-    pub fn iter_mut(&mut self) -> impl Iterator<Item = (Mode, &mut T)> {
-        Mode::ALL.into_iter().zip(self.0.iter_mut())
-    }
-
     /// The table of `f(mode, entry)`.
     pub fn map<U>(self, mut f: impl FnMut(Mode, T) -> U) -> ModeTable<U> {
         let mut modes = Mode::ALL.into_iter();
