@@ -31,7 +31,7 @@ fn read_back(path: &Path) -> Value {
     serde_json::from_slice(&out.stdout).expect("the reader's JSON")
 }
 
-fn arm_matches(m: &Value, tick: u64, a: &ArmSample) -> Result<(), String> {
+fn arm_matches(m: &Value, a: &ArmSample) -> Result<(), String> {
     let f = |k: &str| m[k].as_f64().ok_or(format!("{k} missing"));
     let b = |k: &str| m[k].as_bool().ok_or(format!("{k} missing"));
     let want = [
@@ -61,8 +61,8 @@ fn arm_matches(m: &Value, tick: u64, a: &ArmSample) -> Result<(), String> {
             return Err(format!("{k}: {} against {}", m[k], a.flags & bit != 0));
         }
     }
-    if m["tick"].as_u64() != Some(tick) || m["flags"].as_u64() != Some(a.flags as u64) {
-        return Err("tick or flags".into());
+    if m["flags"].as_u64() != Some(a.flags as u64) {
+        return Err(format!("flags: {} against {}", m["flags"], a.flags));
     }
     Ok(())
 }
@@ -111,7 +111,7 @@ fn gripper_matches(m: &Value, s: &TelemetrySample, lost_before: u64) -> Result<(
 
 /// A recording of a move, written by the client's recorder while the test keeps every sample
 /// it received, with 100 ticks withheld in the middle as a lost stretch: the Python reader
-/// must find every kept sample with every field equal, the three channels, ros2msg schemas
+/// must find every kept sample with every field of both arms equal, the one channel, its ros2msg schema
 /// and zstd chunks, and the withheld ticks as a gap in the messages and in the metadata.
 #[test]
 fn an_mcap_recording_holds_every_sample_and_field_and_its_gaps() {
@@ -159,11 +159,10 @@ fn an_mcap_recording_holds_every_sample_and_field_and_its_gaps() {
     drop(file);
     let v = read_back(&path);
     let messages = v["messages"].as_array().unwrap();
-    assert_eq!(messages.len(), 3 * kept.len());
-    assert_eq!(v["counts"]["/left"].as_u64(), Some(kept.len() as u64));
+    assert_eq!(messages.len(), kept.len());
     assert_eq!(v["counts"]["/gripper"].as_u64(), Some(kept.len() as u64));
     assert_eq!(
-        v["schemas"]["microgrip_msgs/msg/ArmSample"].as_str(),
+        v["schemas"]["microgrip_msgs/msg/GripperSample"].as_str(),
         Some("ros2msg")
     );
     assert!(v["chunks"].as_u64().unwrap() >= 1);
@@ -173,34 +172,23 @@ fn an_mcap_recording_holds_every_sample_and_field_and_its_gaps() {
         kept.first().unwrap().left.setpoint_um != kept.last().unwrap().left.setpoint_um,
         "the recording holds a move"
     );
-    let mut by_topic: [Vec<&Value>; 3] = Default::default();
-    for m in messages {
-        assert_eq!(m["encoding"].as_str(), Some("cdr"));
-        let i = match m["topic"].as_str().unwrap() {
-            "/left" => 0,
-            "/right" => 1,
-            "/gripper" => 2,
-            t => panic!("unexpected topic {t}"),
-        };
-        by_topic[i].push(m);
-    }
     let mut gap_seen = false;
-    for (k, s) in kept.iter().enumerate() {
+    for (k, (s, m)) in kept.iter().zip(messages).enumerate() {
+        assert_eq!(m["topic"].as_str(), Some("/gripper"));
+        assert_eq!(m["encoding"].as_str(), Some("cdr"));
+        assert_eq!(m["log_time"].as_u64(), Some(s.time_ns));
         let lost_before = if k > 0 {
             s.tick - kept[k - 1].tick - 1
         } else {
             0
         };
         gap_seen |= lost_before == 100;
-        for (i, arm) in [&s.left, &s.right].iter().enumerate() {
-            let m = by_topic[i][k];
-            assert_eq!(m["log_time"].as_u64(), Some(s.time_ns));
-            arm_matches(&m["msg"], s.tick, arm)
-                .unwrap_or_else(|e| panic!("tick {} arm {i}: {e}", s.tick));
-        }
-        let m = by_topic[2][k];
         gripper_matches(&m["msg"], s, lost_before)
             .unwrap_or_else(|e| panic!("tick {} gripper: {e}", s.tick));
+        for (name, arm) in [("left", &s.left), ("right", &s.right)] {
+            arm_matches(&m["msg"][name], arm)
+                .unwrap_or_else(|e| panic!("tick {} {name} arm: {e}", s.tick));
+        }
     }
     assert!(gap_seen, "the withheld stretch is a gap of 100 ticks");
     let recording = &v["metadata"]["recording"];
@@ -231,7 +219,7 @@ fn an_mcap_recording_holds_every_sample_and_field_and_its_gaps() {
     let _ = std::fs::remove_file(path);
 }
 
-/// `gripctl record` writes MCAP unless told otherwise: every tick in order on each channel,
+/// `gripctl record` writes MCAP unless told otherwise: every tick in order on its channel,
 /// as many samples as it says it recorded, and a complete recording.
 #[test]
 fn gripctl_records_mcap_by_default() {
@@ -253,20 +241,18 @@ fn gripctl_records_mcap_by_default() {
     let samples = common::recorded_samples(&said);
     assert!(samples > 5000, "{samples} samples in 0.5 s");
     let v = read_back(&path);
-    for topic in ["/left", "/right", "/gripper"] {
-        assert_eq!(v["counts"][topic].as_u64(), Some(samples), "{topic}");
-        let ticks: Vec<u64> = v["messages"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .filter(|m| m["topic"] == topic)
-            .map(|m| m["msg"]["tick"].as_u64().unwrap())
-            .collect();
-        assert!(
-            ticks.windows(2).all(|w| w[1] == w[0] + 1),
-            "{topic}: every tick in order"
-        );
-    }
+    assert_eq!(v["counts"]["/gripper"].as_u64(), Some(samples));
+    let ticks: Vec<u64> = v["messages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|m| m["msg"]["tick"].as_u64().unwrap())
+        .collect();
+    assert_eq!(ticks.len() as u64, samples);
+    assert!(
+        ticks.windows(2).all(|w| w[1] == w[0] + 1),
+        "every tick in order"
+    );
     assert_eq!(
         v["metadata"]["recording"]["complete"].as_str(),
         Some("true")

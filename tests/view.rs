@@ -22,10 +22,10 @@ fn view(d: &Daemon, extra: &[&str]) -> View {
     View::spawn(c)
 }
 
-/// Every message the Foxglove client decoded on the three channels equals the sample the Rust
-/// client received for the same tick, field by field.
+/// Every message the Foxglove client decoded on the `/gripper` channel equals the sample the
+/// Rust client received for the same tick, field by field, both arms included.
 #[test]
-fn a_foxglove_client_receives_every_channel_as_the_rust_client_saw_it() {
+fn a_foxglove_client_receives_every_field_of_both_arms_as_the_rust_client_saw_it() {
     let d = Daemon::start("view-fox");
     let mut g = d.client();
     g.set_mode(Mode::HacLac).unwrap();
@@ -61,14 +61,13 @@ fn a_foxglove_client_receives_every_channel_as_the_rust_client_saw_it() {
         .map(|l| serde_json::from_str(l).unwrap())
         .collect();
     let summary = &lines.last().unwrap()["summary"];
-    for topic in ["/left", "/right", "/gripper"] {
-        // 1 kHz for about 3 s.
-        let n = summary["counts"][topic].as_u64().unwrap();
-        assert!(n > 1000, "{topic}: {n} messages in 3 s ({summary})");
-    }
+    // 1 kHz for about 3 s.
+    let n = summary["counts"]["/gripper"].as_u64().unwrap();
+    assert!(n > 1000, "{n} messages in 3 s ({summary})");
     let mut compared = 0;
     let mut moved = false;
     for m in &lines[..lines.len() - 1] {
+        assert_eq!(m["topic"], "/gripper");
         let tick = m["tick"].as_u64().unwrap();
         assert_eq!(tick % 20, 0, "the default decimation keeps every 20th tick");
         let Some(s) = by_tick.get(&tick) else {
@@ -80,30 +79,27 @@ fn a_foxglove_client_receives_every_channel_as_the_rust_client_saw_it() {
             "log time of tick {tick}"
         );
         let f = |k: &str| m[k].as_f64().unwrap();
-        match m["topic"].as_str().unwrap() {
-            "/gripper" => {
-                assert_eq!(m["time_ns"].as_u64().unwrap(), s.time_ns);
-                assert_eq!(f("opening_um"), s.opening_um, "tick {tick}");
-                assert_eq!(f("opening_setpoint_um"), s.opening_setpoint_um);
-                assert_eq!(m["mode"], "hac-lac");
-                assert_eq!(m["fault"], "");
-                moved |= s.opening_setpoint_um == rest - 6.0;
-            }
-            topic => {
-                let a = if topic == "/left" { &s.left } else { &s.right };
-                assert_eq!(f("measured_um"), a.measured_um, "{topic} tick {tick}");
-                assert_eq!(f("setpoint_um"), a.setpoint_um);
-                assert_eq!(f("reference_um"), a.reference_um);
-                assert_eq!(f("command_v"), a.command_v);
-                assert_eq!(f("feedforward_v"), a.feedforward_v);
-                assert_eq!(f("dac_v"), a.dac_v);
-                assert_eq!(m["flags"].as_u64().unwrap(), a.flags as u64);
-            }
+        assert_eq!(m["time_ns"].as_u64().unwrap(), s.time_ns);
+        assert_eq!(f("opening_um"), s.opening_um, "tick {tick}");
+        assert_eq!(f("opening_setpoint_um"), s.opening_setpoint_um);
+        assert_eq!(m["mode"], "hac-lac");
+        assert_eq!(m["fault"], "");
+        moved |= s.opening_setpoint_um == rest - 6.0;
+        for (name, a) in [("left", &s.left), ("right", &s.right)] {
+            let m = &m[name];
+            let f = |k: &str| m[k].as_f64().unwrap();
+            assert_eq!(f("measured_um"), a.measured_um, "{name} tick {tick}");
+            assert_eq!(f("setpoint_um"), a.setpoint_um);
+            assert_eq!(f("reference_um"), a.reference_um);
+            assert_eq!(f("command_v"), a.command_v);
+            assert_eq!(f("feedforward_v"), a.feedforward_v);
+            assert_eq!(f("dac_v"), a.dac_v);
+            assert_eq!(m["flags"].as_u64().unwrap(), a.flags as u64);
         }
         compared += 1;
     }
     assert!(
-        compared > 3000,
+        compared > 1000,
         "only {compared} Foxglove messages fell in the Rust client's window"
     );
     assert!(moved, "no message showed the commanded opening");

@@ -6,28 +6,16 @@
 //! `rmw_zenoh`'s users) read as it is, and what Foxglove decodes without a plug-in; the schema
 //! is plain text a reader needs no layout for.
 
-use microgrip_wire::{ArmSample, TelemetrySample, arm_flags, mode_name};
+use microgrip_wire::{ArmSample, Mode, TelemetrySample, arm_flags, mode_name};
 
-/// The schema of `/left` and `/right`.
-pub const ARM_SAMPLE_SCHEMA: &str = "\
-# One arm of microgripd's control loop at one tick (docs/recording.md).
-uint64 tick
-float64 setpoint_um
-float64 reference_um
-float64 measured_um
-float64 command_v
-float64 feedforward_v
-float64 adc_v
-float64 dac_v
-uint32 flags
-bool limited_high
-bool limited_low
-bool sample_held
-bool shaped
-bool at_envelope
-";
-
-/// The schema of `/gripper`.
+/// The schema of `/gripper`, one message per tick: the gripper's fields, then each arm's as
+/// a nested `ArmSample` (a viewer plots `/gripper.left.measured_um`). The nested type's
+/// definition follows the separator, as `ros2 bag` writes it into MCAP.
+///
+/// One message a tick rather than a channel per arm: the recorder's cost is per message (the
+/// MCAP writer's record, its index entry, the compressor's call), and three messages a tick
+/// cost a recording 9.4 % of a core at 20 kHz against the 5 % of issue #20; with one, both
+/// arms of a tick also travel together (BENCHMARKS.md, "Recording").
 pub const GRIPPER_SAMPLE_SCHEMA: &str = "\
 # The whole gripper at one tick of microgripd's control loop (docs/recording.md).
 uint64 tick
@@ -45,10 +33,29 @@ uint16 fault_code
 int32 fault_detail
 float64 opening_um
 float64 opening_setpoint_um
+microgrip_msgs/ArmSample left
+microgrip_msgs/ArmSample right
+================================================================================
+MSG: microgrip_msgs/ArmSample
+# One arm of the loop at the tick.
+float64 setpoint_um
+float64 reference_um
+float64 measured_um
+float64 command_v
+float64 feedforward_v
+float64 adc_v
+float64 dac_v
+uint32 flags
+bool limited_high
+bool limited_low
+bool sample_held
+bool shaped
+bool at_envelope
 ";
 
-pub const ARM_SAMPLE_TYPE: &str = "microgrip_msgs/msg/ArmSample";
 pub const GRIPPER_SAMPLE_TYPE: &str = "microgrip_msgs/msg/GripperSample";
+/// The one topic of a recording and of the live Foxglove channels.
+pub const GRIPPER_TOPIC: &str = "/gripper";
 
 /// Little-endian CDR (the encapsulation ROS 2 writes), each primitive aligned to its size
 /// from the end of the 4-byte encapsulation header.
@@ -108,9 +115,7 @@ impl Cdr<'_> {
     }
 }
 
-pub fn encode_arm(buf: &mut Vec<u8>, tick: u64, a: &ArmSample) {
-    let mut c = Cdr::start(buf);
-    c.u64(tick);
+fn encode_arm(c: &mut Cdr<'_>, a: &ArmSample) {
     for x in [
         a.setpoint_um,
         a.reference_um,
@@ -129,20 +134,31 @@ pub fn encode_arm(buf: &mut Vec<u8>, tick: u64, a: &ArmSample) {
     }
 }
 
+/// One `GripperSample` of tick `s` into `buf` (cleared first), with the periods the loop
+/// missed and the ticks the recording lost before it.
 pub fn encode_gripper(buf: &mut Vec<u8>, s: &TelemetrySample, missed: u64, lost: u64) {
     let mut c = Cdr::start(buf);
     c.u64(s.tick);
     c.u64(s.time_ns);
     c.u32(missed.min(u32::MAX as u64) as u32);
     c.u32(lost.min(u32::MAX as u64) as u32);
-    c.string(&mode_name(s.mode));
+    // A known mode's name without a String a tick.
+    match Mode::from_code(s.mode) {
+        Some(m) => c.string(m.name()),
+        None => c.string(&mode_name(s.mode)),
+    }
     c.bool(s.shaping != 0);
-    c.string(&s.fault().map_or(String::new(), |f| f.to_string()));
+    match s.fault() {
+        Some(f) => c.string(&f.to_string()),
+        None => c.string(""),
+    }
     c.u8(s.fault_arm);
     c.u16(s.fault_code);
     c.i32(s.fault_detail);
     c.f64(s.opening_um);
     c.f64(s.opening_setpoint_um);
+    encode_arm(&mut c, &s.left);
+    encode_arm(&mut c, &s.right);
 }
 
 #[cfg(test)]
@@ -151,7 +167,11 @@ mod tests {
 
     #[test]
     fn the_arm_schemas_bools_are_the_wire_flags_in_order() {
-        let bools: Vec<&str> = ARM_SAMPLE_SCHEMA
+        let arm = GRIPPER_SAMPLE_SCHEMA
+            .split_once("MSG: microgrip_msgs/ArmSample\n")
+            .expect("the nested definition")
+            .1;
+        let bools: Vec<&str> = arm
             .lines()
             .filter_map(|l| l.strip_prefix("bool "))
             .collect();
@@ -172,6 +192,10 @@ mod tests {
             opening_um: 1.5,
             ..TelemetrySample::default()
         };
+        let mut s = s;
+        s.left.measured_um = 2.5;
+        s.right.dac_v = -3.0;
+        s.right.flags = arm_flags::SHAPED;
         let mut buf = Vec::new();
         encode_gripper(&mut buf, &s, 2, 3);
         assert_eq!(&buf[..4], &[0, 1, 0, 0]);
@@ -193,12 +217,25 @@ mod tests {
             u32::from_le_bytes(body[fault_len_at..fault_len_at + 4].try_into().unwrap()),
             1
         );
-        // The last field, opening_setpoint_um, ends the message at an 8-byte boundary.
-        assert_eq!(body.len() % 8, 0);
-        let opening_at = body.len() - 16;
+        // The arms close the message, each 7 float64, the flags and 5 bools (65 bytes) from
+        // an 8-byte boundary: the right one ends it, the left one starts 72 bytes before.
+        let f64_at = |at: usize| f64::from_le_bytes(body[at..at + 8].try_into().unwrap());
+        let right_at = body.len() - 65;
+        assert_eq!(right_at % 8, 0);
+        let left_at = right_at - 72;
+        assert_eq!(f64_at(left_at + 2 * 8), 2.5, "left measured_um");
+        assert_eq!(f64_at(right_at + 6 * 8), -3.0, "right dac_v");
         assert_eq!(
-            f64::from_le_bytes(body[opening_at..opening_at + 8].try_into().unwrap()),
-            1.5
+            u32::from_le_bytes(body[right_at + 56..right_at + 60].try_into().unwrap()),
+            arm_flags::SHAPED
         );
+        let shaped = arm_flags::NAMES
+            .iter()
+            .position(|(bit, _)| *bit == arm_flags::SHAPED)
+            .unwrap();
+        assert_eq!(body[right_at + 60 + shaped], 1);
+        assert_eq!(body[left_at + 60 + shaped], 0);
+        // The gripper's last fields, the opening and its setpoint, just before the left arm.
+        assert_eq!(f64_at(left_at - 16), 1.5);
     }
 }

@@ -1,7 +1,7 @@
 //! Telemetry as MCAP (issue #20), the log format Foxglove, PlotJuggler and Rerun open: one
-//! message per tick on each of three channels, `/left` and `/right` (`microgrip_msgs/msg/
-//! ArmSample`) and `/gripper` (`microgrip_msgs/msg/GripperSample`), chunked, zstd-compressed,
-//! with message indexes and a summary so that a viewer can seek.
+//! message per tick on one channel, `/gripper` (`microgrip_msgs/msg/GripperSample`, each arm
+//! a nested `ArmSample`), chunked, zstd-compressed, with message indexes and a summary so
+//! that a viewer can seek.
 //!
 //! The encoding is ros2msg schemas with CDR messages, what the MCAP project recommends and what
 //! ROS 2 tools (`ros2 bag`, `rmw_zenoh`'s users) read as they are: the schemas are plain text a
@@ -14,10 +14,8 @@
 //! (`GapTracker`), and a `recording` metadata record at the end (indexed in the summary) counts
 //! them, with the lost ticks' ranges and whether the recording ended early.
 
-pub use crate::cdr::{
-    ARM_SAMPLE_SCHEMA, ARM_SAMPLE_TYPE, GRIPPER_SAMPLE_SCHEMA, GRIPPER_SAMPLE_TYPE,
-};
-use crate::cdr::{encode_arm, encode_gripper};
+use crate::cdr::encode_gripper;
+pub use crate::cdr::{GRIPPER_SAMPLE_SCHEMA, GRIPPER_SAMPLE_TYPE, GRIPPER_TOPIC};
 use crate::gaps::GapTracker;
 use microgrip_wire::TelemetrySample;
 use std::collections::BTreeMap;
@@ -44,7 +42,7 @@ pub struct McapError(#[from] mcap::McapError);
 /// Writes telemetry samples into an MCAP file.
 pub struct McapRecorder<W: Write + Seek> {
     w: mcap::Writer<W>,
-    channels: [u16; 3],
+    channel: u16,
     sequence: u32,
     buf: Vec<u8>,
     gaps: GapTracker,
@@ -69,18 +67,12 @@ impl<W: Write + Seek> McapRecorder<W> {
             .compression_threads(0)
             .library(format!("microgrip-client {}", env!("CARGO_PKG_VERSION")));
         let mut w = options.create(out)?;
-        let arm = w.add_schema(ARM_SAMPLE_TYPE, "ros2msg", ARM_SAMPLE_SCHEMA.as_bytes())?;
-        let gripper = w.add_schema(
+        let schema = w.add_schema(
             GRIPPER_SAMPLE_TYPE,
             "ros2msg",
             GRIPPER_SAMPLE_SCHEMA.as_bytes(),
         )?;
-        let none = BTreeMap::new();
-        let channels = [
-            w.add_channel(arm, "/left", "cdr", &none)?,
-            w.add_channel(arm, "/right", "cdr", &none)?,
-            w.add_channel(gripper, "/gripper", "cdr", &none)?,
-        ];
+        let channel = w.add_channel(schema, GRIPPER_TOPIC, "cdr", &BTreeMap::new())?;
         w.write_metadata(&mcap::records::Metadata {
             name: "microgrip".into(),
             metadata: BTreeMap::from([
@@ -99,7 +91,7 @@ impl<W: Write + Seek> McapRecorder<W> {
         })?;
         Ok(McapRecorder {
             w,
-            channels,
+            channel,
             sequence: 0,
             buf: Vec::with_capacity(256),
             gaps: GapTracker::new(info.rate_hz),
@@ -123,21 +115,14 @@ impl<W: Write + Seek> McapRecorder<W> {
             }
         }
         self.sequence = self.sequence.wrapping_add(1);
-        let header = |channel_id| mcap::records::MessageHeader {
-            channel_id,
+        let header = mcap::records::MessageHeader {
+            channel_id: self.channel,
             sequence: self.sequence,
             log_time: s.time_ns,
             publish_time: s.time_ns,
         };
-        encode_arm(&mut self.buf, s.tick, &s.left);
-        self.w
-            .write_to_known_channel(&header(self.channels[0]), &self.buf)?;
-        encode_arm(&mut self.buf, s.tick, &s.right);
-        self.w
-            .write_to_known_channel(&header(self.channels[1]), &self.buf)?;
         encode_gripper(&mut self.buf, s, missed, lost);
-        self.w
-            .write_to_known_channel(&header(self.channels[2]), &self.buf)?;
+        self.w.write_to_known_channel(&header, &self.buf)?;
         Ok(())
     }
 

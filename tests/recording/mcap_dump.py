@@ -10,6 +10,13 @@ from mcap.reader import make_reader
 from mcap_ros2.reader import read_ros2_messages
 
 
+def as_plain(value):
+    """A decoded message as JSON values, a nested message (an arm) as an object."""
+    if hasattr(value, "__slots__"):
+        return {k: as_plain(getattr(value, k)) for k in value.__slots__}
+    return value
+
+
 def main(path):
     with open(path, "rb") as f:
         reader = make_reader(f)
@@ -25,13 +32,12 @@ def main(path):
         compression = sorted({c.compression for c in summary.chunk_indexes})
     messages = []
     for m in read_ros2_messages(path):
-        fields = {k: getattr(m.ros_msg, k) for k in m.ros_msg.__slots__}
         messages.append(
             {
                 "topic": m.channel.topic,
                 "log_time": m.log_time_ns,
                 "encoding": m.channel.message_encoding,
-                "msg": fields,
+                "msg": as_plain(m.ros_msg),
             }
         )
     json.dump(

@@ -14,6 +14,14 @@ import time
 from mcap_ros2._dynamic import generate_dynamic
 from websockets.sync.client import connect
 
+
+def as_plain(value):
+    """A decoded message as JSON values, a nested message (an arm) as an object."""
+    if hasattr(value, "__slots__"):
+        return {k: as_plain(getattr(value, k)) for k in value.__slots__}
+    return value
+
+
 url, seconds = sys.argv[1], float(sys.argv[2])
 with connect(url, subprotocols=["foxglove.websocket.v1"], max_size=None) as ws:
     assert ws.subprotocol == "foxglove.websocket.v1", ws.subprotocol
@@ -43,7 +51,6 @@ with connect(url, subprotocols=["foxglove.websocket.v1"], max_size=None) as ws:
         assert m[0] == 0x01, m[0]
         sub, log_time = struct.unpack_from("<IQ", m, 1)
         msg = decoders[sub](m[13:])
-        fields = {k: getattr(msg, k) for k in msg.__slots__} if hasattr(msg, "__slots__") else vars(msg)
         counts[topics[sub]] += 1
-        print(json.dumps({"topic": topics[sub], "log_time": log_time, **fields}))
+        print(json.dumps({"topic": topics[sub], "log_time": log_time, **as_plain(msg)}))
     print(json.dumps({"summary": {"counts": counts, "statuses": statuses, "server": info["name"]}}))

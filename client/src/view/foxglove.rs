@@ -1,16 +1,13 @@
 //! The Foxglove WebSocket protocol (`foxglove.websocket.v1`, the spec of foxglove/ws-protocol),
-//! server side, for Foxglove and Lichtblick: the same three channels as a recording (`/left`,
-//! `/right`, `/gripper`; ros2msg schemas, CDR: `crate::cdr`), at the hub's decimated rate, each
-//! message at its tick's time. Read-only: no client publishing, services or parameters.
+//! server side, for Foxglove and Lichtblick: the same channel as a recording (`/gripper`, both
+//! arms nested; ros2msg schema, CDR: `crate::cdr`), at the hub's decimated rate, each message
+//! at its tick's time. Read-only: no client publishing, services or parameters.
 //!
 //! Frames a slow client could not take are skipped, never queued without bound, and the client
 //! is told each time by a `status` warning with the count.
 
 use super::Ctx;
-use crate::cdr::{
-    ARM_SAMPLE_SCHEMA, ARM_SAMPLE_TYPE, GRIPPER_SAMPLE_SCHEMA, GRIPPER_SAMPLE_TYPE, encode_arm,
-    encode_gripper,
-};
+use crate::cdr::{GRIPPER_SAMPLE_SCHEMA, GRIPPER_SAMPLE_TYPE, GRIPPER_TOPIC, encode_gripper};
 use serde::Deserialize;
 use std::collections::BTreeMap;
 use std::net::TcpStream;
@@ -21,8 +18,8 @@ use tungstenite::protocol::{Role, WebSocket};
 /// The binary opcode of a message on a subscription.
 const MESSAGE_DATA: u8 = 0x01;
 
-/// The advertised channels: (id, topic).
-const CHANNELS: [(u32, &str); 3] = [(1, "/left"), (2, "/right"), (3, "/gripper")];
+/// The one advertised channel's id.
+const CHANNEL_ID: u32 = 1;
 
 #[derive(Deserialize)]
 struct Subscription {
@@ -50,19 +47,10 @@ fn status(level: u8, message: &str) -> Message {
 }
 
 fn advertise() -> Message {
-    let channels: Vec<_> = CHANNELS
-        .iter()
-        .map(|(id, topic)| {
-            let (name, schema) = if *topic == "/gripper" {
-                (GRIPPER_SAMPLE_TYPE, GRIPPER_SAMPLE_SCHEMA)
-            } else {
-                (ARM_SAMPLE_TYPE, ARM_SAMPLE_SCHEMA)
-            };
-            serde_json::json!({"id": id, "topic": topic, "encoding": "cdr",
-                "schemaName": name, "schema": schema, "schemaEncoding": "ros2msg"})
-        })
-        .collect();
-    Message::text(serde_json::json!({"op": "advertise", "channels": channels}).to_string())
+    let channel = serde_json::json!({"id": CHANNEL_ID, "topic": GRIPPER_TOPIC, "encoding": "cdr",
+        "schemaName": GRIPPER_SAMPLE_TYPE, "schema": GRIPPER_SAMPLE_SCHEMA,
+        "schemaEncoding": "ros2msg"});
+    Message::text(serde_json::json!({"op": "advertise", "channels": [channel]}).to_string())
 }
 
 pub(super) fn serve(stream: TcpStream, ctx: &Ctx) {
@@ -85,7 +73,7 @@ pub(super) fn serve(stream: TcpStream, ctx: &Ctx) {
     if ws.send(Message::text(info.to_string())).is_err() || ws.send(advertise()).is_err() {
         return;
     }
-    // Subscription id -> channel id.
+    // Subscription id -> channel id (a client may subscribe to the channel more than once).
     let mut subs: BTreeMap<u32, u32> = BTreeMap::new();
     let mut seen = 0u64;
     let mut payload = Vec::with_capacity(256);
@@ -105,13 +93,9 @@ pub(super) fn serve(stream: TcpStream, ctx: &Ctx) {
                 }
             }
             seen = f.seq;
-            for k in &f.samples {
-                for (&sub, &channel) in &subs {
-                    match channel {
-                        1 => encode_arm(&mut payload, k.sample.tick, &k.sample.left),
-                        2 => encode_arm(&mut payload, k.sample.tick, &k.sample.right),
-                        _ => encode_gripper(&mut payload, &k.sample, k.missed, k.lost),
-                    }
+            for k in f.samples.iter().filter(|_| !subs.is_empty()) {
+                encode_gripper(&mut payload, &k.sample, k.missed, k.lost);
+                for &sub in subs.keys() {
                     out.clear();
                     out.push(MESSAGE_DATA);
                     out.extend_from_slice(&sub.to_le_bytes());
@@ -135,7 +119,7 @@ pub(super) fn serve(stream: TcpStream, ctx: &Ctx) {
             super::Incoming::Text(t) => match serde_json::from_str::<ClientOp>(t.as_str()) {
                 Ok(ClientOp::Subscribe { subscriptions }) => {
                     for s in subscriptions {
-                        if CHANNELS.iter().any(|(id, _)| *id == s.channel_id) {
+                        if s.channel_id == CHANNEL_ID {
                             subs.insert(s.id, s.channel_id);
                         } else if ws
                             .send(status(2, &format!("no channel {}", s.channel_id)))
