@@ -9,7 +9,7 @@
 
 mod common;
 
-use common::domain::{TmpfsDomain, files_below};
+use common::domain::{TmpfsDomain, files_below, sim_config_in as config};
 use common::users::{LocalUsers, as_user, public_bins, root_or_skip};
 use std::os::unix::fs::{MetadataExt, PermissionsExt};
 use std::os::unix::process::CommandExt;
@@ -20,30 +20,6 @@ use std::time::{Duration, Instant};
 /// The longest the daemon's state may pause while any client misbehaves (it publishes every
 /// millisecond; this machine's host steals tens of ms at times).
 const STATE_GAP_BOUND_MS: f64 = 250.0;
-
-/// `config/sim.ron` serving `name` in the domain `dir`, with `max_clients`, readable by all.
-fn config(name: &str, dir: &Path, max_clients: u32) -> PathBuf {
-    let path = std::env::temp_dir().join(format!("{name}.ron"));
-    let from = "        name: \"default\",\n";
-    assert!(microgrip_config::EMBEDDED_SIM_RON.contains(from));
-    let text = microgrip_config::EMBEDDED_SIM_RON
-        .replacen(
-            from,
-            &format!(
-                "        name: \"{name}\",\n        domain: Dir(\"{}\"),\n",
-                dir.display()
-            ),
-            1,
-        )
-        .replacen(
-            "max_clients: 128,",
-            &format!("max_clients: {max_clients},"),
-            1,
-        );
-    std::fs::write(&path, text).unwrap();
-    std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o644)).unwrap();
-    path
-}
 
 struct Setup {
     users: LocalUsers,

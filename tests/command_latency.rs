@@ -1,6 +1,7 @@
 //! From a client's send to the tick that applies the command, measured from recorded
-//! telemetry, with the event-driven IPC thread and with the former fixed 250 us poll side by
-//! side in one run; every command is applied exactly at the tick its reply names, in both.
+//! telemetry, with the event-driven IPC thread (from the Rust client and from the Python
+//! module, in alternating rounds) and with the former fixed 250 us poll side by side in one
+//! run; every command is applied exactly at the tick its reply names, in every case.
 //! Also the CPU each daemon thread uses at idle, in both modes. Prints the figures
 //! (BENCHMARKS.md); it asserts what is exact, not latencies.
 //! `cargo test --release --test command_latency -- --nocapture`
@@ -8,7 +9,7 @@
 mod common;
 
 use common::{Daemon, collect, daemon_command, sim_config, unique_name};
-use microgrip_client::Mode;
+use microgrip_client::{Ack, Mode};
 use std::time::Duration;
 
 fn now_ns() -> u64 {
@@ -46,10 +47,65 @@ impl Trip {
     }
 }
 
-/// `n` commands, each checked against telemetry recorded by a thread of its own (so that a
-/// slow round cannot outlast the telemetry buffer): every one applied exactly at the tick its
-/// reply names, none missing.
-fn trips(d: &Daemon, n: usize) -> Vec<Trip> {
+/// How a client sends `n` commands: for each, the client's clock before the call, the reply,
+/// and the setpoint it asked for.
+type Sender<'a> = &'a mut dyn FnMut(&str, usize) -> Vec<(u64, Ack, f64)>;
+
+/// The opening of command `k` (alternating) and the nap after it (not in phase with the ticks),
+/// for every client alike.
+fn opening_of(k: usize) -> f64 {
+    if k.is_multiple_of(2) { 98.0 } else { 99.0 }
+}
+
+/// The Rust client's `n` commands.
+fn rust_sends(name: &str, n: usize) -> Vec<(u64, Ack, f64)> {
+    let mut g = microgrip_client::Gripper::connect(name).unwrap();
+    let mut sent = Vec::new();
+    for k in 0..n {
+        let opening = opening_of(k);
+        let t = now_ns();
+        let ack = g.set_opening_um(opening).unwrap();
+        sent.push((t, ack, (100.0 - opening) / 2.0));
+        std::thread::sleep(Duration::from_micros(700 + (k as u64 * 37) % 300));
+    }
+    sent
+}
+
+/// The same commands from the Python module (tests/python/latency.py, the same openings and
+/// naps), as another process: its clock is the same CLOCK_MONOTONIC.
+fn python_sends(name: &str, n: usize) -> Vec<(u64, Ack, f64)> {
+    let out = std::process::Command::new("python3")
+        .env("PYTHONPATH", common::python::module_dir())
+        .arg(concat!(env!("MICROGRIP_ROOT"), "/tests/python/latency.py"))
+        .arg(name)
+        .arg(n.to_string())
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "latency.py: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| {
+            let v: Vec<serde_json::Value> = serde_json::from_str(l).unwrap();
+            let int = |i: usize| v[i].as_u64().expect("an integer");
+            let ack = Ack {
+                effective_tick: int(1),
+                sent_ns: int(2),
+                received_ns: int(3),
+                handed_ns: int(4),
+            };
+            (int(0), ack, (100.0 - v[5].as_f64().unwrap()) / 2.0)
+        })
+        .collect()
+}
+
+/// `n` commands from `send`, each checked against telemetry recorded by a thread of its own
+/// (so that a slow round cannot outlast the telemetry buffer): every one applied exactly at
+/// the tick its reply names, none missing.
+fn trips(d: &Daemon, n: usize, send: Sender<'_>) -> Vec<Trip> {
     let mut g = d.client();
     g.set_mode(Mode::HacLac).unwrap();
     g.set_opening_um(99.0).unwrap();
@@ -69,15 +125,7 @@ fn trips(d: &Daemon, n: usize) -> Vec<Trip> {
     });
     ready_rx.recv().unwrap();
     std::thread::sleep(Duration::from_millis(10));
-    let mut sent = Vec::new();
-    for k in 0..n {
-        let opening = if k.is_multiple_of(2) { 98.0 } else { 99.0 };
-        let t = now_ns();
-        let ack = g.set_opening_um(opening).unwrap();
-        sent.push((t, ack, (100.0 - opening) / 2.0));
-        // Not in phase with the ticks.
-        std::thread::sleep(Duration::from_micros(700 + (k as u64 * 37) % 300));
-    }
+    let sent = send(&d.name, n);
     let last = sent.last().unwrap().1.effective_tick;
     done.store(last + 10, std::sync::atomic::Ordering::Release);
     let s = recorder.join().unwrap();
@@ -168,12 +216,22 @@ fn send_to_actuation_event_driven_and_polled_side_by_side() {
         .and_then(|v| v.parse().ok())
         .unwrap_or(400);
     let mut rows = Vec::new();
-    for (label, wake) in [("events", "Events"), ("poll 250 us", "Poll(250)")] {
-        let d = daemon(wake);
-        let t = trips(&d, n);
-        let idle = idle_cpu_percent(&d, 3);
-        rows.push((label, t, idle));
+    // The event-driven daemon serves the Rust client and the Python module (issue #19: its
+    // p99 against the Rust client's, same daemon, same run), in alternating rounds.
+    let d = daemon("Events");
+    let (mut rust, mut python) = (Vec::new(), Vec::new());
+    for _ in 0..2 {
+        rust.extend(trips(&d, n / 2, &mut rust_sends));
+        python.extend(trips(&d, n / 2, &mut python_sends));
     }
+    let idle = idle_cpu_percent(&d, 3);
+    rows.push(("events, Rust client", rust, idle.clone()));
+    rows.push(("events, Python module", python, idle));
+    drop(d);
+    let d = daemon("Poll(250)");
+    let t = trips(&d, n / 2 * 2, &mut rust_sends);
+    let idle = idle_cpu_percent(&d, 3);
+    rows.push(("poll 250 us, Rust client", t, idle));
     for (label, t, idle) in &rows {
         let lat = sorted(t.iter().map(Trip::total_us).collect());
         let part = |f: &dyn Fn(&Trip) -> u64| sorted(t.iter().map(|x| f(x) as f64 / 1e3).collect());
@@ -222,6 +280,6 @@ fn send_to_actuation_event_driven_and_polled_side_by_side() {
                 .collect::<Vec<_>>()
                 .join(", ")
         );
-        assert_eq!(t.len(), n, "{label}: every command measured");
+        assert_eq!(t.len(), n / 2 * 2, "{label}: every command measured");
     }
 }

@@ -20,6 +20,7 @@
 pub mod error;
 pub mod ports;
 pub mod signals;
+pub mod status;
 
 pub mod cdr;
 pub mod csv;

@@ -35,5 +35,5 @@ while time.monotonic() < end:
 parts.append(t.read_numpy())
 a = np.concatenate(parts)
 np.save(out, a)
-print(json.dumps({"samples": int(len(a)), "lost_batches": int(t.lost)}))
-sys.exit(1 if t.lost else 0)
+print(json.dumps({"samples": int(len(a)), "lost_batches": int(t.lost_batches)}))
+sys.exit(1 if t.lost_batches else 0)

@@ -1,7 +1,7 @@
-"""The Python client against a real microgripd on the simulated plant (the binary from
-MICROGRIP_BIN_DIR, as `cargo test --release --workspace` builds it; tests/python.rs runs
-these): a 5 um step and its settled opening, typed rejections, full-rate telemetry into numpy
-without loss, and the wire version refusal."""
+"""The Python module against a real microgripd on the simulated plant (the binary from
+MICROGRIP_BIN_DIR, as `cargo test --release --workspace` builds it; tests/python.rs builds the
+module with maturin and runs these): a 5 um step and its settled opening, typed rejections,
+full-rate telemetry into numpy without loss, the records read through the wire layout."""
 
 import math
 import os
@@ -10,7 +10,6 @@ import time
 import unittest
 
 import microgrip
-from microgrip import wire
 
 BIN_DIR = os.environ.get("MICROGRIP_BIN_DIR")
 
@@ -62,16 +61,22 @@ class AgainstTheDaemon(unittest.TestCase):
         s = g.wait_settled(0.05, 2.0)
         self.assertLess(abs(s.sample.opening_um - 95.0), 0.05)
         self.assertGreater(s.sample.tick, ack.effective_tick)
-        self.assertEqual(wire.Mode(s.sample.mode), microgrip.Mode.HAC_LAC)
+        self.assertEqual(microgrip.Mode(s.sample.mode), microgrip.Mode.HAC_LAC)
+        self.assertEqual(s.sample.mode_name, "hac-lac")
         self.assertIsNone(s.sample.fault())
-        self.assertEqual(s.wire_version, wire.WIRE_VERSION)
+        self.assertEqual(s.wire_version, microgrip.WIRE_VERSION)
+        # The settling time of this command, from the tick it took effect.
+        ack = g.set_opening_um(97.0)
+        settled = g.wait_settled_after(ack, 0.05, 2.0)
+        self.assertGreater(settled.settling_ticks, 0)
+        self.assertAlmostEqual(settled.settling_s, settled.settling_ticks / s.rate_hz)
 
     def test_a_shaped_step_goes_through_the_feedforward(self):
         g = self.g
         g.set_mode(microgrip.Mode.RST)
         g.set_opening_um(100.0)
         g.wait_settled(0.05, 2.0)
-        g.set_opening_um(95.0, shaping=wire.Shaping.ON)
+        g.set_opening_um(95.0, shaping=microgrip.Shaping.ON)
         s = g.wait_settled(0.05, 2.0)
         self.assertLess(abs(s.sample.opening_um - 95.0), 0.05)
         self.assertEqual(s.sample.shaping, 1)
@@ -87,6 +92,7 @@ class AgainstTheDaemon(unittest.TestCase):
             with self.assertRaises(microgrip.Rejected) as e:
                 call()
             self.assertEqual(e.exception.reason, reason)
+            self.assertIsInstance(e.exception, microgrip.ClientError)
         # The refusal names the range it broke, as the Rust client does.
         with self.assertRaises(microgrip.Rejected) as e:
             g.set_opening_um(50.0)
@@ -100,9 +106,9 @@ class AgainstTheDaemon(unittest.TestCase):
 
         g = self.g
         g.set_mode("rst")
-        self.assertEqual(g.state().sample.mode, wire.Mode.RST)
+        self.assertEqual(g.state().sample.mode, microgrip.Mode.RST)
         g.set_mode("hac-lac")
-        self.assertEqual(g.state().sample.mode, wire.Mode.HAC_LAC)
+        self.assertEqual(g.state().sample.mode, microgrip.Mode.HAC_LAC)
         with self.assertRaises(ValueError) as e:
             g.set_mode("pid")
         self.assertIn("hac-lac", str(e.exception))
@@ -144,75 +150,41 @@ class AgainstTheDaemon(unittest.TestCase):
 
         a = np.concatenate(got)
         self.assertGreaterEqual(len(a), 4000)
-        self.assertEqual(t.lost, 0)
+        self.assertEqual(t.lost_batches, 0)
         self.assertTrue((np.diff(a["tick"].astype(np.int64)) == 1).all(), "every tick, in order")
         self.assertTrue(np.isfinite(a["left"]["measured_um"]).all())
 
-    def test_a_client_of_another_wire_version_is_refused(self):
-        real = wire.WIRE_VERSION
-        try:
-            wire.WIRE_VERSION = 99
-            with self.assertRaises(microgrip.VersionMismatch) as e:
-                microgrip.connect(self.name)
-        finally:
-            wire.WIRE_VERSION = real
-        msg = str(e.exception)
-        self.assertIn(f"version {real}", msg)
-        self.assertIn("version 99", msg)
-        self.assertEqual((e.exception.daemon, e.exception.client), (real, 99))
+    def test_every_field_of_the_records_is_an_attribute_and_a_numpy_column(self):
+        # The fields come from the wire layout (docs/wire.md), not from a list in Python.
+        layout = {name: fields for name, _, _, fields in microgrip.layout()}
+        s = self.g.state()
+        records = {"State": s, "TelemetrySample": s.sample, "ArmSample": s.sample.left}
+        for name, record in records.items():
+            visible = [f for f, _, _, _ in layout[name] if not f.startswith("_")]
+            self.assertEqual(sorted(dir(record)), sorted(visible), name)
+            for f in visible:
+                getattr(record, f)
+        with self.assertRaises(AttributeError):
+            s.sample.no_such_field
+        # The bytes are the shared-memory record's; numpy reads them with the same layout.
+        import numpy as np
+
+        row = np.frombuffer(s.sample.to_bytes(), dtype=microgrip.telemetry_dtype())[0]
+        self.assertEqual(row["tick"], s.sample.tick)
+        self.assertEqual(row["left"]["measured_um"], s.sample.left.measured_um)
+        self.assertEqual(row["right"]["flags"], s.sample.right.flags)
+        self.assertEqual(s.sample.fields()["left"]["setpoint_um"], s.sample.left.setpoint_um)
+
+    def test_the_vocabularies_are_the_daemons(self):
+        self.assertEqual(microgrip.Mode.HAC_LAC.wire_name, "hac-lac")
+        self.assertEqual(microgrip.Reason(2).wire_name, "out-of-range")
+        with self.assertRaises(ValueError) as e:
+            self.g.set_opening_um(95.0, shaping="sometimes")
+        self.assertIn("default, off, on", str(e.exception))
 
     def test_no_daemon_is_daemon_not_running(self):
         with self.assertRaises(microgrip.DaemonNotRunning):
             microgrip.connect(f"nobody-{os.getpid()}")
-
-
-@unittest.skipUnless(BIN_DIR, "MICROGRIP_BIN_DIR (the directory of microgripd) is not set")
-class AgainstADeployedDaemon(unittest.TestCase):
-    """A daemon in a domain directory (as deployed): the wheel cannot speak its service type,
-    and the client says so at once instead of failing as if the daemon hung."""
-
-    def test_a_deployed_gripper_is_refused_with_what_to_use(self):
-        root = os.path.join(os.path.dirname(__file__), "..", "..")
-        name = f"pyd-{os.getpid()}"
-        domain = f"/dev/shm/mg-pydomain-{os.getpid()}"
-        os.makedirs(domain, exist_ok=True)
-        os.chmod(domain, 0o2770)
-        with open(os.path.join(root, "config", "sim.ron")) as f:
-            text = f.read()
-        marker = '        name: "default",\n'
-        self.assertIn(marker, text)
-        text = text.replace(
-            marker, f'        name: "{name}",\n        domain: Dir("{domain}"),\n', 1
-        )
-        cfg = os.path.join(domain, "..", f"mg-pydomain-{os.getpid()}.ron")
-        with open(cfg, "w") as f:
-            f.write(text)
-        daemon = subprocess.Popen(
-            [os.path.join(BIN_DIR, "microgripd"), "--config", cfg, "--status-interval-s", "60"],
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-        )
-        old = os.environ.get("MICROGRIP_DOMAIN")
-        os.environ["MICROGRIP_DOMAIN"] = domain
-        try:
-            start = time.monotonic()
-            while not os.path.exists(os.path.join(domain, f"{name}.domain")):
-                self.assertIsNone(daemon.poll(), "the daemon exited")
-                self.assertLess(time.monotonic() - start, 20, "no domain file")
-                time.sleep(0.05)
-            with self.assertRaises(microgrip.DomainUnsupported) as e:
-                microgrip.connect(name)
-            self.assertIn("gripctl or the Rust client", str(e.exception))
-            self.assertIn(domain, str(e.exception))
-        finally:
-            if old is None:
-                del os.environ["MICROGRIP_DOMAIN"]
-            else:
-                os.environ["MICROGRIP_DOMAIN"] = old
-            daemon.terminate()
-            daemon.wait(10)
-            os.remove(cfg)
-            subprocess.run(["rm", "-rf", domain])
 
 
 if __name__ == "__main__":

@@ -72,3 +72,28 @@ impl Drop for TmpfsDomain {
         let _ = std::fs::remove_dir_all(&self.dir);
     }
 }
+
+/// `config/sim.ron` serving `name` in the domain `dir`, with `max_clients`, readable by all.
+pub fn sim_config_in(name: &str, dir: &std::path::Path, max_clients: u32) -> PathBuf {
+    let path = std::env::temp_dir().join(format!("{name}.ron"));
+    let from = "        name: \"default\",\n";
+    assert!(microgrip_config::EMBEDDED_SIM_RON.contains(from));
+    let text = microgrip_config::EMBEDDED_SIM_RON
+        .replacen(
+            from,
+            &format!(
+                "        name: \"{name}\",\n        domain: Dir(\"{}\"),\n",
+                dir.display()
+            ),
+            1,
+        )
+        .replacen(
+            "max_clients: 128,",
+            &format!("max_clients: {max_clients},"),
+            1,
+        );
+    std::fs::write(&path, text).unwrap();
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o644)).unwrap();
+    path
+}

@@ -4,6 +4,7 @@
 pub mod domain;
 pub mod nspawn;
 pub mod ptrace;
+pub mod python;
 pub mod quiet;
 pub mod users;
 pub mod view;

@@ -27,8 +27,8 @@ insert_after("core/src/arm.rs", "            Mode::Rst => self.rst.output(r_um, 
              "            Mode::Hold => self.last_v,\n")
 insert_after("core/src/arm.rs", "            Mode::Rst => self.rst.start_from(y_um, u),\n",
              "            Mode::Hold => {}\n")
-# The Python mirror of the vocabulary (issue #19 replaces it by a binding of the Rust client).
-insert_after("python/microgrip/wire.py", "    RST = 4\n", "    HOLD = 5\n")
+# The Python module's type stubs, for editors (the module itself takes the mode from Rust).
+insert_after("python/microgrip/__init__.pyi", "    RST = 4\n", "    HOLD = 5\n")
 # The test that says which code is the first unknown one.
 s = open("wire/tests/vocab.rs").read()
 open("wire/tests/vocab.rs", "w").write(s.replace("Mode::from_code(5), None", "Mode::from_code(6), None"))
@@ -38,7 +38,10 @@ cargo run -q -p microgrip-wire --example wire_doc > docs/wire.md
 
 cargo check -q --workspace --all-targets
 cargo test -q --release -p microgrip-wire
-(cd python && python3 -m unittest -q tests.test_layout)
+# The Python module built from the worktree, and its stubs checked against it.
+python3 -m pip install -q --disable-pip-version-check --root-user-action=ignore \
+    --no-build-isolation --no-deps --target "$tmp/py" ./python
+(cd python/tests && PYTHONPATH="$tmp/py" python3 -m unittest -q test_stubs)
 
 echo "a new mode took, outside tests:"
 outside=$(git diff --name-only | grep -v -E '(^|/)tests/' || true)

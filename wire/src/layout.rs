@@ -1,5 +1,5 @@
 //! Record layouts as data: the single description from which `docs/wire.md` is generated and
-//! against which other languages' mirrors (the Python ctypes structures) are checked.
+//! through which the Python module reads the records (python/src/records.rs).
 
 /// One field of a record.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

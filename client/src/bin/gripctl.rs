@@ -10,9 +10,9 @@
 //! acknowledgement came.
 
 use clap::{CommandFactory, Parser, Subcommand};
-use microgrip_client::wire::{Lifecycle, mode_name, rt_flags};
-use microgrip_client::{ArmSample, ClientError, Gripper, Mode, Shaping, State};
-use serde::Serialize;
+use microgrip_client::status::{StatusJson, lifecycle};
+use microgrip_client::wire::{mode_name, rt_flags};
+use microgrip_client::{ClientError, Gripper, Mode, Shaping, State};
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
@@ -178,111 +178,6 @@ fn parse_shaping(s: &str) -> Result<Shaping, String> {
         let names: Vec<&str> = Shaping::ALL.iter().map(|k| k.name()).collect();
         format!("unknown shaping {s:?} (expected one of {names:?})")
     })
-}
-
-#[derive(Serialize)]
-struct ArmJson {
-    setpoint_um: f64,
-    reference_um: f64,
-    measured_um: f64,
-    command_v: f64,
-    feedforward_v: f64,
-    adc_v: f64,
-    dac_v: f64,
-    flags: Vec<&'static str>,
-}
-
-#[derive(Serialize)]
-struct StatusJson {
-    tick: u64,
-    time_s: f64,
-    age_us: f64,
-    rate_hz: u32,
-    daemon_pid: u32,
-    wire_version: u32,
-    lifecycle: &'static str,
-    mode: String,
-    fault: Option<String>,
-    realtime: bool,
-    rt_flags: Vec<String>,
-    /// The required real-time parts that are not active (empty when `realtime`).
-    rt_missing: Vec<String>,
-    cpu: u32,
-    opening_um: f64,
-    opening_setpoint_um: f64,
-    rest_gap_um: f64,
-    left: ArmJson,
-    right: ArmJson,
-    missed_periods: u64,
-    lateness_p50_us: f64,
-    lateness_p99_us: f64,
-    lateness_p999_us: f64,
-    lateness_max_us: f64,
-    compute_last_us: f64,
-    compute_max_us: f64,
-    commands_accepted: u64,
-    commands_rejected: u64,
-    samples_dropped: u64,
-    connections_dropped: u64,
-    clients_reclaimed: u64,
-}
-
-fn arm_json(a: &ArmSample) -> ArmJson {
-    ArmJson {
-        setpoint_um: a.setpoint_um,
-        reference_um: a.reference_um,
-        measured_um: a.measured_um,
-        command_v: a.command_v,
-        feedforward_v: a.feedforward_v,
-        adc_v: a.adc_v,
-        dac_v: a.dac_v,
-        flags: microgrip_client::wire::arm_flags::NAMES
-            .iter()
-            .filter(|(b, _)| a.flags & b != 0)
-            .map(|(_, n)| *n)
-            .collect(),
-    }
-}
-
-fn lifecycle(s: &State) -> &'static str {
-    Lifecycle::from_code(s.lifecycle).map_or("unknown", Lifecycle::name)
-}
-
-fn json(s: &State) -> StatusJson {
-    let us = |ns: u64| ns as f64 / 1e3;
-    let t = &s.sample;
-    StatusJson {
-        tick: t.tick,
-        time_s: t.time_ns as f64 / 1e9,
-        age_us: us(s.published_ns.saturating_sub(t.time_ns)),
-        rate_hz: s.rate_hz,
-        daemon_pid: s.daemon_pid,
-        wire_version: s.wire_version,
-        lifecycle: lifecycle(s),
-        mode: mode_name(t.mode),
-        fault: t.fault().map(|f| f.to_string()),
-        realtime: s.realtime != 0,
-        rt_flags: rt_flags::names(s.rt_flags),
-        rt_missing: rt_flags::names(rt_flags::REQUIRED & !s.rt_flags),
-        cpu: s.cpu,
-        opening_um: t.opening_um,
-        opening_setpoint_um: t.opening_setpoint_um,
-        rest_gap_um: s.rest_gap_um,
-        left: arm_json(&t.left),
-        right: arm_json(&t.right),
-        missed_periods: s.missed_periods,
-        lateness_p50_us: us(s.lateness_p50_ns),
-        lateness_p99_us: us(s.lateness_p99_ns),
-        lateness_p999_us: us(s.lateness_p999_ns),
-        lateness_max_us: us(s.lateness_max_ns),
-        compute_last_us: us(s.compute_last_ns),
-        compute_max_us: us(s.compute_max_ns),
-        commands_accepted: s.commands_accepted,
-        commands_rejected: s.commands_rejected,
-        samples_dropped: s.samples_dropped,
-        connections_dropped: s.connections_dropped,
-        clients_reclaimed: s.clients_reclaimed,
-    }
 }
 
 fn line(s: &State) -> String {
@@ -603,7 +498,8 @@ fn run(cli: Cli) -> Result<(), Failure> {
             if as_json {
                 println!(
                     "{}",
-                    serde_json::to_string(&json(&s)).map_err(|e| Failure::Other(e.to_string()))?
+                    serde_json::to_string(&StatusJson::of(&s))
+                        .map_err(|e| Failure::Other(e.to_string()))?
                 );
             } else {
                 println!("{}", line(&s));
