@@ -9,7 +9,7 @@
 use super::Ctx;
 use crate::cdr::{GRIPPER_SAMPLE_SCHEMA, GRIPPER_SAMPLE_TYPE, GRIPPER_TOPIC, encode_gripper};
 use serde::Deserialize;
-use std::collections::BTreeMap;
+use std::collections::BTreeSet;
 use std::net::TcpStream;
 use std::time::Duration;
 use tungstenite::Message;
@@ -73,8 +73,8 @@ pub(super) fn serve(stream: TcpStream, ctx: &Ctx) {
     if ws.send(Message::text(info.to_string())).is_err() || ws.send(advertise()).is_err() {
         return;
     }
-    // Subscription id -> channel id (a client may subscribe to the channel more than once).
-    let mut subs: BTreeMap<u32, u32> = BTreeMap::new();
+    // The subscriptions' ids (a client may subscribe to the one channel more than once).
+    let mut subs: BTreeSet<u32> = BTreeSet::new();
     let mut seen = 0u64;
     let mut payload = Vec::with_capacity(256);
     let mut out = Vec::with_capacity(512);
@@ -93,9 +93,15 @@ pub(super) fn serve(stream: TcpStream, ctx: &Ctx) {
                 }
             }
             seen = f.seq;
-            for k in f.samples.iter().filter(|_| !subs.is_empty()) {
+            // Nothing is encoded for a client that has not subscribed.
+            let samples = if subs.is_empty() {
+                &[][..]
+            } else {
+                &f.samples[..]
+            };
+            for k in samples {
                 encode_gripper(&mut payload, &k.sample, k.missed, k.lost);
-                for &sub in subs.keys() {
+                for &sub in &subs {
                     out.clear();
                     out.push(MESSAGE_DATA);
                     out.extend_from_slice(&sub.to_le_bytes());
@@ -120,7 +126,7 @@ pub(super) fn serve(stream: TcpStream, ctx: &Ctx) {
                 Ok(ClientOp::Subscribe { subscriptions }) => {
                     for s in subscriptions {
                         if s.channel_id == CHANNEL_ID {
-                            subs.insert(s.id, s.channel_id);
+                            subs.insert(s.id);
                         } else if ws
                             .send(status(2, &format!("no channel {}", s.channel_id)))
                             .is_err()
