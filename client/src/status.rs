@@ -64,13 +64,18 @@ impl ArmJson {
             feedforward_v: a.feedforward_v,
             adc_v: a.adc_v,
             dac_v: a.dac_v,
-            flags: microgrip_wire::arm_flags::NAMES
-                .iter()
-                .filter(|(b, _)| a.flags & b != 0)
-                .map(|(_, n)| *n)
-                .collect(),
+            flags: flag_names(a.flags),
         }
     }
+}
+
+/// The names of an arm's flags that are set (`limited_high`, `shaped`, ...: docs/wire.md).
+pub fn flag_names(flags: u32) -> Vec<&'static str> {
+    microgrip_wire::arm_flags::NAMES
+        .iter()
+        .filter(|(b, _)| flags & b != 0)
+        .map(|(_, n)| *n)
+        .collect()
 }
 
 /// The lifecycle's name (`running`, ...), `unknown` for a code this build does not know.

@@ -4,7 +4,7 @@
 //! A field of a type this module cannot show fails its test (python/tests), not silently.
 
 use microgrip_client::wire::layout::{FieldLayout, RecordLayout, WireRecord};
-use microgrip_client::wire::{arm_flags, mode_name};
+use microgrip_client::wire::mode_name;
 use microgrip_client::{ArmSample, State, TelemetrySample};
 use pyo3::exceptions::{PyAttributeError, PyTypeError};
 use pyo3::prelude::*;
@@ -62,6 +62,15 @@ fn names(fields: &'static [FieldLayout]) -> Vec<&'static str> {
         .collect()
 }
 
+/// The layout of a field's type when it is a nested record: (name, fields).
+pub fn nested(ty: &str) -> Option<(&'static str, &'static [FieldLayout])> {
+    match ty {
+        "ArmSample" => Some(("ArmSample", ArmSample::FIELDS)),
+        "TelemetrySample" => Some(("TelemetrySample", TelemetrySample::FIELDS)),
+        _ => None,
+    }
+}
+
 /// The record's fields as a dict, nested records as dicts.
 fn to_dict<'py>(
     py: Python<'py>,
@@ -70,13 +79,14 @@ fn to_dict<'py>(
     b: &[u8],
 ) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
-    for n in names(fields) {
-        let v = field(py, record, fields, b, n)?;
-        let v = match v.call_method0("fields") {
-            Ok(nested) => nested,
-            Err(_) => v,
-        };
-        d.set_item(n, v)?;
+    for f in fields.iter().filter(|f| !f.name.starts_with('_')) {
+        match nested(f.ty) {
+            Some((name, inner)) => d.set_item(
+                f.name,
+                to_dict(py, name, inner, &b[f.offset..f.offset + f.size])?,
+            )?,
+            None => d.set_item(f.name, field(py, record, fields, b, f.name)?)?,
+        }
     }
     Ok(d)
 }
@@ -130,11 +140,7 @@ macro_rules! record_class {
 record_class!("ArmSample", PyArmSample, ArmSample, {
     /// The names of the flags set (`limited_high`, `shaped`, ...: `docs/wire.md`).
     fn flag_names(&self) -> Vec<&'static str> {
-        arm_flags::NAMES
-            .iter()
-            .filter(|(bit, _)| self.0.flags & bit != 0)
-            .map(|(_, n)| *n)
-            .collect()
+        microgrip_client::status::flag_names(self.0.flags)
     }
 
     fn __repr__(&self) -> String {

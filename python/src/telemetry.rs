@@ -5,7 +5,7 @@
 use crate::errors::to_py;
 use crate::records::PyTelemetrySample;
 use microgrip_client::wire::layout::{FieldLayout, WireRecord};
-use microgrip_client::{ArmSample, ClientError, TelemetrySample, TelemetrySubscriber};
+use microgrip_client::{ClientError, TelemetrySample, TelemetrySubscriber};
 use pyo3::exceptions::PyTypeError;
 use pyo3::prelude::*;
 use pyo3::sync::PyOnceLock;
@@ -24,19 +24,22 @@ fn dtype<'py>(
     let py = np.py();
     let (mut names, mut formats, mut offsets) = (vec![], vec![], vec![]);
     for f in fields {
-        let format = match f.ty {
-            "u64" => "u8".into_pyobject(py)?.into_any(),
-            "u32" => "u4".into_pyobject(py)?.into_any(),
-            "u16" => "u2".into_pyobject(py)?.into_any(),
-            "u8" => "u1".into_pyobject(py)?.into_any(),
-            "i32" => "i4".into_pyobject(py)?.into_any(),
-            "f64" => "f8".into_pyobject(py)?.into_any(),
-            "ArmSample" => dtype(np, "ArmSample", ArmSample::FIELDS, ArmSample::SIZE)?,
-            ty => {
-                return Err(PyTypeError::new_err(format!(
-                    "{record}.{} is a {ty}, which this build has no numpy type for",
-                    f.name
-                )));
+        let format = if let Some((name, inner)) = crate::records::nested(f.ty) {
+            dtype(np, name, inner, f.size)?
+        } else {
+            match f.ty {
+                "u64" => "u8".into_pyobject(py)?.into_any(),
+                "u32" => "u4".into_pyobject(py)?.into_any(),
+                "u16" => "u2".into_pyobject(py)?.into_any(),
+                "u8" => "u1".into_pyobject(py)?.into_any(),
+                "i32" => "i4".into_pyobject(py)?.into_any(),
+                "f64" => "f8".into_pyobject(py)?.into_any(),
+                ty => {
+                    return Err(PyTypeError::new_err(format!(
+                        "{record}.{} is a {ty}, which this build has no numpy type for",
+                        f.name
+                    )));
+                }
             }
         };
         names.push(f.name);
